@@ -1,0 +1,34 @@
+"""One error hierarchy for the whole toolkit.
+
+Every error names the value that was wrong, so a user can fix the input without reading the code.
+"""
+
+from __future__ import annotations
+
+
+class LfeError(Exception):
+    """Base class of every error raised on purpose by lfe-vision or sim_render."""
+
+
+class ConfigError(LfeError, ValueError):
+    """A configuration value is out of range or of the wrong type."""
+
+
+class ActionError(LfeError, ValueError):
+    """An action index or name is not one of the nine documented actions."""
+
+
+class PerceptionError(LfeError, ValueError):
+    """A frame handed to the perception pipeline is not a valid image."""
+
+
+class DatasetError(LfeError):
+    """A dataset file is missing, truncated, corrupted or of a foreign format version."""
+
+
+class StateMapError(LfeError):
+    """A state map is unfitted, corrupted, or of a foreign format version."""
+
+
+class RenderError(LfeError, RuntimeError):
+    """Off-screen rendering could not be set up (no working OpenGL backend)."""

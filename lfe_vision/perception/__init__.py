@@ -1,0 +1,1 @@
+"""The image pipeline: colour filter, edges, ball and goal measurement, feature vector."""

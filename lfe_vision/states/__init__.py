@@ -1,0 +1,1 @@
+"""Action-based state spaces: concentration ellipsoids, the state map and its builder."""

@@ -1,0 +1,158 @@
+"""Initial placements of robot and ball: ``visible`` (both in view, with a difficulty knob) and
+``anywhere`` (for evaluating search behaviour).
+
+A placement is a robot pose on the field and a ball position on the floor. Samplers are seeded
+and deterministic: the same seed gives the same placements in the same order.
+
+Difficulty ``d`` in [0, 1] (the LEM knob): ``d = 0`` puts the ball close to the goal mouth, in
+front of it, with the robot behind the ball looking at the goal; growing ``d`` moves the ball
+further out and wider, the robot further from the ball and at a larger angle off the
+ball-to-goal line. ``visible`` placements keep ball and goal both in view (checked on the exact
+ground truth).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from lfe_vision.actions import Action
+from lfe_vision.errors import ConfigError
+from sim_render.config import SceneConfig
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Robot pose (x, y, yaw) and ball position (x, y) on the floor; optional motor state.
+
+    ``motor_action``: the action whose steady wheel speeds the motors already have at the start
+    (None = standing still), so a trial can start with the motor state the robot would really have.
+    """
+
+    robot_x: float
+    robot_y: float
+    robot_yaw: float
+    ball_x: float
+    ball_y: float
+    motor_action: int | None = None
+
+    @property
+    def robot(self) -> np.ndarray:
+        """(x, y, yaw)."""
+        return np.array([self.robot_x, self.robot_y, self.robot_yaw])
+
+    @property
+    def ball(self) -> np.ndarray:
+        """(x, y)."""
+        return np.array([self.ball_x, self.ball_y])
+
+    def to_dict(self) -> dict:
+        """JSON-friendly dict."""
+        return {
+            "robot_x": self.robot_x,
+            "robot_y": self.robot_y,
+            "robot_yaw": self.robot_yaw,
+            "ball_x": self.ball_x,
+            "ball_y": self.ball_y,
+            "motor_action": self.motor_action,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Placement:
+        """Inverse of ``to_dict``."""
+        return cls(**d)
+
+    def with_motor(self, action: int | Action | None) -> Placement:
+        """The same placement with motors already running ``action``."""
+        return Placement(
+            self.robot_x, self.robot_y, self.robot_yaw, self.ball_x, self.ball_y,
+            None if action is None else int(action),
+        )
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray | float:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+class PlacementSampler:
+    """Seeded sampler of ``visible`` or ``anywhere`` placements for one scene."""
+
+    KINDS = ("visible", "anywhere")
+
+    def __init__(self, config: SceneConfig | None = None, kind: str = "visible",
+                 difficulty: float | tuple[float, float] = (0.0, 1.0)) -> None:
+        if kind not in self.KINDS:
+            raise ConfigError(f"unknown placement kind {kind!r}; expected one of {self.KINDS}")
+        lo, hi = (difficulty, difficulty) if np.isscalar(difficulty) else difficulty
+        if not (0.0 <= lo <= hi <= 1.0):
+            raise ConfigError(f"difficulty must lie in [0, 1] (lo <= hi), got {difficulty!r}")
+        self.config = config or SceneConfig()
+        self.kind = kind
+        self.difficulty = (float(lo), float(hi))
+        self._gt = None
+
+    def _ground_truth(self):
+        if self._gt is None:
+            from sim_render.camera import GroundTruthCamera
+            from sim_render.scene import load_scene
+
+            self._gt = GroundTruthCamera(self.config, load_scene(self.config))
+        return self._gt
+
+    def sample(self, n: int, seed: int) -> list[Placement]:
+        """``n`` placements from ``seed`` (deterministic)."""
+        if n < 0:
+            raise ConfigError(f"n must be >= 0, got {n}")
+        rng = np.random.default_rng(seed)
+        out: list[Placement] = []
+        while len(out) < n:
+            cand = self._candidates(rng, max(64, 2 * (n - len(out))))
+            out.extend(cand[: n - len(out)])
+        return out
+
+    # -------------------------------------------------------------------------------------
+    def _candidates(self, rng: np.random.Generator, m: int) -> list[Placement]:
+        c = self.config
+        fl, fw = 0.5 * c.field_length, 0.5 * c.field_width
+        r = c.ball_radius
+        robot_clear = 0.5 * math.hypot(c.robot_length, c.robot_width) + r + 0.03
+        if self.kind == "anywhere":
+            bx = rng.uniform(-fl + 0.3, fl - 0.3, m)
+            by = rng.uniform(-fw + 0.3, fw - 0.3, m)
+            rx = rng.uniform(-fl + 0.3, fl - 0.3, m)
+            ry = rng.uniform(-fw + 0.3, fw - 0.3, m)
+            yaw = rng.uniform(-np.pi, np.pi, m)
+            ok = np.hypot(rx - bx, ry - by) > robot_clear + 0.05
+        else:
+            d = rng.uniform(*self.difficulty, m)
+            gx = c.goal_line_x
+            # Ball: distance from the goal centre and bearing off the goal's axis grow with d.
+            dist = 0.35 + d * rng.uniform(0.0, 1.0, m) * (c.field_length * 0.55)
+            bearing = rng.uniform(-1, 1, m) * (0.1 + 0.9 * d) * np.radians(60)
+            bx = gx - dist * np.cos(bearing)
+            by = dist * np.sin(bearing)
+            # Robot: behind the ball on the goal-to-ball line, rotated off it by an angle that
+            # grows with d, at a distance that grows with d; heading towards the ball, off by
+            # a heading error that keeps the ball in view.
+            line = np.arctan2(by, bx - gx)  # direction from the goal centre to the ball
+            off = rng.uniform(-1, 1, m) * d * np.radians(75)
+            rdist = robot_clear + 0.05 + d * rng.uniform(0.0, 1.0, m) * 1.3 + rng.uniform(0, 0.15, m)
+            rx = bx + rdist * np.cos(line + off)
+            ry = by + rdist * np.sin(line + off)
+            to_ball = np.arctan2(by - ry, bx - rx)
+            yaw = _wrap(to_ball + rng.uniform(-1, 1, m) * (0.05 + 0.3 * d) * np.radians(35))
+            ok = np.ones(m, dtype=bool)
+        inside = (
+            (np.abs(bx) < fl - r - 0.05) & (np.abs(by) < fw - r - 0.05)
+            & (np.abs(rx) < fl - 0.2) & (np.abs(ry) < fw - 0.2)
+        )
+        ok &= inside
+        if self.kind == "visible":
+            gt = self._ground_truth().compute(
+                np.stack([rx, ry, yaw], axis=1), np.stack([bx, by, np.full(m, r)], axis=1)
+            )
+            ok &= gt.ball_visible & gt.goal_visible
+        idx = np.flatnonzero(ok)
+        return [Placement(float(rx[i]), float(ry[i]), float(yaw[i]), float(bx[i]), float(by[i])) for i in idx]

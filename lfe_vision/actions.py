@@ -51,7 +51,7 @@ class Action(enum.IntEnum):
 
     @classmethod
     def parse(cls, value: object) -> Action:
-        """Turn an int, numpy integer, name ("FF") or Action into an Action, or raise ActionError."""
+        """Turn an int, numpy integer, name ("FF") or Action into an Action (or ActionError)."""
         if isinstance(value, Action):
             return value
         if isinstance(value, str):

@@ -23,8 +23,8 @@ and the controller's fallback need it.
 from __future__ import annotations
 
 import enum
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
-from typing import Iterable
 
 import numpy as np
 
@@ -85,7 +85,7 @@ class Features:
         x = np.asarray(x, dtype=np.float64).reshape(N_FEATURES)
         ball_visible = bool(np.isfinite(x[BALL_SLICE]).all())
         goal_visible = bool(np.isfinite(x[GOAL_SLICE]).all())
-        values = {n: float(v) for n, v in zip(FEATURE_NAMES, x)}
+        values = {n: float(v) for n, v in zip(FEATURE_NAMES, x, strict=True)}
         if not ball_visible:
             values.update(ball_size=float("nan"), ball_pos=float("nan"))
         if not goal_visible:

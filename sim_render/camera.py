@@ -61,7 +61,7 @@ class CameraIntrinsics:
         return cls(f, width, height, fovy)
 
     def matrix(self) -> np.ndarray:
-        """OpenCV-style 3x3 K for pixel indices (column, row), origin at the top-left pixel centre."""
+        """OpenCV-style 3x3 K for pixel indices (column, row), origin at the top-left pixel."""
         return np.array(
             [
                 [self.focal_px, 0.0, self.width / 2 - 0.5],
@@ -105,7 +105,7 @@ def to_camera(points: np.ndarray, cam_pos: np.ndarray, cam_mat: np.ndarray) -> n
     pts = np.asarray(points, dtype=np.float64)
     n = cam_pos.shape[0]
     flat = pts.reshape(n, -1, 3) - cam_pos[:, None, :]
-    pc = np.einsum("nkj,nji->nki", flat, cam_mat)  # R^T (p - t), MuJoCo axes
+    pc = np.matmul(flat, cam_mat)  # rows (p - t)^T R = (R^T (p - t))^T, MuJoCo axes
     pc[..., 2] *= -1.0  # forward = -z_mujoco
     return pc.reshape(pts.shape)
 
@@ -157,7 +157,9 @@ def ball_image(
     intr: CameraIntrinsics,
 ) -> BallImage:
     """Exact silhouette ellipse of a sphere for a batch of cameras (see the module docstring)."""
-    cen = to_camera(np.asarray(ball_world, dtype=np.float64).reshape(-1, 1, 3), cam_pos, cam_mat)[:, 0]
+    cen = to_camera(np.asarray(ball_world, dtype=np.float64).reshape(-1, 1, 3), cam_pos, cam_mat)[
+        :, 0
+    ]
     n = len(cen)
     f = intr.focal_px
     dist2 = np.einsum("ni,ni->n", cen, cen)
@@ -185,14 +187,25 @@ def ball_image(
         u[valid], v[valid] = x0[:, 0], x0[:, 1]
         sa[valid], sb[valid] = semi[:, 0], semi[:, 1]
         axes[valid] = vec
-        disk = _unit_disk()
-        pts = (
-            x0[:, None, :]
-            + disk[None, :, 0:1] * semi[:, None, 0:1] * vec[:, None, :, 0]
-            + disk[None, :, 1:2] * semi[:, None, 1:2] * vec[:, None, :, 1]
+        full = math.pi * semi[:, 0] * semi[:, 1]
+        frac = np.ones(len(x0))
+        # Only ellipses that reach past the border need the sampled inside fraction.
+        cut = (np.abs(x0[:, 0]) + semi[:, 0] > intr.width / 2) | (
+            np.abs(x0[:, 1]) + semi[:, 0] > intr.height / 2
         )
-        inside = (np.abs(pts[..., 0]) <= intr.width / 2) & (np.abs(pts[..., 1]) <= intr.height / 2)
-        area[valid] = math.pi * semi[:, 0] * semi[:, 1] * inside.mean(axis=1)
+        if cut.any():
+            disk = _unit_disk()
+            xc, sc, vc = x0[cut], semi[cut], vec[cut]
+            pts = (
+                xc[:, None, :]
+                + disk[None, :, 0:1] * sc[:, None, 0:1] * vc[:, None, :, 0]
+                + disk[None, :, 1:2] * sc[:, None, 1:2] * vc[:, None, :, 1]
+            )
+            inside = (np.abs(pts[..., 0]) <= intr.width / 2) & (
+                np.abs(pts[..., 1]) <= intr.height / 2
+            )
+            frac[cut] = inside.mean(axis=1)
+        area[valid] = full * frac
     return BallImage(u, v, sa, sb, axes, area, valid)
 
 
@@ -216,32 +229,35 @@ class PoleImage:
 def _rim(center_xy: tuple[float, float], z: float, radius: float) -> np.ndarray:
     ang = np.linspace(0.0, 2 * np.pi, _N_RIM, endpoint=False)
     return np.stack(
-        [center_xy[0] + radius * np.cos(ang), center_xy[1] + radius * np.sin(ang), np.full(_N_RIM, z)],
+        [
+            center_xy[0] + radius * np.cos(ang),
+            center_xy[1] + radius * np.sin(ang),
+            np.full(_N_RIM, z),
+        ],
         axis=1,
     )
 
 
+def pole_points(pole_xy: tuple[float, float], height: float, radius: float) -> np.ndarray:
+    """World points describing a pole: top rim, bottom rim, axis top, axis bottom."""
+    rims = np.concatenate([_rim(pole_xy, height, radius), _rim(pole_xy, 0.0, radius)])
+    axis = np.array([[pole_xy[0], pole_xy[1], height], [pole_xy[0], pole_xy[1], 0.0]])
+    return np.concatenate([rims, axis])
+
+
 def pole_image(
-    pole_xy: tuple[float, float],
-    height: float,
-    radius: float,
-    cam_pos: np.ndarray,
-    cam_mat: np.ndarray,
-    intr: CameraIntrinsics,
+    u: np.ndarray, v: np.ndarray, depth: np.ndarray, intr: CameraIntrinsics
 ) -> PoleImage:
     """Visible segment of a vertical cylinder standing on the floor (batch of cameras).
 
-    Top = highest image point of the top rim, bottom = lowest image point of the bottom rim
-    (the silhouette's extremes); u = the axis' image position at the middle of the visible part.
+    ``u, v, depth`` (N, 2 * _N_RIM + 2) are the projections of ``pole_points``. Top = highest
+    image point of the top rim, bottom = lowest image point of the bottom rim (the silhouette's
+    extremes); u = the axis' image position at the middle of the visible part.
     """
-    n = cam_pos.shape[0]
-    rims = np.concatenate([_rim(pole_xy, height, radius), _rim(pole_xy, 0.0, radius)])
-    axis = np.array([[pole_xy[0], pole_xy[1], height], [pole_xy[0], pole_xy[1], 0.0]])
-    pts = np.broadcast_to(np.concatenate([rims, axis])[None], (n, 2 * _N_RIM + 2, 3))
-    u, v, depth = project(pts, cam_pos, cam_mat, intr.focal_px)
     front = (depth > 1e-3).all(axis=1)
-    top_un = np.nanmax(np.where(front[:, None], v[:, :_N_RIM], np.nan), axis=1) if front.any() else np.full(n, np.nan)
-    bot_un = np.nanmin(np.where(front[:, None], v[:, _N_RIM : 2 * _N_RIM], np.nan), axis=1) if front.any() else np.full(n, np.nan)
+    # Rows with a point behind the camera are not visible (NaN); others have no NaN.
+    top_un = np.where(front, v[:, :_N_RIM].max(axis=1), np.nan)
+    bot_un = np.where(front, v[:, _N_RIM : 2 * _N_RIM].min(axis=1), np.nan)
     half_h = intr.height / 2
     top = np.minimum(top_un, half_h)
     bottom = np.maximum(bot_un, -half_h)
@@ -252,11 +268,7 @@ def pole_image(
         frac = np.where(np.abs(va_t - va_b) > 1e-9, (mid - va_b) / (va_t - va_b), 0.5)
     uc = ua_b + frac * (ua_t - ua_b)
     with np.errstate(invalid="ignore"):
-        visible = (
-            front
-            & (top - bottom >= MIN_POLE_HEIGHT_PX)
-            & (np.abs(uc) <= intr.width / 2)
-        )
+        visible = front & (top - bottom >= MIN_POLE_HEIGHT_PX) & (np.abs(uc) <= intr.width / 2)
     return PoleImage(uc, top, bottom, top_un, bot_un, visible)
 
 
@@ -287,7 +299,9 @@ def _crossbar_at_border(
     s = np.clip(s, 0.0, 1.0)
     y = -hw + s * 2 * hw
     top_pts = np.stack([np.full_like(y, gx), y, np.full_like(y, config.goal_height)], axis=1)
-    bot_pts = np.stack([np.full_like(y, gx), y, np.full_like(y, config.goal_height - 2 * r)], axis=1)
+    bot_pts = np.stack(
+        [np.full_like(y, gx), y, np.full_like(y, config.goal_height - 2 * r)], axis=1
+    )
     _, vt, _ = project(top_pts[:, None], cam_pos, cam_mat, f)
     _, vb, _ = project(bot_pts[:, None], cam_pos, cam_mat, f)
     half_h = intr.height / 2
@@ -298,23 +312,27 @@ def _crossbar_at_border(
 MIN_CROSSBAR_LENGTH_PX = 12.0
 
 
-def crossbar_visible(
-    config: SceneConfig, cam_pos: np.ndarray, cam_mat: np.ndarray, intr: CameraIntrinsics
-) -> np.ndarray:
-    """Whether the crossbar's centreline shows at least MIN_CROSSBAR_LENGTH_PX inside the image."""
+def crossbar_points(config: SceneConfig, n: int = 33) -> np.ndarray:
+    """``n`` points along the crossbar's centreline, from the -y pole to the +y pole."""
     gx = config.goal_line_x
     hw = 0.5 * config.goal_width
     zc = config.goal_height - config.goal_pole_radius
-    s = np.linspace(0.0, 1.0, 65)
-    pts = np.stack([np.full_like(s, gx), -hw + 2 * hw * s, np.full_like(s, zc)], axis=1)
-    u, v, _ = project(np.broadcast_to(pts[None], (cam_pos.shape[0],) + pts.shape), cam_pos, cam_mat, intr.focal_px)
+    s = np.linspace(0.0, 1.0, n)
+    return np.stack([np.full_like(s, gx), -hw + 2 * hw * s, np.full_like(s, zc)], axis=1)
+
+
+def crossbar_visible(u: np.ndarray, v: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:
+    """Whether the crossbar shows at least MIN_CROSSBAR_LENGTH_PX inside the image.
+
+    ``u, v`` (N, K) are the projections of ``crossbar_points``.
+    """
     with np.errstate(invalid="ignore"):
         inside = (np.abs(u) <= intr.width / 2) & (np.abs(v) <= intr.height / 2)
-    uu = np.where(inside, u, np.nan)
-    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
-        sup.filter(RuntimeWarning)
-        length = np.nanmax(uu, axis=1) - np.nanmin(uu, axis=1)
-    return np.nan_to_num(length, nan=0.0) >= MIN_CROSSBAR_LENGTH_PX
+    # Visible length along u: spread of the inside points (0 when none is inside).
+    hi = np.where(inside, u, -np.inf).max(axis=1)
+    lo = np.where(inside, u, np.inf).min(axis=1)
+    length = np.where(inside.any(axis=1), hi - lo, 0.0)
+    return length >= MIN_CROSSBAR_LENGTH_PX
 
 
 @dataclass(frozen=True)
@@ -340,11 +358,17 @@ class GroundTruthCamera:
 
     def __init__(self, config: SceneConfig, model: mujoco.MjModel) -> None:
         self.config = config
-        self.intrinsics = CameraIntrinsics.from_model(model, config.image_width, config.image_height)
+        self.intrinsics = CameraIntrinsics.from_model(
+            model, config.image_width, config.image_height
+        )
         self.mount = CameraMount.from_model(model)
         gx = config.goal_line_x
         pole_y = 0.5 * config.goal_width + config.goal_pole_radius
         self._poles_xy = ((gx, pole_y), (gx, -pole_y))
+        self._pole_points = tuple(
+            pole_points(xy, config.goal_height, config.goal_pole_radius) for xy in self._poles_xy
+        )
+        self._goal_points = np.concatenate([*self._pole_points, crossbar_points(config)])
 
     def camera_pose(self, robot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World camera position and axes for robot poses (N, 3)."""
@@ -360,9 +384,22 @@ class GroundTruthCamera:
         n = len(robot)
         bi = ball_image(ball, cam_pos, cam_mat, cfg.ball_radius, intr)
         ball_vis = bi.valid & (bi.visible_area >= MIN_BALL_AREA_PX)
+        # Project every static point of the goal in one go: pole +y, pole -y, crossbar.
+        u, v, depth = project(
+            np.broadcast_to(self._goal_points[None], (n,) + self._goal_points.shape),
+            cam_pos,
+            cam_mat,
+            intr.focal_px,
+        )
+        k = len(self._pole_points[0])
         poles = tuple(
-            pole_image(xy, cfg.goal_height, cfg.goal_pole_radius, cam_pos, cam_mat, intr)
-            for xy in self._poles_xy
+            pole_image(
+                u[:, i * k : (i + 1) * k],
+                v[:, i * k : (i + 1) * k],
+                depth[:, i * k : (i + 1) * k],
+                intr,
+            )
+            for i in range(2)
         )
         vec = np.full((n, N_FEATURES), np.nan)
         vec[ball_vis, 0] = bi.diameter[ball_vis]
@@ -370,35 +407,43 @@ class GroundTruthCamera:
         # Goal: order the two poles by image u (left = smaller u); a pole outside the image is
         # replaced by the crossbar's visible end at the border on its side.
         pa, pb = poles
-        bar_vis = crossbar_visible(cfg, cam_pos, cam_mat, intr)
+        bar_vis = crossbar_visible(u[:, 2 * k :], v[:, 2 * k :], intr)
         goal_vis = pa.visible | pb.visible | bar_vis
         half_w = intr.width / 2
         u_p = np.stack([pa.u, pb.u], axis=1)
         h_p = np.stack([pa.height, pb.height], axis=1)
         vis_p = np.stack([pa.visible, pb.visible], axis=1)
-        # A hidden pole's side: where its (unclipped) centreline falls; NaN (behind) -> away
-        # from the visible one.
-        for k in range(2):
-            other = 1 - k
-            need = goal_vis & ~vis_p[:, k]
+        # A hidden pole's stand-in sits on the border where the crossbar leaves the image towards
+        # that pole: the side of the crossbar's last point in front of the camera on that end.
+        ub, db = u[:, 2 * k :], depth[:, 2 * k :]  # crossbar points from the -y end to the +y end
+        front_bar = db > 1e-3
+        nb = ub.shape[1]
+        last_plus = np.where(front_bar.any(axis=1), nb - 1 - front_bar[:, ::-1].argmax(axis=1), 0)
+        first_minus = np.where(front_bar.any(axis=1), front_bar.argmax(axis=1), 0)
+        rows = np.arange(n)
+        end_u = (ub[rows, last_plus], ub[rows, first_minus])  # pole +y (k=0), pole -y (k=1)
+        for j in range(2):
+            need = goal_vis & ~vis_p[:, j]
             if not need.any():
                 continue
-            side = np.sign(np.nan_to_num(u_p[:, k], nan=0.0))
-            fallback = -np.sign(np.nan_to_num(u_p[:, other], nan=1.0))
-            side = np.where(side == 0, fallback, side)
+            side = np.sign(np.nan_to_num(end_u[j], nan=0.0))
             side = np.where(side == 0, 1.0, side)
             u_b = side * half_w
             vt, vb = _crossbar_at_border(u_b, cfg, cam_pos, cam_mat, intr)
-            u_p[need, k] = u_b[need]
-            h_p[need, k] = np.maximum(vt - vb, 0.0)[need]
+            u_p[need, j] = u_b[need]
+            h_p[need, j] = np.maximum(vt - vb, 0.0)[need]
         left_first = u_p[:, 0] <= u_p[:, 1]
         h_left = np.where(left_first, h_p[:, 0], h_p[:, 1])
         h_right = np.where(left_first, h_p[:, 1], h_p[:, 0])
         size = 0.5 * (h_left + h_right)
         with np.errstate(invalid="ignore", divide="ignore"):
             orient = np.clip((h_left - h_right) / size, -1.0, 1.0)
+        pos = 0.5 * (u_p[:, 0] + u_p[:, 1])
+        # A stand-in that cannot be measured (crossbar end behind the camera, zero size) leaves
+        # the goal unmeasurable: it then counts as not visible.
+        goal_vis &= np.isfinite(size) & np.isfinite(pos) & np.isfinite(orient) & (size > 0)
         vec[goal_vis, 2] = size[goal_vis]
-        vec[goal_vis, 3] = 0.5 * (u_p[goal_vis, 0] + u_p[goal_vis, 1])
+        vec[goal_vis, 3] = pos[goal_vis]
         vec[goal_vis, 4] = orient[goal_vis]
         return GroundTruth(vec, ball_vis, goal_vis, bi, poles)  # type: ignore[arg-type]
 

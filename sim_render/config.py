@@ -101,14 +101,19 @@ class SceneConfig:
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"{name} must be a positive int, got {value!r}")
         if not isinstance(self.sensor_delay, int) or not 0 <= self.sensor_delay <= 30:
-            raise ConfigError(f"sensor_delay must be an int in [0, 30] frames, got {self.sensor_delay!r}")
+            raise ConfigError(
+                f"sensor_delay must be an int in [0, 30] frames, got {self.sensor_delay!r}"
+            )
         if not 0.0 <= self.command_drop_prob < 1.0:
-            raise ConfigError(f"command_drop_prob must be in [0, 1), got {self.command_drop_prob!r}")
+            raise ConfigError(
+                f"command_drop_prob must be in [0, 1), got {self.command_drop_prob!r}"
+            )
         for name in ("ball_rgb", "goal_rgb", "floor_rgb", "line_rgb"):
             _check_rgb(name, getattr(self, name))
         if self.goal_width >= self.field_width:
             raise ConfigError(
-                f"goal_width ({self.goal_width}) must be smaller than field_width ({self.field_width})"
+                f"goal_width ({self.goal_width}) must be smaller than "
+                f"field_width ({self.field_width})"
             )
         if self.wheel_track > self.robot_width + 1e-9:
             raise ConfigError(
@@ -128,7 +133,7 @@ class SceneConfig:
 
     @property
     def goal_line_x(self) -> float:
-        """x of the goal line (the goal's mouth)."""
+        """X of the goal line (the goal's mouth)."""
         return 0.5 * self.field_length
 
     @property

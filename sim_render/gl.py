@@ -32,7 +32,9 @@ def make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Rend
         return mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # mujoco raises plain Exceptions from the GL layer
         backend = os.environ.get("MUJOCO_GL", "<unset>")
-        raise RenderError(f"could not create an OpenGL context (MUJOCO_GL={backend}): {exc}; {EGL_HINT}") from exc
+        raise RenderError(
+            f"could not create an OpenGL context (MUJOCO_GL={backend}): {exc}; {EGL_HINT}"
+        ) from exc
 
 
 __all__ = ["EGL_HINT", "make_renderer", "mujoco"]

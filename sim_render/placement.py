@@ -1,5 +1,7 @@
-"""Initial placements of robot and ball: ``visible`` (both in view, with a difficulty knob) and
-``anywhere`` (for evaluating search behaviour).
+"""Initial placements of robot and ball: ``visible`` and ``anywhere`` samplers.
+
+``visible`` placements have ball and goal both in view and take a difficulty knob; ``anywhere``
+placements (for evaluating search behaviour) put both anywhere on the field.
 
 A placement is a robot pose on the field and a ball position on the floor. Samplers are seeded
 and deterministic: the same seed gives the same placements in the same order.
@@ -67,7 +69,11 @@ class Placement:
     def with_motor(self, action: int | Action | None) -> Placement:
         """The same placement with motors already running ``action``."""
         return Placement(
-            self.robot_x, self.robot_y, self.robot_yaw, self.ball_x, self.ball_y,
+            self.robot_x,
+            self.robot_y,
+            self.robot_yaw,
+            self.ball_x,
+            self.ball_y,
             None if action is None else int(action),
         )
 
@@ -81,8 +87,12 @@ class PlacementSampler:
 
     KINDS = ("visible", "anywhere")
 
-    def __init__(self, config: SceneConfig | None = None, kind: str = "visible",
-                 difficulty: float | tuple[float, float] = (0.0, 1.0)) -> None:
+    def __init__(
+        self,
+        config: SceneConfig | None = None,
+        kind: str = "visible",
+        difficulty: float | tuple[float, float] = (0.0, 1.0),
+    ) -> None:
         if kind not in self.KINDS:
             raise ConfigError(f"unknown placement kind {kind!r}; expected one of {self.KINDS}")
         lo, hi = (difficulty, difficulty) if np.isscalar(difficulty) else difficulty
@@ -138,15 +148,19 @@ class PlacementSampler:
             # a heading error that keeps the ball in view.
             line = np.arctan2(by, bx - gx)  # direction from the goal centre to the ball
             off = rng.uniform(-1, 1, m) * d * np.radians(75)
-            rdist = robot_clear + 0.05 + d * rng.uniform(0.0, 1.0, m) * 1.3 + rng.uniform(0, 0.15, m)
+            rdist = (
+                robot_clear + 0.05 + d * rng.uniform(0.0, 1.0, m) * 1.3 + rng.uniform(0, 0.15, m)
+            )
             rx = bx + rdist * np.cos(line + off)
             ry = by + rdist * np.sin(line + off)
             to_ball = np.arctan2(by - ry, bx - rx)
             yaw = _wrap(to_ball + rng.uniform(-1, 1, m) * (0.05 + 0.3 * d) * np.radians(35))
             ok = np.ones(m, dtype=bool)
         inside = (
-            (np.abs(bx) < fl - r - 0.05) & (np.abs(by) < fw - r - 0.05)
-            & (np.abs(rx) < fl - 0.2) & (np.abs(ry) < fw - 0.2)
+            (np.abs(bx) < fl - r - 0.05)
+            & (np.abs(by) < fw - r - 0.05)
+            & (np.abs(rx) < fl - 0.2)
+            & (np.abs(ry) < fw - 0.2)
         )
         ok &= inside
         if self.kind == "visible":
@@ -155,4 +169,7 @@ class PlacementSampler:
             )
             ok &= gt.ball_visible & gt.goal_visible
         idx = np.flatnonzero(ok)
-        return [Placement(float(rx[i]), float(ry[i]), float(yaw[i]), float(bx[i]), float(by[i])) for i in idx]
+        return [
+            Placement(float(rx[i]), float(ry[i]), float(yaw[i]), float(bx[i]), float(by[i]))
+            for i in idx
+        ]

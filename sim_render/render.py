@@ -11,11 +11,23 @@ import numpy as np
 
 from sim_render.config import SceneConfig
 from sim_render.gl import make_renderer, mujoco
-from sim_render.scene import BALL_GEOM, CAMERA_NAME, CROSSBAR_GEOM, OVERVIEW_CAMERA, POLE_GEOMS, ROBOT_GROUP
+from sim_render.scene import (
+    BALL_GEOM,
+    CAMERA_NAME,
+    CROSSBAR_GEOM,
+    OVERVIEW_CAMERA,
+    POLE_GEOMS,
+    ROBOT_GROUP,
+)
 
 SEG_BACKGROUND, SEG_BALL, SEG_POLE_LEFT, SEG_POLE_RIGHT, SEG_CROSSBAR = 0, 1, 2, 3, 4
-SEG_NAMES = {SEG_BACKGROUND: "background", SEG_BALL: "ball", SEG_POLE_LEFT: "pole_left",
-             SEG_POLE_RIGHT: "pole_right", SEG_CROSSBAR: "crossbar"}
+SEG_NAMES = {
+    SEG_BACKGROUND: "background",
+    SEG_BALL: "ball",
+    SEG_POLE_LEFT: "pole_left",
+    SEG_POLE_RIGHT: "pole_right",
+    SEG_CROSSBAR: "crossbar",
+}
 
 
 class Renderer:

@@ -50,10 +50,12 @@ def scene_xml(config: SceneConfig) -> str:
     t = math.radians(c.camera_tilt_deg)
     # MuJoCo cameras look along -z with +y up: image right = robot right (-y), up tilted forward.
     xyaxes = f"0 -1 0 {math.sin(t):.6f} 0 {math.cos(t):.6f}"
-    kv_forward = c.robot_mass * 60.0
+    kv_forward = (
+        c.robot_mass * 300.0
+    )  # servo time constant 1/300 s: motor_lag alone shapes the response
     inertia_z = c.robot_mass * (c.robot_length**2 + c.robot_width**2) / 12.0
-    kv_yaw = inertia_z * 60.0
-    kv_lateral = c.robot_mass * 120.0
+    kv_yaw = inertia_z * 300.0
+    kv_lateral = c.robot_mass * 600.0
     if c.motor_lag > 0:
         dyn = f'dyntype="filter" dynprm="{c.motor_lag:.6f}"'
     else:
@@ -84,7 +86,11 @@ def scene_xml(config: SceneConfig) -> str:
     )
     return f"""<mujoco model="lfe_soccer">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{c.timestep:.8f}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="{c.timestep:.8f}" integrator="implicitfast" gravity="0 0 -9.81">
+    <!-- No solver warm start: the physics state alone determines the next step, so batched
+         rollouts in any chunking equal a plain mj_step loop bit for bit. -->
+    <flag warmstart="disable"/>
+  </option>
   <visual>
     <global offwidth="{max(640, c.image_width)}" offheight="{max(480, c.image_height)}"/>
     <quality shadowsize="0" offsamples="0" numquads="1"/>

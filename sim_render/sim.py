@@ -61,9 +61,7 @@ def outcome_of(config: SceneConfig, ball: np.ndarray, robot: np.ndarray) -> np.n
     past_goal_line = ball[:, 0] - r > fl
     in_mouth = (np.abs(ball[:, 1]) < 0.5 * config.goal_width) & (ball[:, 2] < config.goal_height)
     scored = past_goal_line & in_mouth
-    ball_out = (~scored) & (
-        past_goal_line | (ball[:, 0] + r < -fl) | (np.abs(ball[:, 1]) - r > fw)
-    )
+    ball_out = (~scored) & (past_goal_line | (ball[:, 0] + r < -fl) | (np.abs(ball[:, 1]) - r > fw))
     m = config.field_margin
     robot_out = (np.abs(robot[:, 0]) > fl + m) | (np.abs(robot[:, 1]) > fw + m)
     out[robot_out] = Outcome.ROBOT_OUT
@@ -147,7 +145,9 @@ class SoccerSim:
         self._sampler = PlacementSampler(self.config, "visible")
         self._sides = SideTracker()
         self._noise = CommandNoise(self.config, None)
-        self._history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.config.sensor_delay + 1)
+        self._history: deque[tuple[np.ndarray, np.ndarray]] = deque(
+            maxlen=self.config.sensor_delay + 1
+        )
         self.placement: Placement | None = None
         self.steps = 0
         self.outcome = Outcome.RUNNING
@@ -200,8 +200,10 @@ class SoccerSim:
     # ---------------------------------------------------------------------------------------
     @property
     def robot(self) -> np.ndarray:
-        """Robot pose (x, y, yaw)."""
-        return self.data.qpos[ROBOT_QPOS]
+        """Robot pose (x, y, yaw), yaw wrapped to [-pi, pi) (a copy)."""
+        pose = self.data.qpos[ROBOT_QPOS].copy()
+        pose[2] = wrap_angle(pose[2])
+        return pose
 
     @property
     def ball(self) -> np.ndarray:
@@ -228,6 +230,11 @@ class SoccerSim:
         return get_state(self.model, self.data)
 
 
+def wrap_angle(a):
+    """Angle(s) wrapped to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
 def initial_wheels(config: SceneConfig, placement: Placement) -> np.ndarray:
     """Wheel speeds (m/s) the motors have at the start of ``placement``."""
     if placement.motor_action is None:
@@ -235,7 +242,9 @@ def initial_wheels(config: SceneConfig, placement: Placement) -> np.ndarray:
     return WHEEL_COMMANDS[Action.parse(placement.motor_action)] * config.wheel_speed
 
 
-def init_state(config: SceneConfig, model: mujoco.MjModel, data: mujoco.MjData, placement: Placement) -> None:
+def init_state(
+    config: SceneConfig, model: mujoco.MjModel, data: mujoco.MjData, placement: Placement
+) -> None:
     """Put ``data`` at ``placement``: ball at rest on the floor, robot at its pose, motors set."""
     mujoco.mj_resetData(model, data)
     data.qpos[0:3] = (placement.ball_x, placement.ball_y, config.ball_radius)

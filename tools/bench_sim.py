@@ -1,0 +1,109 @@
+"""``lfe bench sim``: rendering and physics speed of the simulator.
+
+Reports the median over ``--repeats`` runs of
+
+- ``render_fps``: 512x480 RGB frames per second from the onboard camera, one process;
+- ``batch_steps_per_s``: physics steps per second of batched repeated-action trials
+  (``run_repeated_trials``, all cores, ground-truth features included);
+- ``closed_loop_steps_per_s``: the same for ``BatchSim`` stepped one control period at a time;
+- ``single_steps_per_s``: the plain ``SoccerSim.step`` loop (ground truth included), measured in
+  the same run, and ``batch_vs_single`` = batch / single.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+
+import numpy as np
+
+
+def _median_rate(fn, repeats: int) -> float:
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        work = fn()
+        rates.append(work / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Measure and return the benchmark record."""
+    from sim_render import PlacementSampler, SceneConfig, SoccerSim
+    from sim_render.batch import BatchSim, default_threads, run_repeated_trials
+    from sim_render.gl import mujoco
+    from sim_render.render import Renderer
+
+    cfg = SceneConfig()
+    quick = getattr(args, "quick", False)
+    repeats = max(1, int(args.repeats))
+    sim = SoccerSim(cfg)
+    places = PlacementSampler(cfg, "visible").sample(64 if quick else 256, seed=0)
+    renderer = Renderer(sim.model, cfg)
+    sim.reset(places[0])
+    buf = np.empty((cfg.image_height, cfg.image_width, 3), dtype=np.uint8)
+    n_frames = 50 if quick else 200
+    renderer.render(sim.data, out=buf)
+
+    def render() -> int:
+        for i in range(n_frames):
+            sim.data.qpos[9] = 0.002 * i  # turn the robot a little each frame
+            mujoco.mj_kinematics(sim.model, sim.data)
+            renderer.render(sim.data, out=buf)
+        return n_frames
+
+    actions = np.arange(len(places)) % 9
+    trial_steps = 60 if quick else 200
+
+    def batch() -> int:
+        tb = run_repeated_trials(places, actions, config=cfg, max_steps=trial_steps)
+        return tb.steps_total * cfg.physics_substeps
+
+    closed = BatchSim(cfg)
+
+    def closed_loop() -> int:
+        closed.reset(places)
+        rng = np.random.default_rng(0)
+        steps = 0
+        for _ in range(trial_steps):
+            active = int(closed.active.sum())
+            if not active:
+                break
+            closed.step(rng.integers(0, 9, closed.n))
+            steps += active
+        return steps * cfg.physics_substeps
+
+    n_single = 200 if quick else 1000
+
+    def single() -> int:
+        k = 0
+        sim.reset(places[0])
+        for i in range(n_single):
+            if sim.step(int(actions[i % len(actions)])).outcome.done:
+                k += 1
+                sim.reset(places[k % len(places)])
+        return n_single * cfg.physics_substeps
+
+    result = {
+        "render_fps": _median_rate(render, repeats),
+        "batch_steps_per_s": _median_rate(batch, repeats),
+        "closed_loop_steps_per_s": _median_rate(closed_loop, repeats),
+        "single_steps_per_s": _median_rate(single, repeats),
+        "threads": default_threads(),
+        "physics_substeps": cfg.physics_substeps,
+        "repeats": repeats,
+        "quick": quick,
+        "mujoco": mujoco.__version__,
+        "python": platform.python_version(),
+    }
+    closed.close()
+    renderer.close()
+    result["batch_vs_single"] = result["batch_steps_per_s"] / result["single_steps_per_s"]
+    result["targets"] = {
+        "render_fps>=250": result["render_fps"] >= 250,
+        "batch_steps_per_s>=100000": result["batch_steps_per_s"] >= 100_000,
+        "batch_vs_single>=1.5": result["batch_vs_single"] >= 1.5,
+    }
+    return result

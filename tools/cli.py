@@ -1,0 +1,51 @@
+"""The ``lfe`` command: one subcommand per module of ``tools/``.
+
+Each subcommand lives in its own module in ``tools/`` (installed as ``lfe_vision.tools``) and
+provides ``register(subparsers)``, which adds its parser and sets
+``func`` to a function taking the parsed arguments and returning an exit status.
+
+Examples::
+
+    lfe demo --out out/demo
+    lfe bench sim --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: Subcommand modules, in the order ``lfe --help`` lists them.
+SUBCOMMANDS = (
+    "demo",
+    "bench",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``lfe`` argument parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(prog="lfe", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        importlib.import_module(f"lfe_vision.tools.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``lfe`` console script."""
+    from lfe_vision.errors import LfeError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except LfeError as exc:
+        print(f"lfe {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"lfe {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -144,8 +144,8 @@ class PlacementSampler:
             bx = gx - dist * np.cos(bearing)
             by = dist * np.sin(bearing)
             # Robot: behind the ball on the goal-to-ball line, rotated off it by an angle that
-            # grows with d, at a distance that grows with d; heading towards the ball, off by
-            # a heading error that keeps the ball in view.
+            # grows with d, at a distance that grows with d; heading towards the ball, off by a
+            # heading error that grows with d (rejection below keeps ball and goal in view).
             line = np.arctan2(by, bx - gx)  # direction from the goal centre to the ball
             off = rng.uniform(-1, 1, m) * d * np.radians(75)
             rdist = (
@@ -154,7 +154,7 @@ class PlacementSampler:
             rx = bx + rdist * np.cos(line + off)
             ry = by + rdist * np.sin(line + off)
             to_ball = np.arctan2(by - ry, bx - rx)
-            yaw = _wrap(to_ball + rng.uniform(-1, 1, m) * (0.05 + 0.3 * d) * np.radians(35))
+            yaw = _wrap(to_ball + rng.uniform(-1, 1, m) * np.radians(5.0 + 30.0 * d))
             ok = np.ones(m, dtype=bool)
         inside = (
             (np.abs(bx) < fl - r - 0.05)

@@ -38,7 +38,7 @@ def test_difficulty_moves_ball_away_and_off_axis(config):
         return np.mean(dist), np.mean(np.abs([p.ball_y for p in ps])), np.mean(robot_ball)
 
     easy, hard = stats(0.0), stats((0.8, 1.0))
-    assert easy[0] < 0.5 and hard[0] > 1.2
+    assert easy[0] < 0.5 and hard[0] > 1.0
     assert easy[1] < 0.1 and hard[1] > 0.3
     assert easy[2] < hard[2]
 

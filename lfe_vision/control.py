@@ -1,0 +1,186 @@
+"""Closed-loop control from a state map: frame -> perception -> (Kalman) -> state -> action.
+
+``MapPolicy`` is the decision rule, vectorised over many robots so that fast evaluation on
+ground-truth features and the single-robot ``Controller`` on frames share one implementation:
+
+1. Classify the vector into a state (smallest ``Delta`` among containing ellipsoids).
+2. Hysteresis: the robot stays in its current state while the vector is still inside that
+   state's ellipsoid, unless the vector lies in any state of a *lower* level (closer to the
+   goal; the target zone the state was built to reach): progress towards the goal is always
+   taken, sideways switches (e.g. between turning left and turning right under the motor lag)
+   are not. An action is the same command held while the
+   state stays the same, as in the paper.
+3. Unknown (in no state, or ball or goal not visible): for up to ``hold_unknown`` frames the
+   robot keeps the action of the state it was in (short spells, e.g. a dropped frame). After
+   that the fallback: ball not visible -> spin towards the side it was last seen on; ball
+   visible but goal not -> spin towards the goal's last-seen side; both visible but in no
+   state -> arc towards the ball. A fallback action is held for ``fallback_hold`` frames (no
+   chattering between looking for the ball and looking for the goal).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from lfe_vision.actions import Action
+from lfe_vision.errors import ConfigError
+from lfe_vision.features import Features, Side
+from lfe_vision.states.statemap import UNKNOWN, StateMap
+
+#: Why an action was chosen (``info["reason"]``).
+REASON_STATE, REASON_HOLD, REASON_FALLBACK = 0, 1, 2
+REASONS = ("state", "hold", "fallback")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Decision-rule settings (see the module docstring)."""
+
+    hysteresis: bool = True
+    hold_unknown: int = 4
+    fallback_hold: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("hold_unknown", "fallback_hold"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 0:
+                raise ConfigError(f"{name} must be an int >= 0, got {v!r}")
+
+
+class MapPolicy:
+    """The decision rule for ``n`` robots at once, with per-robot memory."""
+
+    def __init__(self, state_map: StateMap, config: PolicyConfig | None = None) -> None:
+        self.state_map = state_map
+        self.config = config or PolicyConfig()
+        self.reset(1)
+
+    def reset(self, n: int) -> None:
+        """Forget everything (new episodes for ``n`` robots)."""
+        self.state = np.full(n, UNKNOWN, dtype=np.int64)
+        self.action = np.full(n, int(Action.SS), dtype=np.int64)
+        self.unknown_for = np.zeros(n, dtype=np.int64)
+        self.fallback_for = np.zeros(n, dtype=np.int64)
+
+    def act(
+        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Actions (n,) for feature vectors (n, 5) and last-seen sides (n,) of ball and goal."""
+        sm, cfg = self.state_map, self.config
+        vectors = np.atleast_2d(vectors)
+        n = len(vectors)
+        deltas = sm.deltas(vectors) if len(sm) else np.full((n, 0), np.inf)
+        new = sm.classify_deltas(deltas)
+        state = new.copy()
+        if cfg.hysteresis and len(sm):
+            cur = self.state
+            has = cur >= 0
+            rows = np.flatnonzero(has)
+            still_inside = np.zeros(n, dtype=bool)
+            still_inside[rows] = deltas[rows, cur[rows]] <= sm.boundaries[cur[rows]]
+            # Entering any state of a lower level ends the current action (its target zone).
+            lower_state = np.full(n, UNKNOWN)
+            if len(rows):
+                inside = deltas[rows] <= sm.boundaries
+                inside &= sm.levels[None, :] < sm.levels[cur[rows]][:, None]
+                masked = np.where(inside, deltas[rows], np.inf)
+                lower_state[rows] = np.where(inside.any(axis=1), masked.argmin(axis=1), UNKNOWN)
+            lower = lower_state >= 0
+            state[lower] = lower_state[lower]
+            keep = has & still_inside & ~lower
+            state[keep] = cur[keep]
+        known = state >= 0
+        actions = np.where(known, sm.actions[np.maximum(state, 0)] if len(sm) else 0, self.action)
+        reason = np.full(n, REASON_STATE)
+        # Unknown: hold the last state's action for a short spell, then fall back.
+        self.unknown_for = np.where(known, 0, self.unknown_for + 1)
+        hold = ~known & (self.state >= 0) & (self.unknown_for <= cfg.hold_unknown)
+        reason[hold] = REASON_HOLD
+        fall = ~known & ~hold
+        keep_fb = fall & (self.fallback_for > 0) & (self.fallback_for < cfg.fallback_hold)
+        fresh = fall & ~keep_fb
+        if fresh.any():
+            actions[fresh] = self._fallback(vectors[fresh], ball_side[fresh], goal_side[fresh])
+        actions[keep_fb] = self.action[keep_fb]
+        reason[fall] = REASON_FALLBACK
+        self.fallback_for = np.where(fall, self.fallback_for + 1, 0)
+        self.fallback_for[fresh] = 1
+        # Remember the state only while it is known or held.
+        self.state = np.where(known, state, np.where(hold, self.state, UNKNOWN))
+        self.action = actions.astype(np.int64)
+        return self.action.copy(), {"state": np.where(known, state, UNKNOWN), "reason": reason}
+
+    @staticmethod
+    def _fallback(vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray) -> np.ndarray:
+        ball_vis = np.isfinite(vectors[:, 1])
+        goal_vis = np.isfinite(vectors[:, 3])
+        left_spin, right_spin = int(Action.BF), int(Action.FB)
+        out = np.where(np.asarray(ball_side) == int(Side.RIGHT), right_spin, left_spin)
+        goal_spin = np.where(np.asarray(goal_side) == int(Side.RIGHT), right_spin, left_spin)
+        out = np.where(ball_vis & ~goal_vis, goal_spin, out)
+        arc = np.where(np.nan_to_num(vectors[:, 1]) >= 0, int(Action.FS), int(Action.SF))
+        return np.where(ball_vis & goal_vis, arc, out)
+
+
+class FeatureSource(Protocol):
+    """Anything with ``extract(frame) -> Features`` (e.g. ``lfe_vision.perception.Perception``)."""
+
+    def extract(self, frame: np.ndarray) -> Features:
+        """Features of one frame."""
+
+
+class Controller:
+    """One robot in closed loop: ``act(frame) -> (action, info)``.
+
+    Args:
+        state_map: the learned map.
+        perception: turns frames into ``Features`` (keeps the last-seen sides itself).
+        smoother: optional temporal filter with ``reset()`` and ``update(features) -> features``.
+        config: the decision-rule settings.
+    """
+
+    def __init__(
+        self,
+        state_map: StateMap,
+        perception: FeatureSource,
+        *,
+        smoother: Any | None = None,
+        config: PolicyConfig | None = None,
+    ) -> None:
+        self.policy = MapPolicy(state_map, config)
+        self.perception = perception
+        self.smoother = smoother
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new episode."""
+        self.policy.reset(1)
+        if hasattr(self.perception, "reset"):
+            self.perception.reset()
+        if self.smoother is not None:
+            self.smoother.reset()
+
+    def act_features(self, features: Features) -> tuple[Action, dict[str, Any]]:
+        """The action for already-extracted features."""
+        actions, info = self.policy.act(
+            features.vector()[None],
+            np.array([int(features.ball_side)]),
+            np.array([int(features.goal_side)]),
+        )
+        state = int(info["state"][0])
+        return Action(int(actions[0])), {
+            "features": features,
+            "state": state,
+            "level": None if state < 0 else int(self.policy.state_map.states[state].level),
+            "reason": REASONS[int(info["reason"][0])],
+        }
+
+    def act(self, frame: np.ndarray) -> tuple[Action, dict[str, Any]]:
+        """Perceive ``frame`` and return the action with what led to it."""
+        features = self.perception.extract(frame)
+        if self.smoother is not None:
+            features = self.smoother.update(features)
+        return self.act_features(features)

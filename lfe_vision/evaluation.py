@@ -1,0 +1,40 @@
+"""Success rates with confidence intervals, and episode summaries."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion (good also near 0 and 1).
+
+    p_hat = k / n;  centre = (p_hat + z^2 / 2n) / (1 + z^2 / n);
+    half = z sqrt(p_hat (1 - p_hat) / n + z^2 / 4n^2) / (1 + z^2 / n).
+    """
+    if n <= 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarize_episodes(
+    outcomes: Sequence[str], steps: Sequence[int], success: str = "SCORED"
+) -> dict[str, Any]:
+    """Success rate, its 95 % interval, mean steps to score and the count of each failure cause."""
+    n = len(outcomes)
+    k = sum(1 for o in outcomes if o == success)
+    scored_steps = [s for o, s in zip(outcomes, steps, strict=True) if o == success]
+    return {
+        "episodes": n,
+        "successes": k,
+        "success_rate": k / n if n else float("nan"),
+        "ci95": list(wilson_interval(k, n)),
+        "mean_steps": sum(scored_steps) / len(scored_steps) if scored_steps else float("nan"),
+        "failure_causes": dict(Counter(o for o in outcomes if o != success)),
+    }

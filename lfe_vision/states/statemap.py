@@ -1,0 +1,220 @@
+"""The state map: states (ellipsoid, action, level) and vectorised classification.
+
+A vector is classified into the state whose ellipsoid contains it with the smallest normalised
+distance ``Delta_j = (z - mu_j)^T Sigma_j^-1 (z - mu_j)`` (paper, Section 3.2 step 4); a vector
+in no ellipsoid, or with ball or goal not visible, is "unknown" (-1). Distances are computed for
+all states at once: stacking every state's whitening matrix ``W_j = L_j^-T`` side by side gives
+``Y = Z W - b`` with ``b_j = mu_j W_j`` and ``Delta_j = |Y_j|^2``.
+
+Saved as one JSON file (format ``lfe-state-map``, version ``FORMAT_VERSION``); floats are
+written with ``repr`` precision, so a load gives back exactly the same numbers.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lfe_vision.actions import Action
+from lfe_vision.errors import StateMapError
+from lfe_vision.features import Features
+from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
+from lfe_vision.states.transform import transform
+
+FORMAT = "lfe-state-map"
+FORMAT_VERSION = 1
+TRANSFORM = "log-size-relative-pos-v1"
+UNKNOWN = -1
+_CHUNK = 1 << 16
+
+
+@dataclass(frozen=True)
+class State:
+    """One state: an ellipsoid in the transformed space, its action and its level (S1, S2, ...)."""
+
+    mean: np.ndarray
+    covariance: np.ndarray
+    action: int
+    level: int
+    boundary: float
+    stats: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @property
+    def ellipsoid(self) -> ConcentrationEllipsoid:
+        """The state's ellipsoid as an estimator object."""
+        return ConcentrationEllipsoid.from_params(
+            self.mean, self.covariance, boundary=self.boundary
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict."""
+        return {
+            "mean": self.mean.tolist(),
+            "covariance": self.covariance.tolist(),
+            "action": Action(self.action).name,
+            "level": self.level,
+            "boundary": self.boundary,
+            "stats": self.stats,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> State:
+        """Inverse of ``to_dict``."""
+        mean = np.asarray(d["mean"], dtype=np.float64)
+        cov = np.asarray(d["covariance"], dtype=np.float64)
+        if mean.ndim != 1 or cov.shape != (len(mean), len(mean)):
+            raise StateMapError(f"state has mean of shape {mean.shape} and covariance {cov.shape}")
+        return cls(
+            mean,
+            cov,
+            int(Action.parse(d["action"])),
+            int(d["level"]),
+            float(d["boundary"]),
+            dict(d.get("stats", {})),
+        )
+
+
+class StateMap:
+    """An ordered list of states with vectorised classification."""
+
+    def __init__(
+        self, states: list[State] | None = None, metadata: dict[str, Any] | None = None
+    ) -> None:
+        self.states: list[State] = list(states or [])
+        self.metadata: dict[str, Any] = dict(metadata or {})
+        self._compile()
+
+    def _compile(self) -> None:
+        k = len(self.states)
+        m = len(self.states[0].mean) if k else 5
+        self._w = np.zeros((m, k * m))
+        self._b = np.zeros(k * m)
+        self._bound = np.array([s.boundary for s in self.states])
+        self._level = np.array([s.level for s in self.states], dtype=np.int64)
+        self._action = np.array([s.action for s in self.states], dtype=np.int64)
+        for j, s in enumerate(self.states):
+            w = s.ellipsoid.whitener_
+            self._w[:, j * m : (j + 1) * m] = w
+            self._b[j * m : (j + 1) * m] = s.mean @ w
+        self._m = m
+
+    # -------------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self.states)
+
+    def add(self, states: list[State]) -> None:
+        """Append states (a new level)."""
+        self.states.extend(states)
+        self._compile()
+
+    @property
+    def levels(self) -> np.ndarray:
+        """Level of each state."""
+        return self._level
+
+    @property
+    def actions(self) -> np.ndarray:
+        """Action of each state."""
+        return self._action
+
+    @property
+    def boundaries(self) -> np.ndarray:
+        """Boundary of each state."""
+        return self._bound
+
+    def deltas_z(self, Z: np.ndarray) -> np.ndarray:
+        """Normalised distances (N, K) of transformed vectors to every state (NaN rows -> inf)."""
+        Z = np.atleast_2d(np.asarray(Z, dtype=np.float64))
+        n, k, m = len(Z), len(self.states), self._m
+        out = np.empty((n, k))
+        for lo in range(0, n, _CHUNK):
+            y = Z[lo : lo + _CHUNK] @ self._w - self._b
+            out[lo : lo + _CHUNK] = np.einsum(
+                "nkm,nkm->nk", y.reshape(-1, k, m), y.reshape(-1, k, m)
+            )
+        out[~np.isfinite(out)] = np.inf
+        return out
+
+    def deltas(self, X: np.ndarray) -> np.ndarray:
+        """Normalised distances (N, K) of feature vectors (N, 5) to every state."""
+        return self.deltas_z(transform(np.atleast_2d(X)))
+
+    def classify_deltas(self, deltas: np.ndarray, max_level: int | None = None) -> np.ndarray:
+        """State index per row (smallest Delta among containing states), UNKNOWN if none."""
+        inside = deltas <= self._bound
+        if max_level is not None:
+            inside &= self._level <= max_level
+        masked = np.where(inside, deltas, np.inf)
+        idx = masked.argmin(axis=1) if len(self.states) else np.zeros(len(deltas), dtype=np.int64)
+        return (
+            np.where(inside.any(axis=1), idx, UNKNOWN)
+            if len(self.states)
+            else np.full(len(deltas), UNKNOWN)
+        )
+
+    def classify(self, X: np.ndarray, max_level: int | None = None) -> np.ndarray:
+        """State index per feature vector (N, 5); UNKNOWN (-1) where in no state or not visible."""
+        return self.classify_deltas(self.deltas(X), max_level)
+
+    def action_for(self, features: Features) -> Action | None:
+        """The action of the state ``features`` falls in, or None when unknown."""
+        s = int(self.classify(features.vector()[None])[0])
+        return None if s == UNKNOWN else Action(self.states[s].action)
+
+    # -------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict with format name and version."""
+        return {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "transform": TRANSFORM,
+            "metadata": self.metadata,
+            "states": [s.to_dict() for s in self.states],
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write the map to ``path`` (JSON), atomically."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=1))
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def from_dict(cls, d: Any, source: str = "<dict>") -> StateMap:
+        """Build a map from ``to_dict`` output, raising StateMapError naming what is wrong."""
+        if not isinstance(d, dict) or d.get("format") != FORMAT:
+            raise StateMapError(f"{source} is not a state map (expected format {FORMAT!r})")
+        if d.get("version") != FORMAT_VERSION:
+            raise StateMapError(
+                f"{source} has state-map format version {d.get('version')!r}; "
+                f"this version reads {FORMAT_VERSION}"
+            )
+        if d.get("transform") != TRANSFORM:
+            raise StateMapError(
+                f"{source} uses feature transform {d.get('transform')!r}; expected {TRANSFORM!r}"
+            )
+        try:
+            states = [State.from_dict(s) for s in d["states"]]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StateMapError(f"{source} has a malformed state: {exc!r}") from exc
+        return cls(states, d.get("metadata", {}))
+
+    @classmethod
+    def load(cls, path: str | Path) -> StateMap:
+        """Read a map written by ``save``."""
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise StateMapError(f"cannot read state map {path}: {exc}") from exc
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise StateMapError(f"{path} is corrupted (not valid JSON: {exc})") from exc
+        return cls.from_dict(d, source=str(path))

@@ -1,0 +1,76 @@
+"""The decision rule: hysteresis, progress to lower levels, holding, and fallback."""
+
+import numpy as np
+
+from lfe_vision.actions import Action
+from lfe_vision.control import REASON_FALLBACK, REASON_HOLD, MapPolicy, PolicyConfig
+from lfe_vision.features import Side
+from lfe_vision.states.statemap import State, StateMap
+from lfe_vision.states.transform import inverse_transform
+
+COV = np.eye(5) * 0.05
+
+
+def z(*v):
+    return inverse_transform(np.array([v], dtype=float))
+
+
+def two_turns():
+    """Two overlapping level-2 turn states and one level-1 forward state."""
+    left = State(np.array([0, -0.3, 0, 0, 0.0]), COV, int(Action.SF), 2, 7.0)
+    right = State(np.array([0, 0.3, 0, 0, 0.0]), COV, int(Action.FS), 2, 7.0)
+    fwd = State(np.array([0.6, 0, 0, 0, 0.0]), COV, int(Action.FF), 1, 7.0)
+    return StateMap([left, right, fwd])
+
+
+def run(policy, vectors, ball_side=Side.LEFT, goal_side=Side.LEFT):
+    out = []
+    for v in vectors:
+        a, info = policy.act(v, np.array([int(ball_side)]), np.array([int(goal_side)]))
+        out.append((int(a[0]), int(info["state"][0]), int(info["reason"][0])))
+    return out
+
+
+def test_hysteresis_prevents_chattering_between_same_level_states():
+    smap = two_turns()
+    path = [z(0, -0.3, 0, 0, 0), z(0, 0.05, 0, 0, 0), z(0, -0.05, 0, 0, 0), z(0, 0.05, 0, 0, 0)]
+    with_h = run(MapPolicy(smap, PolicyConfig(hysteresis=True)), path)
+    without = run(MapPolicy(smap, PolicyConfig(hysteresis=False)), path)
+    assert [s for _, s, _ in with_h] == [0, 0, 0, 0]  # stays in the left turn while inside it
+    assert [s for _, s, _ in without] == [0, 1, 0, 1]  # chatters on the smallest Delta
+
+
+def test_progress_to_a_lower_level_is_always_taken():
+    smap = two_turns()
+    pol = MapPolicy(smap)
+    out = run(pol, [z(0, -0.3, 0, 0, 0), z(0.3, -0.2, 0, 0, 0)])  # inside both left and forward
+    assert out[1][1] == 2 and out[1][0] == int(Action.FF)
+
+
+def test_unknown_holds_then_falls_back_towards_the_ball():
+    smap = two_turns()
+    pol = MapPolicy(smap, PolicyConfig(hold_unknown=2, fallback_hold=3))
+    lost = np.full((1, 5), np.nan)
+    out = run(pol, [z(0, -0.3, 0, 0, 0), lost, lost, lost, lost], ball_side=Side.RIGHT)
+    assert [r for _, _, r in out[1:3]] == [REASON_HOLD, REASON_HOLD]
+    assert out[1][0] == int(Action.SF)  # the held action
+    assert out[3][2] == REASON_FALLBACK and out[3][0] == int(Action.FB)  # spin right, to the ball
+
+
+def test_vectorised_policy_equals_one_robot_at_a_time():
+    smap = two_turns()
+    rng = np.random.default_rng(0)
+    seq = inverse_transform(rng.normal(0, 0.4, (30, 4, 5)))
+    seq[rng.random((30, 4)) < 0.2] = np.nan
+    sides = rng.choice([-1, 1], size=(30, 4))
+    batch = MapPolicy(smap)
+    batch.reset(4)
+    got = np.array([batch.act(seq[t], sides[t], -sides[t])[0] for t in range(30)])
+    for i in range(4):
+        single = MapPolicy(smap)
+        single.reset(1)
+        want = [
+            single.act(seq[t, i : i + 1], sides[t, i : i + 1], -sides[t, i : i + 1])[0][0]
+            for t in range(30)
+        ]
+        np.testing.assert_array_equal(got[:, i], want)

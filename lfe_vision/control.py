@@ -14,14 +14,15 @@ ground-truth features and the single-robot ``Controller`` on frames share one im
    robot keeps the action of the state it was in (short spells, e.g. a dropped frame). After
    that the fallback: ball not visible -> spin towards the side it was last seen on; ball
    visible but goal not -> spin towards the goal's last-seen side; both visible but in no
-   state -> arc towards the ball. A fallback action is held for ``fallback_hold`` frames (no
+   state -> arc towards the ball (acting as the nearest state instead was measured worse: 83 %
+   against 90 % on exact features). A fallback action is held for ``fallback_hold`` frames (no
    chattering between looking for the ball and looking for the goal).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol  # noqa: F401
 
 import numpy as np
 
@@ -137,22 +138,16 @@ class Controller:
 
     Args:
         state_map: the learned map.
-        perception: turns frames into ``Features`` (keeps the last-seen sides itself).
-        smoother: optional temporal filter with ``reset()`` and ``update(features) -> features``.
+        perception: turns frames into ``Features`` and keeps the per-episode memory (last-seen
+            sides, optional Kalman smoothing: ``PerceptionConfig.smoothing``).
         config: the decision-rule settings.
     """
 
     def __init__(
-        self,
-        state_map: StateMap,
-        perception: FeatureSource,
-        *,
-        smoother: Any | None = None,
-        config: PolicyConfig | None = None,
+        self, state_map: StateMap, perception: FeatureSource, *, config: PolicyConfig | None = None
     ) -> None:
         self.policy = MapPolicy(state_map, config)
         self.perception = perception
-        self.smoother = smoother
         self.reset()
 
     def reset(self) -> None:
@@ -160,8 +155,6 @@ class Controller:
         self.policy.reset(1)
         if hasattr(self.perception, "reset"):
             self.perception.reset()
-        if self.smoother is not None:
-            self.smoother.reset()
 
     def act_features(self, features: Features) -> tuple[Action, dict[str, Any]]:
         """The action for already-extracted features."""
@@ -180,7 +173,4 @@ class Controller:
 
     def act(self, frame: np.ndarray) -> tuple[Action, dict[str, Any]]:
         """Perceive ``frame`` and return the action with what led to it."""
-        features = self.perception.extract(frame)
-        if self.smoother is not None:
-            features = self.smoother.update(features)
-        return self.act_features(features)
+        return self.act_features(self.perception.extract(frame))

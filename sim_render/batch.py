@@ -159,9 +159,11 @@ class BatchSim:
         """Ball velocities (N, 3)."""
         return self.states[:, self._engine.layout.ball_vel]
 
-    def ground_truth(self):
-        """Exact features of every world's current state (no sensor delay applied)."""
-        return self.camera.compute(self.robot, self.ball)
+    def ground_truth(self, rows: np.ndarray | None = None):
+        """Exact features of the worlds ``rows`` (default all), current state, no delay."""
+        if rows is None:
+            return self.camera.compute(self.robot, self.ball)
+        return self.camera.compute(self.robot[rows], self.ball[rows])
 
     def step(self, actions: np.ndarray) -> BatchStep:
         """Apply ``actions`` (N,) for one control period to the running worlds."""

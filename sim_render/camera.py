@@ -34,7 +34,6 @@ MIN_BALL_AREA_PX = 30.0
 MIN_POLE_HEIGHT_PX = 4.0
 #: Minimum visible width of a pole (px) for it to count as visible: its centreline in the image.
 _N_RIM = 24  # points on each pole's top and bottom rim
-_DISK = None  # unit-disk sample grid, built lazily
 
 
 @dataclass(frozen=True)
@@ -121,14 +120,34 @@ def project(
     return pc[..., 0] * inv, pc[..., 1] * inv, depth
 
 
-def _unit_disk() -> np.ndarray:
-    global _DISK
-    if _DISK is None:
-        g = (np.arange(16) + 0.5) / 16 * 2 - 1
-        xx, yy = np.meshgrid(g, g)
-        keep = xx**2 + yy**2 <= 1.0
-        _DISK = np.stack([xx[keep], yy[keep]], axis=1)
-    return _DISK
+def _inside_fraction(
+    centre: np.ndarray, semi: np.ndarray, axes: np.ndarray, width: int, height: int, k: int = 256
+) -> np.ndarray:
+    """Fraction of each ellipse's area inside the image |u| <= W/2, |v| <= H/2 (batch).
+
+    Integrates the clipped vertical chord over the ellipse's u-range inside the image (midpoint
+    rule, ``k`` columns spread over that range only, so a thin sliver is measured as finely as a
+    whole ellipse). Ellipse: ``(p - c)^T A (p - c) <= 1`` with ``A = V diag(1/a^2, 1/b^2) V^T``;
+    at ``u = c_u + du`` it spans ``dv = (-A12 du +- sqrt(A12^2 du^2 - A22 (A11 du^2 - 1))) / A22``
+    and ``|du| <= sqrt(A22 / det A)``.
+    """
+    inv2 = 1.0 / semi**2  # (N, 2)
+    a_mat = np.einsum("nik,nk,njk->nij", axes, inv2, axes)
+    a11, a12, a22 = a_mat[:, 0, 0], a_mat[:, 0, 1], a_mat[:, 1, 1]
+    det = a11 * a22 - a12 * a12
+    half_u = np.sqrt(a22 / det)
+    lo = np.maximum(centre[:, 0] - half_u, -width / 2)
+    hi = np.minimum(centre[:, 0] + half_u, width / 2)
+    span = np.maximum(hi - lo, 0.0)
+    t = (np.arange(k) + 0.5) / k
+    du = lo[:, None] + span[:, None] * t[None, :] - centre[:, 0:1]
+    disc = np.maximum(a12[:, None] ** 2 * du**2 - a22[:, None] * (a11[:, None] * du**2 - 1.0), 0.0)
+    root = np.sqrt(disc)
+    v_lo = centre[:, 1:2] + (-a12[:, None] * du - root) / a22[:, None]
+    v_hi = centre[:, 1:2] + (-a12[:, None] * du + root) / a22[:, None]
+    chord = np.maximum(np.minimum(v_hi, height / 2) - np.maximum(v_lo, -height / 2), 0.0)
+    inside = chord.sum(axis=1) * span / k
+    return np.clip(inside / (math.pi * semi[:, 0] * semi[:, 1]), 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -194,17 +213,7 @@ def ball_image(
             np.abs(x0[:, 1]) + semi[:, 0] > intr.height / 2
         )
         if cut.any():
-            disk = _unit_disk()
-            xc, sc, vc = x0[cut], semi[cut], vec[cut]
-            pts = (
-                xc[:, None, :]
-                + disk[None, :, 0:1] * sc[:, None, 0:1] * vc[:, None, :, 0]
-                + disk[None, :, 1:2] * sc[:, None, 1:2] * vc[:, None, :, 1]
-            )
-            inside = (np.abs(pts[..., 0]) <= intr.width / 2) & (
-                np.abs(pts[..., 1]) <= intr.height / 2
-            )
-            frac[cut] = inside.mean(axis=1)
+            frac[cut] = _inside_fraction(x0[cut], semi[cut], vec[cut], intr.width, intr.height)
         area[valid] = full * frac
     return BallImage(u, v, sa, sb, axes, area, valid)
 
@@ -312,27 +321,39 @@ def _crossbar_at_border(
 MIN_CROSSBAR_LENGTH_PX = 12.0
 
 
-def crossbar_points(config: SceneConfig, n: int = 33) -> np.ndarray:
-    """``n`` points along the crossbar's centreline, from the -y pole to the +y pole."""
+CROSSBAR_SAMPLES = 33
+
+
+def crossbar_points(config: SceneConfig, n: int = CROSSBAR_SAMPLES) -> np.ndarray:
+    """``2 n`` points along the crossbar's bottom edge, then its top edge, from -y to +y."""
     gx = config.goal_line_x
     hw = 0.5 * config.goal_width
-    zc = config.goal_height - config.goal_pole_radius
     s = np.linspace(0.0, 1.0, n)
-    return np.stack([np.full_like(s, gx), -hw + 2 * hw * s, np.full_like(s, zc)], axis=1)
+    edges = [config.goal_height - 2 * config.goal_pole_radius, config.goal_height]
+    return np.concatenate(
+        [
+            np.stack([np.full_like(s, gx), -hw + 2 * hw * s, np.full_like(s, z)], axis=1)
+            for z in edges
+        ]
+    )
 
 
 def crossbar_visible(u: np.ndarray, v: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:
-    """Whether the crossbar shows at least MIN_CROSSBAR_LENGTH_PX inside the image.
+    """Whether either edge of the crossbar shows at least MIN_CROSSBAR_LENGTH_PX in the image.
 
-    ``u, v`` (N, K) are the projections of ``crossbar_points``.
+    ``u, v`` (N, 2 K) are the projections of ``crossbar_points`` (bottom edge, top edge).
     """
     with np.errstate(invalid="ignore"):
         inside = (np.abs(u) <= intr.width / 2) & (np.abs(v) <= intr.height / 2)
     # Visible length along u: spread of the inside points (0 when none is inside).
-    hi = np.where(inside, u, -np.inf).max(axis=1)
-    lo = np.where(inside, u, np.inf).min(axis=1)
-    length = np.where(inside.any(axis=1), hi - lo, 0.0)
-    return length >= MIN_CROSSBAR_LENGTH_PX
+    k = u.shape[1] // 2
+    longest = np.zeros(len(u))
+    for edge in (slice(0, k), slice(k, 2 * k)):
+        ins, ue = inside[:, edge], u[:, edge]
+        hi = np.where(ins, ue, -np.inf).max(axis=1)
+        lo = np.where(ins, ue, np.inf).min(axis=1)
+        longest = np.maximum(longest, np.where(ins.any(axis=1), hi - lo, 0.0))
+    return longest >= MIN_CROSSBAR_LENGTH_PX
 
 
 @dataclass(frozen=True)
@@ -415,7 +436,8 @@ class GroundTruthCamera:
         vis_p = np.stack([pa.visible, pb.visible], axis=1)
         # A hidden pole's stand-in sits on the border where the crossbar leaves the image towards
         # that pole: the side of the crossbar's last point in front of the camera on that end.
-        ub, db = u[:, 2 * k :], depth[:, 2 * k :]  # crossbar points from the -y end to the +y end
+        # The crossbar's bottom edge, from the -y end to the +y end.
+        ub, db = u[:, 2 * k : 2 * k + CROSSBAR_SAMPLES], depth[:, 2 * k : 2 * k + CROSSBAR_SAMPLES]
         front_bar = db > 1e-3
         nb = ub.shape[1]
         last_plus = np.where(front_bar.any(axis=1), nb - 1 - front_bar[:, ::-1].argmax(axis=1), 0)

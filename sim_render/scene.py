@@ -79,6 +79,7 @@ def scene_xml(config: SceneConfig) -> str:
     # Grey walls around the floor stand in for a sky (a skybox costs ~1.6 ms a frame in Mesa).
     wx, wy, wh = fl + 4.0, fw + 4.0, 2.5
     walls = [(wx, 0.0, 0.05, wy), (-wx, 0.0, 0.05, wy), (0.0, wy, wx, 0.05), (0.0, -wy, wx, 0.05)]
+    extent = 20.0  # set explicitly: znear and zfar below are fractions of it
     wall_xml = "\n".join(
         f'    <geom name="wall_{i}" type="box" pos="{x:.3f} {y:.3f} {wh:.3f}" size="{sx:.3f} {sy:.3f} {wh:.3f}" '
         f'rgba="0.62 0.64 0.66 1" contype="0" conaffinity="0"/>'
@@ -86,6 +87,7 @@ def scene_xml(config: SceneConfig) -> str:
     )
     return f"""<mujoco model="lfe_soccer">
   <compiler angle="radian" autolimits="true"/>
+  <statistic extent="{extent:.1f}" center="0 0 0.5"/>
   <option timestep="{c.timestep:.8f}" integrator="implicitfast" gravity="0 0 -9.81">
     <!-- No solver warm start: the physics state alone determines the next step, so batched
          rollouts in any chunking equal a plain mj_step loop bit for bit. -->
@@ -95,7 +97,10 @@ def scene_xml(config: SceneConfig) -> str:
     <global offwidth="{max(640, c.image_width)}" offheight="{max(480, c.image_height)}"/>
     <quality shadowsize="0" offsamples="0" numquads="1"/>
     <headlight ambient="{c.ambient:.3f} {c.ambient:.3f} {c.ambient:.3f}" diffuse="0.2 0.2 0.2" specular="0 0 0"/>
-    <map znear="0.01" zfar="50"/>
+    <!-- znear and zfar are fractions of the model extent: a near plane at 1 cm keeps a ball
+         touching the robot and a crossbar just ahead in view (the default, 1 % of the extent,
+         clipped everything closer than 24 cm). -->
+    <map znear="{0.01 / extent:.6f}" zfar="{60.0 / extent:.6f}"/>
   </visual>
   <asset>
     <material name="floor" rgba="{_rgba(c.floor_rgb)}" specular="0" shininess="0"/>

@@ -118,7 +118,7 @@ class StepResult:
     time: float
     action: Action
     outcome: Outcome
-    features: Features  # ground truth of the (possibly delayed) observation
+    features: Features | None  # ground truth of the (delayed) observation; None if not observed
     robot: np.ndarray  # (x, y, yaw) now
     ball: np.ndarray  # (x, y, z) now
     ball_velocity: np.ndarray  # (vx, vy, vz) now
@@ -173,8 +173,12 @@ class SoccerSim:
         self._history.append((self.robot.copy(), self.ball.copy()))
         return self.observation()
 
-    def step(self, action: int | Action | str) -> StepResult:
-        """Apply ``action`` for one control period and report what happened."""
+    def step(self, action: int | Action | str, *, observe: bool = True) -> StepResult:
+        """Apply ``action`` for one control period and report what happened.
+
+        ``observe=False`` skips the ground-truth features (``features`` is None), for loops that
+        only need the physics (e.g. a controller working on rendered frames).
+        """
         act = Action.parse(action)
         if self.outcome.done:
             raise RuntimeError(f"episode is over ({self.outcome.name}); call reset()")
@@ -191,7 +195,7 @@ class SoccerSim:
             time=float(self.data.time),
             action=act,
             outcome=out,
-            features=self.observation(),
+            features=self.observation() if observe else None,
             robot=self.robot.copy(),
             ball=self.ball.copy(),
             ball_velocity=self.ball_velocity.copy(),

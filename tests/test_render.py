@@ -158,3 +158,25 @@ def test_border_stand_in_matches_crossbar_at_border(sim, renderer):
                 errors.append(abs((top - bottom)[0] - len(rows)))
     assert len(errors) >= 40
     assert np.median(errors) <= 1.0 and np.percentile(errors, 90) <= 3.0
+
+
+@pytest.mark.parametrize(
+    "placement",
+    [
+        (0.0, 0.0, 0.0, 0.232, 0.0),  # ball touching the robot's front
+        (0.0, 0.0, 0.4, 0.16, 0.17),  # ball close beside the front corner
+        (1.78, -0.24, 0.3, 1.0, 1.0),  # crossbar 0.2 m ahead, just above the camera
+    ],
+)
+def test_close_objects_are_not_clipped(sim, renderer, placement):
+    """Geometry that is in view must be rendered even a few centimetres from the camera."""
+    from sim_render import Placement
+
+    sim.reset(Placement(*placement))
+    gt = sim.camera.compute(sim.robot, sim.ball)
+    seg = renderer.segmentation(sim.data)
+    if gt.ball_visible[0]:
+        assert (seg == SEG_BALL).sum() >= 0.9 * gt.ball.visible_area[0]
+    if gt.goal_visible[0]:
+        assert np.isin(seg, [SEG_POLE_LEFT, SEG_POLE_RIGHT, SEG_CROSSBAR]).sum() > 500
+    assert gt.ball_visible[0] or gt.goal_visible[0]

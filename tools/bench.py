@@ -20,6 +20,7 @@ from pathlib import Path
 #: Benchmark targets: name -> module (in lfe_vision.tools) providing ``run(args) -> dict``.
 TARGETS = {
     "sim": "bench_sim",
+    "states": "bench_states",
 }
 
 

@@ -51,6 +51,7 @@ def run(args: argparse.Namespace) -> dict:
         for i in range(n_frames):
             sim.data.qpos[9] = 0.002 * i  # turn the robot a little each frame
             mujoco.mj_kinematics(sim.model, sim.data)
+            mujoco.mj_camlight(sim.model, sim.data)
             renderer.render(sim.data, out=buf)
         return n_frames
 

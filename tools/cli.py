@@ -19,6 +19,8 @@ import sys
 #: Subcommand modules, in the order ``lfe --help`` lists them.
 SUBCOMMANDS = (
     "demo",
+    "build-states",
+    "replay",
     "bench",
 )
 
@@ -28,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lfe", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBCOMMANDS:
-        importlib.import_module(f"lfe_vision.tools.{name}").register(sub)
+        importlib.import_module(f"lfe_vision.tools.{name.replace('-', '_')}").register(sub)
     return parser
 
 

@@ -3,8 +3,12 @@
 A vector is classified into the state whose ellipsoid contains it with the smallest normalised
 distance ``Delta_j = (z - mu_j)^T Sigma_j^-1 (z - mu_j)`` (paper, Section 3.2 step 4); a vector
 in no ellipsoid, or with ball or goal not visible, is "unknown" (-1). Distances are computed for
-all states at once: stacking every state's whitening matrix ``W_j = L_j^-T`` side by side gives
-``Y = Z W - b`` with ``b_j = mu_j W_j`` and ``Delta_j = |Y_j|^2``.
+all states at once as one matrix product: with ``P_j = Sigma_j^-1 = W_j W_j^T``,
+
+    Delta_j(z) = sum_{a<=b} c_ab z_a z_b + sum_a l_a z_a + k,
+    c_aa = P_aa, c_ab = 2 P_ab (a < b), l = -2 P_j mu_j, k = mu_j^T P_j mu_j,
+
+so ``Delta = Phi(z) C`` with quadratic features ``Phi = [z_a z_b (a <= b), z, 1]``.
 
 Saved as one JSON file (format ``lfe-state-map``, version ``FORMAT_VERSION``); floats are
 written with ``repr`` precision, so a load gives back exactly the same numbers.
@@ -91,16 +95,21 @@ class StateMap:
     def _compile(self) -> None:
         k = len(self.states)
         m = len(self.states[0].mean) if k else 5
-        self._w = np.zeros((m, k * m))
-        self._b = np.zeros(k * m)
+        self._m = m
+        self._pairs = np.array([(a, b) for a in range(m) for b in range(a, m)])
+        self._coef = np.zeros((len(self._pairs) + m + 1, k))
         self._bound = np.array([s.boundary for s in self.states])
         self._level = np.array([s.level for s in self.states], dtype=np.int64)
         self._action = np.array([s.action for s in self.states], dtype=np.int64)
         for j, s in enumerate(self.states):
             w = s.ellipsoid.whitener_
-            self._w[:, j * m : (j + 1) * m] = w
-            self._b[j * m : (j + 1) * m] = s.mean @ w
-        self._m = m
+            prec = w @ w.T
+            quad = (
+                np.where(self._pairs[:, 0] == self._pairs[:, 1], 1.0, 2.0)
+                * prec[self._pairs[:, 0], self._pairs[:, 1]]
+            )
+            lin = -2.0 * prec @ s.mean
+            self._coef[:, j] = np.concatenate([quad, lin, [s.mean @ prec @ s.mean]])
 
     # -------------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -127,16 +136,16 @@ class StateMap:
         return self._bound
 
     def deltas_z(self, Z: np.ndarray) -> np.ndarray:
-        """Normalised distances (N, K) of transformed vectors to every state (NaN rows -> inf)."""
+        """Normalised distances (N, K) of transformed vectors to every state (NaN rows stay NaN)."""
         Z = np.atleast_2d(np.asarray(Z, dtype=np.float64))
-        n, k, m = len(Z), len(self.states), self._m
+        n, k = len(Z), len(self.states)
         out = np.empty((n, k))
+        pa, pb = self._pairs[:, 0], self._pairs[:, 1]
         for lo in range(0, n, _CHUNK):
-            y = Z[lo : lo + _CHUNK] @ self._w - self._b
-            out[lo : lo + _CHUNK] = np.einsum(
-                "nkm,nkm->nk", y.reshape(-1, k, m), y.reshape(-1, k, m)
-            )
-        out[~np.isfinite(out)] = np.inf
+            z = Z[lo : lo + _CHUNK]
+            phi = np.concatenate([z[:, pa] * z[:, pb], z, np.ones((len(z), 1))], axis=1)
+            # Rounding can leave a distance a hair below zero at the centre; it is >= 0.
+            out[lo : lo + _CHUNK] = np.maximum(phi @ self._coef, 0.0)
         return out
 
     def deltas(self, X: np.ndarray) -> np.ndarray:
@@ -145,16 +154,16 @@ class StateMap:
 
     def classify_deltas(self, deltas: np.ndarray, max_level: int | None = None) -> np.ndarray:
         """State index per row (smallest Delta among containing states), UNKNOWN if none."""
-        inside = deltas <= self._bound
-        if max_level is not None:
-            inside &= self._level <= max_level
-        masked = np.where(inside, deltas, np.inf)
-        idx = masked.argmin(axis=1) if len(self.states) else np.zeros(len(deltas), dtype=np.int64)
-        return (
-            np.where(inside.any(axis=1), idx, UNKNOWN)
-            if len(self.states)
-            else np.full(len(deltas), UNKNOWN)
+        if not len(self.states):
+            return np.full(len(deltas), UNKNOWN)
+        bound = (
+            self._bound
+            if max_level is None
+            else np.where(self._level <= max_level, self._bound, -1.0)
         )
+        masked = np.where(deltas <= bound, deltas, np.inf)  # NaN compares False: outside
+        idx = masked.argmin(axis=1)
+        return np.where(np.isfinite(masked[np.arange(len(idx)), idx]), idx, UNKNOWN)
 
     def classify(self, X: np.ndarray, max_level: int | None = None) -> np.ndarray:
         """State index per feature vector (N, 5); UNKNOWN (-1) where in no state or not visible."""

@@ -1,0 +1,389 @@
+"""The action-based state-space builder (paper Section 3.2), level by level from the goal out.
+
+Level ``L`` (the paper's ``S_L``):
+
+1. Ask the runner for starts with ball and goal in view, at the LEM difficulty of the level
+   (``difficulty_schedule``: easy starts near the goal first, harder later), outside every
+   state found so far.
+2. From every start, run one trial per action: the action repeated until the target zone
+   (level 1: the goal scored; level >= 2: any state found so far, *verified* by following the
+   map from there in closed loop until it scores), a failure, a stall, a full circle or the
+   trial step limit.
+3. For every start, keep the successful trial with the fewest steps (the documented rule when
+   several actions succeed). Its vectors - both objects visible, not already in a state - are
+   *positives* of its action. Vectors of failed trials are *negatives* of theirs.
+4. Per action with at least ``min_points`` positives from ``min_trials`` trials, fit a
+   concentration ellipsoid in the transformed space (``transform.py``); in ``split`` mode, a
+   cluster that one ellipsoid covers badly is split by k-means into up to ``max_split``
+   ellipsoids. Each ellipsoid is then *bounded*: its boundary is lowered from ``m + 2`` until
+   the share of positives among the vectors inside (precision) reaches ``precision_target``.
+5. Add the level's states to the map (the new target zone). Coverage = share of feasible
+   vectors (initial views of seeded visible placements) inside some state. Stop when coverage
+   reaches ``coverage_target``, a level adds nothing, or after ``max_levels``.
+
+Search time is counted in control periods over all trials, verification included.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.cluster.vq import kmeans2
+
+from lfe_vision.actions import N_ACTIONS, Action
+from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.features import N_FEATURES
+from lfe_vision.states import runner as proto
+from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
+from lfe_vision.states.statemap import UNKNOWN, State, StateMap
+from lfe_vision.states.transform import SCALE, transform
+
+MODES = ("paper", "split")
+
+
+@dataclass(frozen=True)
+class LevelReport:
+    """What one level added."""
+
+    level: int
+    starts: int
+    trials: int
+    successes: int
+    positives: int
+    negatives: int
+    states: list[dict[str, Any]] = field(default_factory=list)
+    rejected: list[dict[str, Any]] = field(default_factory=list)
+    coverage: float = 0.0
+    search_steps: int = 0
+    seconds: float = 0.0
+
+
+def bounded_boundary(
+    d_pos: np.ndarray, d_neg: np.ndarray, full: float, precision_target: float, min_points: int
+) -> tuple[float, float, int]:
+    """Largest boundary ``b <= full`` whose inside has precision >= target.
+
+    Returns ``(b, precision, positives inside)``; ``b = 0`` when no boundary qualifies.
+    """
+    cand = np.sort(d_pos[d_pos <= full])
+    if len(cand) < min_points:
+        return 0.0, 0.0, 0
+    neg = np.sort(d_neg)
+    n_pos = np.arange(1, len(cand) + 1)
+    n_neg = np.searchsorted(neg, cand, side="right")
+    prec = n_pos / (n_pos + n_neg)
+    ok = (prec >= precision_target) & (n_pos >= min_points)
+    if not ok.any():
+        return 0.0, float(prec.max()), 0
+    j = int(np.flatnonzero(ok)[-1])
+    # Extend to just below the next negative (or the full boundary): same inside, larger margin.
+    nxt_neg = neg[n_neg[j]] if n_neg[j] < len(neg) else np.inf
+    nxt_pos = cand[j + 1] if j + 1 < len(cand) else np.inf
+    b = (
+        min(full, 0.5 * (cand[j] + min(nxt_neg, nxt_pos)))
+        if np.isfinite(min(nxt_neg, nxt_pos))
+        else full
+    )
+    b = max(b, cand[j])
+    return float(b), float(prec[j]), int(n_pos[j])
+
+
+class StateSpaceBuilder:
+    """Builds a ``StateMap`` by the paper's algorithm; scikit-learn estimator shape.
+
+    Hyperparameters are only stored by ``__init__``; ``fit(runner)`` sets ``state_map_``,
+    ``report_`` (one ``LevelReport`` per level), ``search_steps_`` and ``coverage_``.
+    """
+
+    def __init__(
+        self,
+        *,
+        mode: str = "paper",
+        starts_per_level: int = 300,
+        max_levels: int = 8,
+        max_trial_steps: int = 150,
+        verify: bool = True,
+        coverage_target: float = 0.95,
+        precision_target: float = 0.8,
+        min_points: int = 40,
+        min_trials: int = 5,
+        max_split: int = 3,
+        reg: float = 1.0,
+        difficulty_schedule: tuple[tuple[float, float], ...] = ((0.0, 0.4), (0.0, 0.7), (0.0, 1.0)),
+        coverage_samples: int = 1000,
+        seed: int = 0,
+        progress: Callable[[str], None] | None = None,
+    ) -> None:
+        self.mode = mode
+        self.starts_per_level = starts_per_level
+        self.max_levels = max_levels
+        self.max_trial_steps = max_trial_steps
+        self.verify = verify
+        self.coverage_target = coverage_target
+        self.precision_target = precision_target
+        self.min_points = min_points
+        self.min_trials = min_trials
+        self.max_split = max_split
+        self.reg = reg
+        self.difficulty_schedule = difficulty_schedule
+        self.coverage_samples = coverage_samples
+        self.seed = seed
+        self.progress = progress
+
+    def _validate(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"mode must be one of {MODES}, got {self.mode!r}")
+        for name in (
+            "starts_per_level",
+            "max_levels",
+            "max_trial_steps",
+            "min_points",
+            "min_trials",
+            "max_split",
+        ):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ConfigError(f"{name} must be a positive int, got {v!r}")
+        for name in ("coverage_target", "precision_target"):
+            v = getattr(self, name)
+            if not 0.0 < v <= 1.0:
+                raise ConfigError(f"{name} must be in (0, 1], got {v!r}")
+        if not self.difficulty_schedule:
+            raise ConfigError("difficulty_schedule must name at least one (lo, hi) range")
+
+    def params(self) -> dict[str, Any]:
+        """The hyperparameters (stored in the map's metadata)."""
+        names = (
+            "mode starts_per_level max_levels max_trial_steps verify coverage_target "
+            "precision_target "
+            "min_points min_trials max_split reg difficulty_schedule coverage_samples seed"
+        ).split()
+        return json.loads(json.dumps({n: getattr(self, n) for n in names}))  # JSON types
+
+    def _say(self, text: str) -> None:
+        if self.progress is not None:
+            self.progress(text)
+
+    # -------------------------------------------------------------------------------------
+    def fit(self, runner: proto.TrialRunner) -> StateSpaceBuilder:
+        """Build the map by running trials through ``runner``."""
+        self._validate()
+        smap = StateMap(metadata={"builder": self.params()})
+        feasible = runner.feasible_vectors(self.coverage_samples, seed=self.seed + 99_991)
+        feasible = feasible[np.isfinite(feasible).all(axis=1)]
+        reports: list[LevelReport] = []
+        total_steps = 0
+        coverage = 0.0
+        for level in range(1, self.max_levels + 1):
+            t0 = time.perf_counter()
+            lo_hi = self.difficulty_schedule[min(level - 1, len(self.difficulty_schedule) - 1)]
+            starts = self._starts(runner, smap, level, lo_hi)
+            tiled = [s for s in starts for _ in range(N_ACTIONS)]
+            actions = np.tile(np.arange(N_ACTIONS), len(starts))
+            self._say(
+                f"level {level}: {len(tiled)} trials from {len(starts)} starts (difficulty {lo_hi})"
+            )
+            res = runner.run(
+                tiled,
+                actions,
+                target=None if level == 1 else smap,
+                verify=self.verify and level > 1,
+                max_steps=self.max_trial_steps,
+                seed=self.seed * 104_729 + level,
+            )
+            total_steps += res.search_steps
+            states, counts, rejected = self._fit_level(res, smap, level, len(starts))
+            if states:
+                smap.add(states)
+            coverage = (
+                float((smap.classify(feasible) != UNKNOWN).mean())
+                if len(feasible) and len(smap)
+                else 0.0
+            )
+            rep = LevelReport(
+                level=level,
+                starts=len(starts),
+                trials=len(res),
+                successes=int(res.success.sum()),
+                positives=counts[0],
+                negatives=counts[1],
+                states=[{"action": Action(s.action).name, **s.stats} for s in states],
+                rejected=rejected,
+                coverage=coverage,
+                search_steps=res.search_steps,
+                seconds=time.perf_counter() - t0,
+            )
+            reports.append(rep)
+            self._say(
+                f"level {level}: {rep.successes}/{rep.trials} trials succeeded, "
+                f"{len(states)} states ({', '.join(s['action'] for s in rep.states) or 'none'}), "
+                f"coverage {coverage:.1%}, "
+                f"{rep.search_steps:,} steps, {rep.seconds:.1f} s"
+            )
+            for r in rejected:
+                self._say(f"  not a state: {r}")
+            if not states or coverage >= self.coverage_target:
+                break
+        smap.metadata.update(
+            json.loads(
+                json.dumps(
+                    {
+                        "search_steps": int(total_steps),
+                        "coverage": coverage,
+                        "levels": [asdict(r) for r in reports],
+                    }
+                )
+            )
+        )
+        self.state_map_ = smap
+        self.report_ = reports
+        self.search_steps_ = int(total_steps)
+        self.coverage_ = coverage
+        return self
+
+    def _starts(self, runner: proto.TrialRunner, smap: StateMap, level: int, lo_hi) -> list[Any]:
+        """Starts whose first view is outside every state found so far (the paper's step 2)."""
+        want = self.starts_per_level
+        if not len(smap):
+            return runner.starts(want, seed=self.seed * 7919 + level, difficulty=lo_hi)
+        kept: list[Any] = []
+        for attempt in range(8):
+            cand = runner.starts(
+                4 * want, seed=(self.seed * 7919 + level) * 16 + attempt, difficulty=lo_hi
+            )
+            outside = smap.classify(runner.start_vectors(cand)) == UNKNOWN
+            kept.extend(c for c, o in zip(cand, outside, strict=True) if o)
+            if len(kept) >= want:
+                break
+        return kept[:want]
+
+    # -------------------------------------------------------------------------------------
+    def _fit_level(self, res: proto.TrialResults, smap: StateMap, level: int, n_starts: int):
+        trial = res.trial_index()
+        vec = res.vectors
+        z = transform(vec)
+        usable = np.isfinite(vec).all(axis=1)
+        if len(smap):
+            usable &= smap.classify(vec) == UNKNOWN
+        # The winner per start: fewest steps among its successful trials.
+        start = np.arange(len(res)) // N_ACTIONS
+        cost = np.where(res.success, res.steps + res.verify_steps, np.iinfo(np.int64).max)
+        best = np.full(n_starts, -1)
+        order = np.lexsort((cost, start))
+        for i in order:
+            if res.success[i] and best[start[i]] < 0:
+                best[start[i]] = i
+        winner = np.zeros(len(res), dtype=bool)
+        winner[best[best >= 0]] = True
+        pos_row = usable & winner[trial]  # fitted: vectors where this action is the best one
+        ok_row = usable & res.success[trial]  # counted in precision: the action works from here
+        neg_row = usable & ~res.success[trial]
+        states: list[State] = []
+        rejected: list[dict[str, Any]] = []
+        for a in range(N_ACTIONS):
+            p_rows = pos_row & (res.actions[trial] == a)
+            n_rows = neg_row & (res.actions[trial] == a)
+            o_rows = ok_row & (res.actions[trial] == a)
+            n_trials = len(np.unique(trial[p_rows]))
+            info = {
+                "action": Action(a).name,
+                "positives": int(p_rows.sum()),
+                "trials": n_trials,
+                "negatives": int(n_rows.sum()),
+            }
+            if p_rows.sum() < self.min_points or n_trials < self.min_trials:
+                if n_trials:
+                    rejected.append({**info, "why": "too few positives or trials"})
+                continue
+            found = self._fit_action(z[p_rows], z[n_rows], z[o_rows], trial[p_rows], a, level)
+            if not found:
+                rejected.append(
+                    {**info, "why": f"precision below {self.precision_target} at every boundary"}
+                )
+            states.extend(found)
+        return states, (int(pos_row.sum()), int(neg_row.sum())), rejected
+
+    def _fit_action(
+        self,
+        zp: np.ndarray,
+        zn: np.ndarray,
+        zo: np.ndarray,
+        trials: np.ndarray,
+        action: int,
+        level: int,
+    ) -> list[State]:
+        """States for one action, fitted to positives ``zp``.
+
+        They are bounded by the successes ``zo`` (all trials of the action that succeeded)
+        against the negatives ``zn``.
+        """
+        single = self._bounded(zp, zn, zo, trials, action, level)
+        if self.mode == "paper" or self.max_split < 2 or len(zp) < 2 * self.min_points:
+            return [single] if single is not None else []
+        best = [single] if single is not None else []
+        best_recall = single.stats["recall"] if single is not None else 0.0
+        rng = np.random.default_rng(self.seed + 31 * level + action)
+        for k in range(2, self.max_split + 1):
+            if len(zp) < k * self.min_points:
+                break
+            _, labels = kmeans2(zp / SCALE, k, minit="++", seed=rng)
+            parts = []
+            for c in range(k):
+                sel = labels == c
+                if sel.sum() >= self.min_points:
+                    st = self._bounded(zp[sel], zn, zo, trials[sel], action, level)
+                    if st is not None:
+                        parts.append(st)
+            if not parts:
+                continue
+            covered = np.zeros(len(zp), dtype=bool)
+            for st in parts:
+                covered |= st.ellipsoid.contains(zp)
+            recall = float(covered.mean())
+            if recall > best_recall + 0.1:  # a clearly better cover: the cluster is not convex
+                best, best_recall = parts, recall
+        for st in best:
+            st.stats["recall_action"] = best_recall
+        return best
+
+    def _bounded(
+        self,
+        zp: np.ndarray,
+        zn: np.ndarray,
+        zo: np.ndarray,
+        trials: np.ndarray,
+        action: int,
+        level: int,
+    ) -> State | None:
+        try:
+            e = ConcentrationEllipsoid(reg=self.reg, scale=SCALE, min_points=self.min_points).fit(
+                zp
+            )
+        except (ValueError, StateMapError):
+            return None
+        full = float(N_FEATURES + 2)
+        d_pos = e.mahalanobis(zp)
+        d_ok = e.mahalanobis(zo)
+        d_neg = e.mahalanobis(zn) if len(zn) else np.empty(0)
+        b, prec, _ = bounded_boundary(d_ok, d_neg, full, self.precision_target, self.min_points)
+        inside = int((d_pos <= b).sum())
+        if b <= 0 or inside < self.min_points:
+            return None
+        n_trials = int(len(np.unique(trials[d_pos <= b])))
+        if n_trials < self.min_trials:
+            return None
+        stats = {
+            "points": int(len(zp)),
+            "trials": int(len(np.unique(trials))),
+            "inside": inside,
+            "precision": round(prec, 4),
+            "recall": round(inside / len(zp), 4),
+            "negatives_inside": int((d_neg <= b).sum()),
+            "boundary_scale": round(b / full, 4),
+        }
+        return State(e.mean_, e.covariance_, int(action), int(level), b, stats)

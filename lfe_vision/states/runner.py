@@ -1,0 +1,83 @@
+"""The trial-runner protocol: how the state builder asks the world for experience.
+
+A runner runs "repeat action ``a`` from start ``p`` until the target zone, a failure or a step
+limit" for many trials at once, and reports the feature vectors seen. With a target map it
+ends the repeated-action phase when the observed vector enters the map (any state) and, when
+``verify`` is set, then follows the map in closed loop: the trial succeeds only if the map
+scores from where it entered (the lesson of the feasibility study: mere entry into an
+over-large zone is no success). Without a target, success means scoring.
+
+``sim_render.runners`` implements it (a fast batched runner on ground-truth features and a
+rendered one with frames through perception); a real robot could implement it too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from lfe_vision.states.statemap import StateMap
+
+#: Trial outcome codes (``TrialResults.outcome``).
+OK, FAILED, TIMEOUT, STALLED, CIRCLED, VERIFY_FAILED, LOST = 0, 1, 2, 3, 4, 5, 6
+OUTCOME_NAMES = ("ok", "failed", "timeout", "stalled", "circled", "verify_failed", "lost")
+
+
+@dataclass(frozen=True)
+class TrialResults:
+    """Results of a batch of trials; vectors are ragged (CSR: ``offsets``).
+
+    ``vectors[offsets[i]:offsets[i+1]]`` are the observations of trial ``i``'s repeated-action
+    phase, from the start up to (not including) the one that entered the target.
+    """
+
+    actions: np.ndarray  # (N,)
+    outcome: np.ndarray  # (N,) codes above
+    steps: np.ndarray  # (N,) periods of the repeated-action phase
+    verify_steps: np.ndarray  # (N,) periods spent following the target map afterwards
+    offsets: np.ndarray  # (N + 1,)
+    vectors: np.ndarray  # (total, 5)
+
+    @property
+    def success(self) -> np.ndarray:
+        """Mask of trials that reached the target (and scored from there when verified)."""
+        return self.outcome == OK
+
+    @property
+    def search_steps(self) -> int:
+        """Control periods spent by all trials (the paper's search time)."""
+        return int(self.steps.sum() + self.verify_steps.sum())
+
+    def trial_index(self) -> np.ndarray:
+        """Trial number of every row of ``vectors``."""
+        return np.repeat(np.arange(len(self.actions)), np.diff(self.offsets))
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+class TrialRunner(Protocol):
+    """What the builder needs from the world."""
+
+    def starts(self, n: int, *, seed: int, difficulty: tuple[float, float]) -> list[Any]:
+        """``n`` start situations with ball and goal in view (opaque to the builder)."""
+
+    def run(
+        self,
+        starts: list[Any],
+        actions: np.ndarray,
+        *,
+        target: StateMap | None,
+        verify: bool,
+        max_steps: int,
+        seed: int,
+    ) -> TrialResults:
+        """Run one trial per (start, action) pair; see the module docstring."""
+
+    def start_vectors(self, starts: list[Any]) -> np.ndarray:
+        """The feature vector (n, 5) seen at each start, before any action."""
+
+    def feasible_vectors(self, n: int, *, seed: int) -> np.ndarray:
+        """Feature vectors of ``n`` situations with both objects in view (for coverage)."""

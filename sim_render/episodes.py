@@ -1,0 +1,183 @@
+"""Closed-loop episodes with vision in the loop: rendered frames -> perception -> controller.
+
+Each episode: reset at a placement, then every control period render the onboard frame (the
+one ``sensor_delay`` periods old when the scene has latency), let the ``Controller`` choose an
+action from it, and step the simulator, until the goal, a failure or the step limit. Episodes
+run in parallel worker processes (spawn: every worker builds its own GL context), and the
+result is the same whatever the number of workers (each episode is seeded by its index).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from lfe_vision.evaluation import summarize_episodes
+from sim_render.config import SceneConfig
+from sim_render.placement import Placement
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """Everything a worker needs to run episodes (picklable)."""
+
+    config: SceneConfig
+    state_map: dict  # StateMap.to_dict()
+    perception: dict | None = (
+        None  # PerceptionConfig.to_dict() (incl. Kalman smoothing); None = defaults
+    )
+    policy: dict | None = None  # PolicyConfig fields
+    frame_hook: str | None = None  # "module:function" applied to each frame (disturbances)
+    options: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """One episode's outcome."""
+
+    index: int
+    outcome: str
+    steps: int
+    states_visited: int
+    unknown_share: float
+
+
+def _controller(spec: EpisodeSpec):
+    from lfe_vision.control import Controller, PolicyConfig
+    from lfe_vision.perception import Perception, PerceptionConfig
+    from lfe_vision.states.statemap import StateMap
+
+    perception = Perception(
+        PerceptionConfig.from_dict(spec.perception) if spec.perception else None
+    )
+    policy = PolicyConfig(**spec.policy) if spec.policy else None
+    return Controller(StateMap.from_dict(spec.state_map), perception, config=policy)
+
+
+def _hook(spec: EpisodeSpec) -> Callable[[np.ndarray, np.random.Generator], np.ndarray] | None:
+    if not spec.frame_hook:
+        return None
+    import importlib
+
+    module, name = spec.frame_hook.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def episode_steps(
+    spec: EpisodeSpec, placement: Placement, seed: int, sim=None, renderer=None, controller=None
+) -> Iterator[dict[str, Any]]:
+    """Run one episode, yielding a record per control period (frame, action, info, poses)."""
+    from sim_render.render import Renderer
+    from sim_render.sim import SoccerSim
+
+    sim = sim or SoccerSim(spec.config)
+    renderer = renderer or Renderer(sim.model, spec.config)
+    controller = controller or _controller(spec)
+    hook = _hook(spec)
+    rng = np.random.default_rng(seed)
+    sim.reset(placement, seed=seed)
+    controller.reset()
+    frames: deque[np.ndarray] = deque(maxlen=spec.config.sensor_delay + 1)
+    while True:
+        frames.append(renderer.render(sim.data))
+        frame = frames[0]
+        if hook is not None:
+            frame = hook(frame, rng)
+        action, info = controller.act(frame)
+        record = {
+            "frame": frame,
+            "action": action,
+            "info": info,
+            "robot": sim.robot,
+            "ball": sim.ball.copy(),
+            "step": sim.steps,
+        }
+        res = sim.step(action, observe=False)
+        record["outcome"] = res.outcome
+        yield record
+        if res.outcome.done:
+            return
+
+
+def _run_chunk(spec: EpisodeSpec, jobs: list[tuple[int, Placement, int]]) -> list[EpisodeResult]:
+    from sim_render.render import Renderer
+    from sim_render.sim import SoccerSim
+
+    sim = SoccerSim(spec.config)
+    controller = _controller(spec)
+    out = []
+    with Renderer(sim.model, spec.config) as renderer:
+        for index, placement, seed in jobs:
+            states, unknown, last = set(), 0, None
+            for rec in episode_steps(spec, placement, seed, sim, renderer, controller):
+                s = rec["info"]["state"]
+                if s >= 0:
+                    states.add(s)
+                else:
+                    unknown += 1
+                last = rec
+            steps = int(last["step"]) + 1
+            out.append(
+                EpisodeResult(index, last["outcome"].name, steps, len(states), unknown / steps)
+            )
+    return out
+
+
+def run_episodes(
+    spec: EpisodeSpec,
+    placements: list[Placement],
+    *,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Run one rendered episode per placement (parallel); summarise success and failures."""
+    n = len(placements)
+    seeds = np.random.SeedSequence(seed).generate_state(max(n, 1))[:n]
+    jobs = [(i, p, int(s)) for i, (p, s) in enumerate(zip(placements, seeds, strict=True))]
+    workers = max(1, min(workers or len(os.sched_getaffinity(0)), n or 1))
+    results: list[EpisodeResult] = []
+    if workers == 1:
+        for k in range(0, n, 10):
+            results.extend(_run_chunk(spec, jobs[k : k + 10]))
+            if progress:
+                progress(len(results), n)
+    else:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        ctx = mp.get_context("spawn")
+        chunks = [jobs[k : k + 10] for k in range(0, n, 10)]
+        with ctx.Pool(workers) as pool:
+            for part in (
+                pool.starmap(_run_chunk, [(spec, c) for c in chunks], chunksize=1)
+                if progress is None
+                else _imap(pool, spec, chunks, progress, n)
+            ):
+                results.extend(part)
+    results.sort(key=lambda r: r.index)
+    summary = summarize_episodes([r.outcome for r in results], [r.steps for r in results])
+    summary["mean_states_visited"] = (
+        float(np.mean([r.states_visited for r in results])) if results else float("nan")
+    )
+    summary["mean_unknown_share"] = (
+        float(np.mean([r.unknown_share for r in results])) if results else float("nan")
+    )
+    summary["episodes_detail"] = [r.__dict__ for r in results]
+    return summary
+
+
+def _imap(pool, spec, chunks, progress, n):
+    done = 0
+    for part in pool.imap_unordered(_star, [(spec, c) for c in chunks]):
+        done += len(part)
+        progress(done, n)
+        yield part
+
+
+def _star(args):
+    return _run_chunk(*args)

@@ -1,0 +1,280 @@
+"""Trial runners for the state builder (``lfe_vision.states.runner.TrialRunner``).
+
+``FastTrialRunner`` steps many worlds together with ``BatchSim`` and observes exact
+ground-truth features (optionally with Gaussian perception noise of a given sigma per feature,
+e.g. the errors ``lfe tune`` measured). It implements the trial protocol:
+
+- repeated-action phase: every world repeats its action; it ends on entering the target map
+  (or scoring, without a target), a failure (ball or robot out), a stall (nothing moved for
+  ``stall_steps`` periods), a full circle (the robot turned by more than 2 pi in total: a
+  repeated turn that only comes back to where it was), ball or goal out of view for
+  ``lost_steps`` periods in a row (no state can hold such views), or ``max_steps``;
+- verification: worlds that entered the target follow ``MapPolicy(target)`` until they score,
+  fail or run out of the episode's remaining periods.
+
+Starts are ``Placement`` objects from the ``visible`` sampler; each trial's motors start in the
+steady state of a random action (seeded), so a state is only credited with its action where
+that works whatever the robot did before (the ~100 ms motor lag).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lfe_vision.actions import N_ACTIONS, validate_actions
+from lfe_vision.control import MapPolicy, PolicyConfig
+from lfe_vision.features import N_FEATURES, Side
+from lfe_vision.states import runner as proto
+from lfe_vision.states.statemap import UNKNOWN, StateMap
+from sim_render.batch import BatchSim
+from sim_render.config import SceneConfig
+from sim_render.placement import Placement, PlacementSampler
+from sim_render.sim import Outcome, wrap_angle
+
+
+@dataclass(frozen=True)
+class FeatureNoise:
+    """Gaussian noise added to ground-truth features: sigma per feature (x1..x5)."""
+
+    sigma: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def apply(self, vectors: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Vectors plus noise (NaN stays NaN)."""
+        s = np.asarray(self.sigma)
+        if not s.any():
+            return vectors
+        return vectors + rng.standard_normal(vectors.shape) * s
+
+
+class SideMemory:
+    """Vectorised last-seen sides of ball and goal for many worlds."""
+
+    def __init__(self, n: int) -> None:
+        self.ball = np.full(n, int(Side.UNKNOWN))
+        self.goal = np.full(n, int(Side.UNKNOWN))
+
+    def update(self, vectors: np.ndarray, rows: np.ndarray) -> None:
+        """Remember the sides of the visible objects in ``vectors`` (rows of the batch)."""
+        for col, mem in ((1, self.ball), (3, self.goal)):
+            u = vectors[:, col]
+            vis = np.isfinite(u)
+            mem[rows[vis]] = np.where(u[vis] < 0, int(Side.LEFT), int(Side.RIGHT))
+
+
+class FastTrialRunner:
+    """Batched trials on exact features; see the module docstring."""
+
+    def __init__(
+        self,
+        config: SceneConfig | None = None,
+        *,
+        threads: int | None = None,
+        noise: FeatureNoise | None = None,
+        policy: PolicyConfig | None = None,
+        stall_steps: int = 15,
+        lost_steps: int = 10,
+        random_motor_start: bool = True,
+    ) -> None:
+        self.config = config or SceneConfig()
+        self.sim = BatchSim(self.config, threads=threads)
+        self.noise = noise or FeatureNoise()
+        self.policy_config = policy or PolicyConfig()
+        self.stall_steps = stall_steps
+        self.lost_steps = lost_steps
+        self.random_motor_start = random_motor_start
+
+    def close(self) -> None:
+        """Release the thread pool."""
+        self.sim.close()
+
+    # -- protocol ---------------------------------------------------------------------------
+    def starts(
+        self, n: int, *, seed: int, difficulty: tuple[float, float] = (0.0, 1.0)
+    ) -> list[Placement]:
+        """``n`` seeded ``visible`` placements in the difficulty range."""
+        return PlacementSampler(self.config, "visible", difficulty=difficulty).sample(n, seed=seed)
+
+    def start_vectors(self, starts: list[Placement]) -> np.ndarray:
+        """Ground-truth vectors seen at each placement."""
+        if not starts:
+            return np.empty((0, N_FEATURES))
+        robot = np.array([p.robot for p in starts])
+        ball = np.array([[p.ball_x, p.ball_y, self.config.ball_radius] for p in starts])
+        return self.sim.camera.compute(robot, ball).vectors
+
+    def feasible_vectors(self, n: int, *, seed: int) -> np.ndarray:
+        """Ground-truth vectors of ``n`` seeded visible placements over all difficulties."""
+        return self.start_vectors(self.starts(n, seed=seed))
+
+    def observe(self, rng: np.random.Generator, rows: np.ndarray) -> np.ndarray:
+        """Current (noisy) features of the worlds ``rows``; NaN for the others."""
+        out = np.full((self.sim.n, N_FEATURES), np.nan)
+        if len(rows):
+            out[rows] = self.noise.apply(self.sim.ground_truth(rows).vectors, rng)
+        return out
+
+    def run(
+        self,
+        starts: list[Placement],
+        actions: np.ndarray,
+        *,
+        target: StateMap | None,
+        verify: bool = True,
+        max_steps: int = 150,
+        seed: int = 0,
+    ) -> proto.TrialResults:
+        """Run one trial per (start, action); see the module docstring."""
+        actions = validate_actions(actions)
+        n = len(starts)
+        rng = np.random.default_rng(seed)
+        if self.random_motor_start:
+            motors = rng.integers(0, N_ACTIONS, n)
+            starts = [p.with_motor(int(m)) for p, m in zip(starts, motors, strict=True)]
+        sim = self.sim
+        sim.reset(starts, seeds=rng.integers(0, 2**31, n))
+        sides = SideMemory(n)
+        outcome = np.full(n, -1)
+        steps = np.zeros(n, dtype=np.int64)
+        vsteps = np.zeros(n, dtype=np.int64)
+        rows: list[list[np.ndarray]] = [[] for _ in range(n)]
+        phase_a = np.ones(n, dtype=bool)  # repeated-action phase
+        turned = np.zeros(n)
+        unseen = np.zeros(n, dtype=np.int64)  # periods in a row without both objects in view
+        prev_yaw = sim.robot[:, 2].copy()
+        hist = [np.c_[sim.robot, sim.ball]]
+        vec = self.observe(rng, np.arange(n))
+        sides.update(vec, np.arange(n))
+        policy = MapPolicy(target, self.policy_config) if target is not None else None
+        if policy is not None:
+            policy.reset(n)
+        entered = np.zeros(n, dtype=bool)
+        self._record(vec, np.arange(n), rows, target, phase_a, entered)
+        if verify:  # starts already inside the target go straight to verification
+            phase_a[entered] = False
+        else:
+            outcome[entered] = proto.OK
+        limit = self.config.max_steps
+        while True:
+            running = sim.active & (outcome < 0)
+            if not running.any():
+                break
+            act = actions.copy()
+            ver = running & ~phase_a
+            if policy is not None and ver.any():
+                pa, _ = policy.act(vec, sides.ball, sides.goal)
+                act[ver] = pa[ver]
+            # Worlds that are finished are not stepped (BatchSim skips non-running ones).
+            sim.outcome[~running & (sim.outcome == int(Outcome.RUNNING))] = int(Outcome.TIMEOUT)
+            res = sim.step(act)
+            steps[running & phase_a] += 1
+            vsteps[ver] += 1
+            yaw = sim.robot[:, 2]
+            turned += np.abs(wrap_angle(yaw - prev_yaw)) * (running & phase_a)
+            prev_yaw = yaw.copy()
+            hist.append(np.c_[sim.robot, sim.ball])
+            vec = self.observe(rng, np.flatnonzero(running))
+            idx = np.flatnonzero(running)
+            sides.update(vec[idx], idx)
+            done = res.outcome != int(Outcome.RUNNING)
+            scored = res.outcome == int(Outcome.SCORED)
+            # Repeated-action phase.
+            a_run = running & phase_a
+            if target is None:
+                outcome[a_run & scored] = proto.OK
+            else:
+                outcome[a_run & scored] = proto.OK  # scored on its own before entering
+                self._record(vec, np.flatnonzero(a_run & ~done), rows, target, phase_a, entered)
+                newly = a_run & entered & ~done
+                if verify:
+                    phase_a[newly] = False
+                    if policy is not None:
+                        policy.state[newly] = UNKNOWN
+                else:
+                    outcome[newly] = proto.OK
+            if target is None:
+                self._record(vec, np.flatnonzero(a_run & ~done), rows, None, phase_a, entered)
+            fail = a_run & done & ~scored
+            outcome[fail & (res.outcome == int(Outcome.TIMEOUT))] = proto.TIMEOUT
+            outcome[fail & (res.outcome != int(Outcome.TIMEOUT))] = proto.FAILED
+            open_a = a_run & (outcome < 0) & phase_a
+            outcome[open_a & (steps >= max_steps)] = proto.TIMEOUT
+            outcome[open_a & (turned > 2 * np.pi)] = proto.CIRCLED
+            unseen = np.where(np.isfinite(vec).all(axis=1), 0, unseen + 1)
+            if self.lost_steps:
+                outcome[open_a & (unseen >= self.lost_steps) & (outcome < 0)] = proto.LOST
+            if self.stall_steps and len(hist) > self.stall_steps:
+                past = hist[-1 - self.stall_steps]
+                now = hist[-1]
+                moved = np.abs(now - past)
+                moved[:, 2] = np.abs(wrap_angle(now[:, 2] - past[:, 2]))
+                quiet = moved.max(axis=1) < 1e-3
+                outcome[open_a & quiet & (steps >= self.stall_steps) & (outcome < 0)] = (
+                    proto.STALLED
+                )
+            # Verification phase.
+            v_run = running & ~phase_a
+            outcome[v_run & scored] = proto.OK
+            outcome[v_run & done & ~scored] = proto.VERIFY_FAILED
+            outcome[v_run & (outcome < 0) & (steps + vsteps >= limit)] = proto.VERIFY_FAILED
+        outcome[outcome < 0] = proto.TIMEOUT
+        lengths = np.array([len(r) for r in rows])
+        offsets = np.zeros(n + 1, dtype=np.int64)
+        offsets[1:] = np.cumsum(lengths)
+        vectors = (
+            np.concatenate([np.array(r).reshape(-1, N_FEATURES) for r in rows])
+            if n
+            else np.empty((0, N_FEATURES))
+        )
+        return proto.TrialResults(actions, outcome, steps, vsteps, offsets, vectors)
+
+    @staticmethod
+    def _record(vec, idx, rows, target, phase_a, entered) -> None:
+        """Append observations of the repeated-action phase; mark entries into the target."""
+        if not len(idx):
+            return
+        idx = idx[phase_a[idx]]
+        if target is not None and len(target) and len(idx):
+            inside = target.classify(vec[idx]) != UNKNOWN
+            entered[idx[inside]] = True
+            idx = idx[~inside]
+        for i in idx:
+            rows[i].append(vec[i])
+
+
+class RenderedTrialRunner(FastTrialRunner):
+    """The same trials, but the robot sees rendered frames through a perception pipeline.
+
+    Only ``observe`` differs: every running world's state is rendered from the onboard camera
+    and measured by ``perception.measure`` (frame by frame; the runner keeps the sides).
+    About 5 ms per world and period, so use it for small builds and for checking the fast one.
+    """
+
+    def __init__(self, config: SceneConfig | None = None, *, perception=None, **kwargs) -> None:
+        super().__init__(config, **kwargs)
+        from lfe_vision.perception import Perception
+        from sim_render.gl import mujoco
+        from sim_render.render import Renderer
+
+        self.perception = perception or Perception()
+        self._data = mujoco.MjData(self.sim.model)
+        self._renderer = Renderer(self.sim.model, self.config)
+        self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._mujoco = mujoco
+
+    def observe(self, rng: np.random.Generator, rows: np.ndarray) -> np.ndarray:
+        """Perceived features of the ``rows`` worlds (NaN elsewhere)."""
+        out = np.full((self.sim.n, N_FEATURES), np.nan)
+        mj = self._mujoco
+        for i in rows:
+            mj.mj_setState(self.sim.model, self._data, self.sim.states[i], self._spec)
+            mj.mj_kinematics(self.sim.model, self._data)
+            mj.mj_camlight(self.sim.model, self._data)  # camera poses are not part of kinematics
+            out[i] = self.perception.measure(self._renderer.render(self._data)).vector()
+        return out
+
+    def close(self) -> None:
+        """Release the renderer and the thread pool."""
+        self._renderer.close()
+        super().close()

@@ -1,0 +1,137 @@
+"""Closed loop: fast (exact features) and with vision in the loop (rendered frames)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lfe_vision.evaluation import summarize_episodes, wilson_interval
+from lfe_vision.states.builder import StateSpaceBuilder
+from sim_render import PlacementSampler, SceneConfig
+from sim_render.closed_loop import run_map_fast
+from sim_render.episodes import EpisodeSpec, run_episodes
+from sim_render.runners import FastTrialRunner, RenderedTrialRunner
+
+
+@pytest.fixture(scope="module")
+def small_map():
+    runner = FastTrialRunner()
+    try:
+        return StateSpaceBuilder(starts_per_level=80, max_levels=2, seed=1).fit(runner).state_map_
+    finally:
+        runner.close()
+
+
+def test_wilson_interval_by_hand():
+    from scipy.stats import binomtest
+
+    for k, n in ((83, 100), (3, 40), (299, 300)):
+        ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        assert wilson_interval(k, n) == pytest.approx((ref.low, ref.high), abs=1e-6)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    s = summarize_episodes(["SCORED", "TIMEOUT", "SCORED"], [10, 600, 20])
+    assert (
+        s["success_rate"] == pytest.approx(2 / 3)
+        and s["mean_steps"] == 15
+        and s["failure_causes"] == {"TIMEOUT": 1}
+    )
+
+
+def test_small_map_scores_in_closed_loop(small_map):
+    """A map from two small levels already scores from most easy placements."""
+    cfg = SceneConfig()
+    easy = PlacementSampler(cfg, "visible", difficulty=(0.0, 0.3)).sample(100, seed=9)
+    assert run_map_fast(small_map, easy, config=cfg)["success_rate"] >= 0.7
+
+
+def test_vision_in_the_loop_matches_exact_features(small_map):
+    """Rendered frames through perception give about the same success as exact features."""
+    cfg = SceneConfig()
+    places = PlacementSampler(cfg, "visible", difficulty=(0.0, 0.3)).sample(16, seed=10)
+    fast = run_map_fast(small_map, places, config=cfg)
+    seen = run_episodes(EpisodeSpec(cfg, small_map.to_dict()), places, seed=3, workers=2)
+    assert seen["episodes"] == 16
+    assert abs(seen["success_rate"] - fast["success_rate"]) <= 0.25
+    assert seen["success_rate"] >= 0.6
+
+
+def test_episodes_do_not_depend_on_worker_count(small_map):
+    cfg = SceneConfig()
+    places = PlacementSampler(cfg, "visible").sample(4, seed=12)
+    spec = EpisodeSpec(cfg, small_map.to_dict())
+    one = run_episodes(spec, places, seed=1, workers=1)["episodes_detail"]
+    two = run_episodes(spec, places, seed=1, workers=2)["episodes_detail"]
+    assert one == two
+
+
+def test_rendered_runner_agrees_with_fast_runner():
+    fast, rendered = FastTrialRunner(), RenderedTrialRunner()
+    try:
+        starts = fast.starts(12, seed=4, difficulty=(0.0, 0.3))
+        actions = np.zeros(12, dtype=int)
+        a = fast.run(starts, actions, target=None, verify=False, max_steps=120, seed=2)
+        b = rendered.run(starts, actions, target=None, verify=False, max_steps=120, seed=2)
+        assert (
+            a.outcome == b.outcome
+        ).mean() >= 0.8  # perception errors may flip a borderline trial
+        # The perceived vectors of the first views are close to the exact ones.
+        first_a, first_b = a.vectors[a.offsets[:-1]], b.vectors[b.offsets[:-1]]
+        ok = np.isfinite(first_a).all(axis=1) & np.isfinite(first_b).all(axis=1)
+        assert ok.mean() > 0.9
+        assert np.median(np.abs(first_a[ok, :2] - first_b[ok, :2])) < 2.0
+    finally:
+        fast.close()
+        rendered.close()
+
+
+def run_lfe(*args, timeout=600):
+    res = subprocess.run(
+        [sys.executable, "-m", "lfe_vision.tools.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert res.returncode == 0, res.stderr
+    return res
+
+
+@pytest.mark.slow
+def test_build_states_and_replay_tools(tmp_path):
+    out = tmp_path / "map.json"
+    res = run_lfe(
+        "build-states", "--starts", "40", "--max-levels", "2", "--out", str(out), "--json"
+    )
+    assert "level 1:" in res.stderr  # progress as it goes
+    summary = json.loads(res.stdout[res.stdout.index("{") :])
+    assert summary["n_states"] >= 1 and summary["search_steps"] > 0
+    rrd = tmp_path / "replay.rrd"
+    res = run_lfe(
+        "replay",
+        "--state-map",
+        str(out),
+        "--episodes",
+        "4",
+        "--workers",
+        "1",
+        "--json",
+        "--rrd",
+        str(rrd),
+        "--record",
+        "1",
+    )
+    got = json.loads(res.stdout)
+    for key in ("success_rate", "ci95", "n_states", "mean_steps", "failure_causes"):
+        assert key in got
+    from rerun.chunk import RrdReader
+
+    paths = {c.entity_path for c in RrdReader(str(rrd)).stream().to_chunks()}
+    for want in (
+        "/ep_000/camera",
+        "/ep_000/features/ball_size",
+        "/ep_000/state/index",
+        "/ep_000/field/trajectory",
+        "/states/slices",
+    ):
+        assert any(p.startswith(want) for p in paths), (want, sorted(paths)[:20])

@@ -1,0 +1,99 @@
+"""The state builder on the fast runner: the paper's first level, bounded states, determinism."""
+
+import numpy as np
+import pytest
+
+from lfe_vision.actions import Action
+from lfe_vision.errors import ConfigError
+from lfe_vision.states.builder import StateSpaceBuilder, bounded_boundary
+from lfe_vision.states.statemap import StateMap
+from sim_render.runners import FastTrialRunner
+
+
+@pytest.fixture(scope="module")
+def runner():
+    r = FastTrialRunner()
+    yield r
+    r.close()
+
+
+@pytest.fixture(scope="module")
+def small_build(runner):
+    return StateSpaceBuilder(starts_per_level=80, max_levels=2, seed=3).fit(runner)
+
+
+def test_first_level_is_a_forward_state(small_build):
+    first = [s for s in small_build.state_map_.states if s.level == 1]
+    assert first and Action(first[0].action) is Action.FF  # the paper's Figure 5(a)
+    assert len(small_build.state_map_) <= 40
+
+
+def test_states_are_bounded_to_the_precision_target(small_build):
+    for s in small_build.state_map_.states:
+        assert s.stats["precision"] >= small_build.precision_target
+        assert s.boundary <= 7.0 + 1e-12
+        assert s.stats["inside"] >= small_build.min_points
+
+
+def test_search_steps_and_report(small_build):
+    rep = small_build.report_
+    assert [r.level for r in rep] == list(range(1, len(rep) + 1))
+    assert small_build.search_steps_ == sum(r.search_steps for r in rep) > 0
+    assert 0.0 < small_build.coverage_ <= 1.0
+    assert small_build.state_map_.metadata["search_steps"] == small_build.search_steps_
+
+
+def test_map_round_trips(small_build, tmp_path):
+    path = small_build.state_map_.save(tmp_path / "m.json")
+    assert StateMap.load(path).to_dict() == small_build.state_map_.to_dict()
+
+
+def test_same_seed_same_map(runner):
+    def content(m):
+        d = m.to_dict()
+        for level in d["metadata"]["levels"]:
+            level.pop("seconds")  # wall time
+        return d
+
+    a = StateSpaceBuilder(starts_per_level=40, max_levels=1, seed=5).fit(runner).state_map_
+    b = StateSpaceBuilder(starts_per_level=40, max_levels=1, seed=5).fit(runner).state_map_
+    assert content(a) == content(b)
+    assert a.to_dict()["states"] == b.to_dict()["states"]
+
+
+def test_level_one_state_scores_from_its_vectors(runner, small_build):
+    """Precision, checked independently: trials of FF from starts inside the S1 state score."""
+    smap = small_build.state_map_
+    starts = runner.starts(300, seed=77, difficulty=(0.0, 0.4))
+    first = [i for i, s in enumerate(smap.states) if s.level == 1][0]
+    inside = [
+        p
+        for p, c in zip(starts, smap.classify(runner.start_vectors(starts)), strict=True)
+        if c == first
+    ]
+    assert len(inside) >= 20
+    res = runner.run(
+        inside, np.zeros(len(inside), dtype=int), target=None, verify=False, max_steps=300, seed=1
+    )
+    assert res.success.mean() >= 0.7
+
+
+def test_bounded_boundary_by_hand():
+    d_pos = np.array([0.5, 1.0, 2.0, 3.0, 6.0])
+    d_neg = np.array([2.5, 4.0, 5.0])
+    b, prec, inside = bounded_boundary(d_pos, d_neg, 7.0, 0.75, 2)
+    # Inside 3.0: 4 positives and 1 negative -> 0.8; inside 6.0: 5 and 3 -> 0.625.
+    assert inside == 4 and prec == pytest.approx(0.8) and 3.0 <= b < 4.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"mode": "kd"}, "mode must be one of"),
+        ({"precision_target": 1.5}, "precision_target must be in"),
+        ({"starts_per_level": 0}, "starts_per_level must be a positive"),
+    ],
+)
+def test_bad_hyperparameters(runner, kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        StateSpaceBuilder(**kwargs).fit(runner)

@@ -1,0 +1,127 @@
+"""``lfe build-states``: build a state map by the paper's algorithm and save it.
+
+Prints the per-level report as it goes (trials, successes, states, coverage, search steps).
+
+Examples::
+
+    lfe build-states --out out/map.json
+    lfe build-states --mode split --starts 400 --out out/map_split.json --seed 1
+    lfe build-states --runner rendered --starts 40 --max-levels 2 --out out/map_rendered.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``build-states`` subcommand."""
+    p = sub.add_parser(
+        "build-states",
+        help="build a state map (paper Section 3.2)",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument(
+        "--runner",
+        choices=("fast", "rendered"),
+        default="fast",
+        help="fast: batched trials on exact features; rendered: frames through perception",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("paper", "split"),
+        default="paper",
+        help="paper: one ellipsoid per action and level; split: a few where one is not convex",
+    )
+    p.add_argument("--out", type=Path, required=True, help="where to write the state map (JSON)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--starts", type=int, default=300, help="start placements per level")
+    p.add_argument("--max-levels", type=int, default=8)
+    p.add_argument("--precision", type=float, default=0.8, help="precision target per state")
+    p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON at the end")
+    p.set_defaults(func=main)
+
+
+def build(
+    out: Path,
+    *,
+    runner: str = "fast",
+    mode: str = "paper",
+    seed: int = 0,
+    starts: int = 300,
+    max_levels: int = 8,
+    precision: float = 0.8,
+    perception: Path | None = None,
+    progress=None,
+) -> dict:
+    """Build, save and return a summary (path, states, search steps, coverage, levels)."""
+    from lfe_vision.states.builder import StateSpaceBuilder
+    from sim_render.runners import FastTrialRunner, RenderedTrialRunner
+
+    if runner == "rendered":
+        from lfe_vision.perception import Perception, PerceptionConfig
+
+        p = Perception(PerceptionConfig.load(perception) if perception else None)
+        trial_runner = RenderedTrialRunner(perception=p)
+    else:
+        trial_runner = FastTrialRunner()
+    t0 = time.perf_counter()
+    try:
+        builder = StateSpaceBuilder(
+            mode=mode,
+            starts_per_level=starts,
+            max_levels=max_levels,
+            precision_target=precision,
+            seed=seed,
+            progress=progress,
+        ).fit(trial_runner)
+    finally:
+        trial_runner.close()
+    smap = builder.state_map_
+    smap.metadata.update({"runner": runner, "wall_seconds": time.perf_counter() - t0})
+    smap.save(out)
+    return {
+        "path": str(out),
+        "n_states": len(smap),
+        "search_steps": builder.search_steps_,
+        "coverage": builder.coverage_,
+        "wall_seconds": smap.metadata["wall_seconds"],
+        "levels": smap.metadata["levels"],
+    }
+
+
+def main(args: argparse.Namespace) -> int:
+    """Build the map and print the report."""
+    summary = build(
+        args.out,
+        runner=args.runner,
+        mode=args.mode,
+        seed=args.seed,
+        starts=args.starts,
+        max_levels=args.max_levels,
+        precision=args.precision,
+        perception=args.perception,
+        progress=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    print(
+        f"{summary['n_states']} states, {summary['search_steps']:,} search steps, "
+        f"coverage {summary['coverage']:.1%}, {summary['wall_seconds']:.0f} s -> {summary['path']}"
+    )
+    for lv in summary["levels"]:
+        acts = ", ".join(
+            f"{s['action']} (prec {s['precision']:.2f}, recall {s['recall']:.2f})"
+            for s in lv["states"]
+        )
+        print(
+            f"  S{lv['level']}: {len(lv['states'])} states [{acts or '-'}] "
+            f"coverage {lv['coverage']:.1%}, "
+            f"{lv['successes']}/{lv['trials']} trials ok, {lv['search_steps']:,} steps"
+        )
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    return 0

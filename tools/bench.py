@@ -21,6 +21,7 @@ from pathlib import Path
 TARGETS = {
     "sim": "bench_sim",
     "states": "bench_states",
+    "perception": "bench_perception",
 }
 
 

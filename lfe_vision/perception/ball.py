@@ -1,0 +1,271 @@
+"""Ball measurement: the red blob, its outline's edge points, and a circle fitted to them.
+
+Two fits, both to edge points only (so a ball cut by the image border keeps its true centre and
+diameter, and the shaded lower half counts as long as the colour box includes it):
+
+- ``fit_sphere`` (default, needs the focal length): the silhouette of a sphere is the set of
+  image rays at a fixed angle ``alpha`` from the ray ``c`` to its centre, i.e. a circle on the
+  unit sphere of ray directions. With unit rays ``d_i`` that circle is the plane
+  ``d . n = 1`` (``n = c / cos(alpha)``), a linear least-squares fit. Its image is the exact
+  perspective ellipse; with ``theta`` the angle of ``c`` from the optical axis::
+
+      k     = cos^2(theta) - sin^2(alpha)
+      rho   = f sin(theta) cos(theta) / k      (distance of the ellipse centre from the
+                                                principal point, along c's direction)
+      a     = f sin(alpha) cos(alpha) / k      (semi-axis along that direction)
+      b     = f sin(alpha) / sqrt(k)           (semi-axis across it)
+
+  and the ball's features are ``ball_pos = u`` of the ellipse centre, ``ball_size = a + b``
+  (the diameter of the circle with the mean semi-axis), the ground truth's definitions.
+- ``fit_circle`` (``focal_px=None``): an algebraic circle fit in the image,
+  ``x^2 + y^2 + D x + E y + F = 0``; ``ball_size = 2 r``. Near the border a perspective ball is
+  an ellipse up to 1.3 times longer than wide: on a ball cut by the border this fit is off by
+  tens of px (p95 about 50 px on the evaluation frames, against under 1 px for the sphere).
+
+Coordinates: centred image coordinates (u right, v up, origin at the image centre), as in
+``lfe_vision.features``; edge points come in continuous pixel coordinates ``(x, y)`` and are
+converted with ``u = x - W/2``, ``v = H/2 - y``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from lfe_vision.perception.config import PerceptionConfig
+from lfe_vision.perception.edges import outline_points
+from lfe_vision.perception.masks import CoarseGrid, classify
+
+#: Fewest edge points a fit accepts.
+MIN_FIT_POINTS = 5
+
+
+@dataclass(frozen=True)
+class BallFit:
+    """A fitted ball outline in centred image coordinates.
+
+    ``u, v``: centre of the silhouette ellipse; ``semi_major``, ``semi_minor``: its semi-axes
+    (equal for the circle fit); ``angle``: direction of the major axis (rad, from +u towards +v);
+    ``rms``: rms distance (px, approximately) of the used edge points from the fit.
+    """
+
+    u: float
+    v: float
+    semi_major: float
+    semi_minor: float
+    angle: float
+    n_points: int
+    rms: float
+    model: str
+
+    @property
+    def size(self) -> float:
+        """``ball_size``: ``semi_major + semi_minor``."""
+        return self.semi_major + self.semi_minor
+
+
+def _to_centred(points_xy: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(N, 2) pixel coordinates (x, y) to centred (u, v) = (x - W/2, H/2 - y)."""
+    return points_xy * (1.0, -1.0) + (-0.5 * width, 0.5 * height)
+
+
+def fit_circle(points_uv: np.ndarray) -> BallFit | None:
+    """Algebraic circle fit to points (N, 2) in centred coordinates; None when degenerate.
+
+    Least squares on ``u^2 + v^2 + D u + E v + F = 0``: centre ``(-D/2, -E/2)``,
+    ``r = sqrt(D^2/4 + E^2/4 - F)``.
+    """
+    pts = np.asarray(points_uv, dtype=np.float64)
+    n = len(pts)
+    if n < MIN_FIT_POINTS:
+        return None
+    m = pts.sum(axis=0) / n  # centre the data for conditioning
+    a = np.ones((n, 3))
+    a[:, :2] = pts - m
+    rhs = -(a[:, :2] ** 2).sum(axis=1)
+    ok, sol = cv2.solve(a.T @ a, (a.T @ rhs).reshape(3, 1))  # normal equations
+    if not ok:
+        return None
+    d, e, f = sol.ravel()
+    r2 = 0.25 * (d * d + e * e) - f
+    if not np.isfinite(r2) or r2 <= 0:
+        return None
+    uc, vc, r = -0.5 * d + m[0], -0.5 * e + m[1], math.sqrt(r2)
+    res = np.sqrt(((pts - (uc, vc)) ** 2).sum(axis=1)) - r
+    return BallFit(float(uc), float(vc), r, r, 0.0, n, float(np.sqrt(res @ res / n)), "circle")
+
+
+def fit_sphere(points_uv: np.ndarray, focal_px: float) -> BallFit | None:
+    """Perspective-exact sphere silhouette fit (see the module docstring); None when degenerate.
+
+    Args:
+        points_uv: edge points (N, 2) in centred image coordinates.
+        focal_px: the camera's focal length in px.
+    """
+    pts = np.asarray(points_uv, dtype=np.float64)
+    n = len(pts)
+    if n < MIN_FIT_POINTS:
+        return None
+    f = float(focal_px)
+    d = np.empty((n, 3))
+    d[:, :2] = pts
+    d[:, 2] = f
+    d /= np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]  # unit rays
+    # Plane d . n = 1 through the unit rays: normal equations (D^T D) n = D^T 1.
+    a_mat = d.T @ d
+    b_vec = d.sum(axis=0)
+    ok, sol = cv2.solve(a_mat, b_vec.reshape(3, 1))
+    if not ok:
+        return None
+    nv = sol.ravel()
+    nx, ny, nz = float(nv[0]), float(nv[1]), float(nv[2])
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if not math.isfinite(norm) or norm <= 1.0 + 1e-12 or nz <= 0:
+        return None
+    cos_a = 1.0 / norm
+    sin_a = math.sqrt(1.0 - cos_a * cos_a)
+    cos_t = nz / norm
+    sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
+    k = cos_t * cos_t - sin_a * sin_a  # > 0: the whole cone is in front of the camera
+    if k <= 1e-9:
+        return None
+    rho = f * sin_t * cos_t / k
+    a = f * sin_a * cos_a / k
+    b = f * sin_a / math.sqrt(k)
+    phi = math.atan2(ny, nx) if sin_t > 1e-12 else 0.0
+    # rms residual: sum (d . n - 1)^2 = n^T A n - 2 n^T b + N (no pass over the points). A ray
+    # delta rad off the cone has d . n - 1 ~ -delta tan(alpha); a radian near the cone's axis is
+    # about f / cos^2(theta) px in the image.
+    ss = max(float(nv @ a_mat @ nv) - 2.0 * float(nv @ b_vec) + n, 0.0)
+    rms = math.sqrt(ss / n) * (cos_a / sin_a) * f / (cos_t * cos_t)
+    return BallFit(rho * math.cos(phi), rho * math.sin(phi), a, b, phi, n, rms, "sphere")
+
+
+def fit_ball(points_uv: np.ndarray, config: PerceptionConfig) -> tuple[BallFit | None, np.ndarray]:
+    """Fit with the configured model, drop points further than ``fit_trim_px``, fit again.
+
+    Returns the fit (None when degenerate) and the boolean mask of the edge points used.
+    """
+    pts = np.asarray(points_uv, dtype=np.float64)
+    used = np.ones(len(pts), dtype=bool)
+
+    def fit(p: np.ndarray) -> BallFit | None:
+        if config.focal_px is None:
+            return fit_circle(p)
+        return fit_sphere(p, config.focal_px)
+
+    result = fit(pts)
+    if result is None or config.fit_trim_px <= 0 or result.rms <= 0.5 * config.fit_trim_px:
+        return result, used
+    res = residuals_px(pts, result, config)
+    keep = np.abs(res) <= config.fit_trim_px
+    if keep.sum() >= max(MIN_FIT_POINTS, len(pts) // 2) and not keep.all():
+        again = fit(pts[keep])
+        if again is not None:
+            return again, keep
+    return result, used
+
+
+def residuals_px(points_uv: np.ndarray, fit: BallFit, config: PerceptionConfig) -> np.ndarray:
+    """Signed distances (px, approximately; outside positive) of points from a fitted outline."""
+    pts = np.asarray(points_uv, dtype=np.float64)
+    if fit.model == "circle" or config.focal_px is None:
+        return np.hypot(pts[:, 0] - fit.u, pts[:, 1] - fit.v) - fit.semi_major
+    # Ellipse in its own axes: (x/a)^2 + (y/b)^2 = 1; radial residual ~ (q - 1) * mean radius / 2.
+    ca, sa = math.cos(fit.angle), math.sin(fit.angle)
+    du, dv = pts[:, 0] - fit.u, pts[:, 1] - fit.v
+    x = (du * ca + dv * sa) / fit.semi_major
+    y = (-du * sa + dv * ca) / fit.semi_minor
+    return (np.sqrt(x * x + y * y) - 1.0) * 0.5 * fit.size
+
+
+@dataclass(frozen=True)
+class BallMeasurement:
+    """What the ball stage found: visibility, the fit, its edge points and the blob's area."""
+
+    visible: bool
+    fit: BallFit | None
+    edge_points: np.ndarray  # (N, 2) continuous pixel coordinates (x, y) of the outline
+    used: np.ndarray  # (N,) bool: points kept by the final fit
+    area: float  # px^2 of the blob inside the image (estimated from the grid when large)
+    bbox: tuple[int, int, int, int] | None  # x, y, w, h (full resolution) of the region
+
+    @classmethod
+    def none(cls) -> BallMeasurement:
+        """No ball in the frame."""
+        return cls(False, None, np.empty((0, 2)), np.empty(0, dtype=bool), 0.0, None)
+
+
+def largest_blob(mask: np.ndarray, max_components: int) -> np.ndarray | None:
+    """The largest external contour of a uint8 mask (holes ignored), or None."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return None
+    if len(contours) == 1:
+        return contours[0]
+    if len(contours) > 4 * max_components:  # a noisy frame: rank the biggest boxes only
+        boxes = np.array([cv2.boundingRect(c)[2:] for c in contours])
+        order = np.argsort(-(boxes[:, 0] * boxes[:, 1]))[:max_components]
+        contours = [contours[i] for i in order]
+    # Pixel count of a filled pixel polygon ~ area + perimeter / 2 + 1 (Pick's theorem).
+    sizes = [cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 for c in contours]
+    return contours[int(np.argmax(sizes))]
+
+
+def measure_ball(
+    frame: np.ndarray, coarse_mask: np.ndarray, grid: CoarseGrid, config: PerceptionConfig
+) -> BallMeasurement:
+    """Find the ball in ``frame`` from its coarse mask and fit its outline at full resolution.
+
+    The largest red blob on the coarse grid gives a region (one sample beyond the blob on every
+    side). Its rows and columns are scanned at full resolution - all of them in a small region,
+    every 2nd or 4th one in larger ones - and each scan line's outermost cracks are the edge
+    points (``outline_points``).
+    """
+    contour = largest_blob(coarse_mask, config.max_components)
+    if contour is None:
+        return BallMeasurement.none()
+    j0, i0, bw, bh = cv2.boundingRect(contour)
+    rows, cols = grid.rows, grid.cols
+    nr, nc = grid.shape
+    height, width = grid.height, grid.width
+    x0 = int(cols[max(j0 - 1, 0)])
+    x1 = int(cols[min(j0 + bw, nc - 1)]) + 1
+    y0 = int(rows[max(i0 - 1, 0)])
+    y1 = int(rows[min(i0 + bh, nr - 1)]) + 1
+    size = max(x1 - x0, y1 - y0)
+    step = 1 if size <= 32 else (2 if size <= 72 else 4)
+    colour = config.ball_hsv
+    if step == 1:
+        scan_rows = scan_cols = classify(frame[y0:y1, x0:x1], colour)
+    else:  # both scans in one colour test
+        rows_px = frame[y0:y1:step, x0:x1]
+        cols_px = frame[y0:y1, x0:x1:step]
+        both = classify(np.concatenate([rows_px.reshape(-1, 3), cols_px.reshape(-1, 3)]), colour)
+        scan_rows = both[: rows_px.shape[0] * rows_px.shape[1]].reshape(rows_px.shape[:2])
+        scan_cols = both[rows_px.shape[0] * rows_px.shape[1] :].reshape(cols_px.shape[:2])
+    if step == 1:
+        area = float(np.count_nonzero(scan_rows))
+    else:  # coarse samples of the blob, each standing for step^2 px
+        area = float(cv2.countNonZero(coarse_mask[i0 : i0 + bh, j0 : j0 + bw])) * grid.step**2
+    points = outline_points(scan_rows, scan_cols, x0, y0, step, width, height)
+    bbox = (x0, y0, x1 - x0, y1 - y0)
+    if area < config.min_ball_area or len(points) < MIN_FIT_POINTS:
+        return BallMeasurement(False, None, points, np.zeros(len(points), bool), area, bbox)
+    fit, used = fit_ball(_to_centred(points, width, height), config)
+    return BallMeasurement(fit is not None, fit, points, used, area, bbox)
+
+
+__all__ = [
+    "BallFit",
+    "BallMeasurement",
+    "fit_ball",
+    "fit_circle",
+    "fit_sphere",
+    "largest_blob",
+    "measure_ball",
+    "residuals_px",
+]

@@ -1,0 +1,99 @@
+import argparse
+import json
+
+import numpy as np
+import pytest
+from lfe_vision.tools.cli import main as lfe
+
+from lfe_vision.perception.config import HsvRange, PerceptionConfig
+from lfe_vision.perception.tuning import fit_hsv_range
+from lfe_vision.perception.viz import ENTITIES
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tune")
+    bad = PerceptionConfig(ball_hsv=HsvRange(170, 10, 120, 255, 150, 255))  # drops the shade
+    start = bad.save(d / "start.json")
+    out, rrd = d / "tuned.json", d / "tune.rrd"
+    code = lfe(
+        [
+            "tune",
+            "--frames",
+            "24",
+            "--seed",
+            "3",
+            "--config",
+            str(start),
+            "--out",
+            str(out),
+            "--rrd",
+            str(rrd),
+            "--json",
+        ]
+    )
+    assert code == 0
+    return out, rrd
+
+
+def test_tune_writes_a_config_that_fixes_a_bad_threshold(tuned, capsys):
+    out, _ = tuned
+    cfg = PerceptionConfig.load(out)
+    assert cfg.ball_hsv.v_min < 100  # the shaded lower half is back in the box
+    assert cfg.ball_hsv.wraps and 100 <= cfg.goal_hsv.h_lo <= cfg.goal_hsv.h_hi <= 130
+
+
+def test_tune_prints_before_and_after(tmp_path, capsys):
+    code = lfe(["tune", "--frames", "6", "--seed", "4", "--out", str(tmp_path / "p.json")])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "before med/p95/max" in text and "after med/p95/max" in text
+    for name in ("ball_size", "ball_pos", "goal_size", "goal_pos", "goal_orient"):
+        assert name in text
+
+
+def test_rrd_has_every_stage(tuned):
+    from rerun.chunk import RrdReader
+
+    _, rrd = tuned
+    reader = RrdReader(str(rrd))
+    assert any(r.application_id == "lfe_tune" for r in reader.recordings())
+    entities = {c.entity_path for c in reader.stream().to_chunks()}
+    for e in ENTITIES:
+        assert f"/perception/{e}" in entities, e
+    assert "/perception/truth/ball_size" in entities
+
+
+def test_fit_hsv_range_covers_the_object_and_rejects_the_rest():
+    rng = np.random.default_rng(0)
+    red = np.stack(
+        [
+            rng.choice([178, 179, 0, 1, 2], 5000),
+            rng.integers(210, 256, 5000),
+            rng.integers(60, 256, 5000),
+        ],
+        axis=1,
+    ).astype(np.uint8)
+    green = np.stack(
+        [rng.integers(50, 70, 5000), rng.integers(80, 150, 5000), rng.integers(60, 200, 5000)],
+        axis=1,
+    ).astype(np.uint8)
+    pinkish = np.stack(
+        [np.full(500, 1), rng.integers(0, 100, 500), rng.integers(100, 255, 500)], axis=1
+    ).astype(np.uint8)  # same hue, low saturation: background
+    box = fit_hsv_range(red, np.concatenate([green, pinkish]))
+    assert box.wraps
+    assert 100 <= box.s_min <= 210
+
+
+def test_bench_perception_json():
+    from lfe_vision.tools.bench_perception import run
+
+    result = run(argparse.Namespace(quick=True, repeats=1))
+    json.dumps(result)
+    assert result["frames"] == 60
+    assert result["fps"] > 0 and result["baseline_fps"] > 0
+    assert result["speed_ratio"] == pytest.approx(result["fps"] / result["baseline_fps"], rel=0.02)
+    assert result["speed_ratio"] > 1.0
+    for name in ("ball_size", "goal_pos"):
+        assert result["errors"][name]["median"] < result["baseline_errors"][name]["median"]

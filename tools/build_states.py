@@ -41,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--starts", type=int, default=300, help="start placements per level")
     p.add_argument("--max-levels", type=int, default=8)
-    p.add_argument("--precision", type=float, default=0.8, help="precision target per state")
+    p.add_argument("--precision", type=float, default=0.9, help="precision target per state")
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")
     p.add_argument("--json", action="store_true", help="print the report as JSON at the end")
     p.set_defaults(func=main)
@@ -55,7 +55,7 @@ def build(
     seed: int = 0,
     starts: int = 300,
     max_levels: int = 8,
-    precision: float = 0.8,
+    precision: float = 0.9,
     perception: Path | None = None,
     progress=None,
 ) -> dict:

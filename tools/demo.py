@@ -1,21 +1,22 @@
-"""``lfe demo``: the main job on the built-in default scene (what ``make demo`` runs).
+"""``lfe demo``: the whole pipeline at a small scale on the default scene (``make demo``).
 
-For now: drive the robot from a seeded ``visible`` placement with the scripted yardstick
-controller (true positions), render every control period from the onboard camera and the
-overview camera, and write the clip as lossless PNG frames and a Rerun recording with the
-frames, the ground-truth features over time and a top-down field map.
+1. Build a state map with the paper's algorithm on the fast runner (a few levels, small).
+2. Replay it in closed loop with vision in the loop (rendered frames -> perception -> map)
+   from seeded held-out ``visible`` placements and print the success rate.
+3. Record the first episodes to a Rerun file and write the first one's onboard frames as
+   lossless PNGs.
 
 Examples::
 
     lfe demo --out out/demo
-    lfe demo --out out/demo --seed 3 --max-steps 200
-    rerun out/demo/demo.rrd      # view the recording
+    lfe demo --out out/demo --starts 200 --episodes 60
+    rerun out/demo/replay.rrd      # view the recording
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import sys
 import time
 from pathlib import Path
 
@@ -25,111 +26,110 @@ import cv2
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` subcommand."""
     p = sub.add_parser(
-        "demo", help="render a clip from the default scene", description=__doc__.splitlines()[0]
+        "demo", help="the whole pipeline, small", description=__doc__.splitlines()[0]
     )
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
-    p.add_argument("--seed", type=int, default=1, help="placement seed")
-    p.add_argument("--max-steps", type=int, default=300, help="control periods at most")
+    p.add_argument("--seed", type=int, default=0, help="builder seed")
+    p.add_argument("--starts", type=int, default=120, help="start placements per level")
+    p.add_argument("--levels", type=int, default=4, help="levels at most")
+    p.add_argument("--episodes", type=int, default=40, help="closed-loop episodes with vision")
+    p.add_argument("--record", type=int, default=2, help="episodes to record")
     p.set_defaults(func=main)
 
 
-def render_clip(out: Path, *, seed: int = 1, max_steps: int = 300) -> dict:
-    """Render the yardstick clip into ``out``; return a summary with the files written."""
-    import rerun as rr
+def run_demo(
+    out: Path,
+    *,
+    seed: int = 0,
+    starts: int = 120,
+    levels: int = 4,
+    episodes: int = 40,
+    record: int = 2,
+    say=print,
+) -> dict:
+    """Run the small pipeline into ``out`` and return what it measured and wrote."""
+    from lfe_vision.tools.build_states import build
+    from lfe_vision.tools.replay import HELD_OUT_SEED, replay
 
-    from lfe_vision.features import FEATURE_NAMES
-    from sim_render import PlacementSampler, SceneConfig, SoccerSim
-    from sim_render.oracle import YardstickController
-    from sim_render.render import Renderer
+    from lfe_vision.states.statemap import StateMap
+    from sim_render import PlacementSampler, SceneConfig
+    from sim_render.episodes import EpisodeSpec, episode_steps
+    from sim_render.recording import record_episodes
 
-    cfg = SceneConfig()
-    sim = SoccerSim(cfg)
-    place = PlacementSampler(cfg, "visible").sample(1, seed=seed)[0]
-    controller = YardstickController(cfg)
-    frames_dir = out / "frames"
-    frames_dir.mkdir(parents=True, exist_ok=True)
-    for old in frames_dir.glob("*.png"):
-        old.unlink()
-    rrd = out / "demo.rrd"
-    rec = rr.RecordingStream("lfe_demo", recording_id=f"demo-{seed}")
-    rec.save(rrd)
-    fl, fw, gw = 0.5 * cfg.field_length, 0.5 * cfg.field_width, 0.5 * cfg.goal_width
-    rec.log(
-        "field/lines",
-        rr.LineStrips2D(
-            [
-                [[-fl, -fw], [fl, -fw], [fl, fw], [-fl, fw], [-fl, -fw]],
-                [[0, -fw], [0, fw]],
-                [[fl, -gw], [fl + 0.2, -gw], [fl + 0.2, gw], [fl, gw]],
-            ],
-            colors=[(200, 200, 200)],
-        ),
-        static=True,
-    )
+    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    features = sim.reset(place, seed=seed)
-    outcome = None
-    with Renderer(sim.model, cfg) as renderer:
-        for k in range(max_steps + 1):
-            frame = renderer.render(sim.data)
-            cv2.imwrite(
-                str(frames_dir / f"onboard_{k:04d}.png"), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR)
-            )
-            rec.set_time("step", sequence=k)
-            rec.set_time("sim_time", duration=k * cfg.control_period)
-            rec.log("camera/onboard", rr.Image(frame).compress(jpeg_quality=90))
-            rec.log(
-                "camera/overview", rr.Image(renderer.overview(sim.data)).compress(jpeg_quality=80)
-            )
-            for name, value in zip(FEATURE_NAMES, features.vector(), strict=True):
-                if math.isfinite(value):
-                    rec.log(f"features/{name}", rr.Scalars(float(value)))
-            x, y, yaw = (float(v) for v in sim.robot)
-            rec.log("field/robot", rr.Points2D([[x, y]], radii=[0.12], colors=[(240, 240, 240)]))
-            rec.log(
-                "field/robot_heading",
-                rr.LineStrips2D([[[x, y], [x + 0.25 * math.cos(yaw), y + 0.25 * math.sin(yaw)]]]),
-            )
-            rec.log(
-                "field/ball",
-                rr.Points2D(
-                    [sim.ball[:2].tolist()], radii=[cfg.ball_radius], colors=[(230, 40, 30)]
-                ),
-            )
-            if outcome is not None or k == max_steps:
-                break
-            action = int(controller.act(sim.robot[None], sim.ball[None])[0])
-            res = sim.step(action)
-            rec.log("action", rr.TextLog(res.action.name))
-            features = res.features
-            if res.outcome.done:
-                outcome = res.outcome
-        rec.log(
-            "events",
-            rr.TextLog(
-                f"outcome: {outcome.name if outcome else 'RUNNING'} after {sim.steps} steps"
-            ),
+    say(f"1/3 building a state map ({starts} starts per level, up to {levels} levels)")
+    built = build(
+        out / "state_map.json",
+        starts=starts,
+        max_levels=levels,
+        seed=seed,
+        progress=lambda s: say("    " + s),
+    )
+    say(
+        f"    {built['n_states']} states, {built['search_steps']:,} search steps, "
+        f"coverage {built['coverage']:.1%}"
+    )
+    say(f"2/3 replaying {episodes} episodes with vision in the loop")
+    summary = replay(
+        out / "state_map.json",
+        episodes=episodes,
+        progress=lambda d, n: say(f"    {d}/{n} episodes"),
+    )
+    summary.pop("episodes_detail")
+    say(f"3/3 recording {record} episodes")
+    smap = StateMap.load(out / "state_map.json")
+    rrd = record_episodes(smap, out / "replay.rrd", episodes=record, seed=HELD_OUT_SEED)
+    frames = out / "frames"
+    frames.mkdir(exist_ok=True)
+    for old in frames.glob("*.png"):
+        old.unlink()
+    cfg = SceneConfig()
+    place = PlacementSampler(cfg, "visible").sample(1, seed=HELD_OUT_SEED)[0]
+    n_frames = 0
+    for rec in episode_steps(EpisodeSpec(cfg, smap.to_dict()), place, 0):
+        cv2.imwrite(
+            str(frames / f"onboard_{rec['step']:04d}.png"),
+            cv2.cvtColor(rec["frame"], cv2.COLOR_RGB2BGR),
         )
-    rec.flush(timeout_sec=30.0)
+        n_frames += 1
     return {
-        "placement": place.to_dict(),
-        "outcome": outcome.name if outcome else "RUNNING",
-        "steps": sim.steps,
-        "frames": len(list(frames_dir.glob("onboard_*.png"))),
-        "frames_dir": str(frames_dir),
+        "state_map": str(out / "state_map.json"),
+        "n_states": built["n_states"],
+        "search_steps": built["search_steps"],
+        "replay": summary,
         "rrd": str(rrd),
+        "frames": n_frames,
+        "frames_dir": str(frames),
         "seconds": time.perf_counter() - t0,
     }
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run the demo and print what it wrote."""
-    summary = render_clip(args.out, seed=args.seed, max_steps=args.max_steps)
-    print(
-        f"yardstick from a seeded visible placement: {summary['outcome']} "
-        f"after {summary['steps']} steps"
+    """Run the demo and print the summary."""
+    res = run_demo(
+        args.out,
+        seed=args.seed,
+        starts=args.starts,
+        levels=args.levels,
+        episodes=args.episodes,
+        record=args.record,
+        say=lambda s: print(s, file=sys.stderr, flush=True),
     )
-    print(f"wrote {summary['frames']} PNG frames to {summary['frames_dir']}")
-    print(f"wrote {summary['rrd']}  (view it with: rerun {summary['rrd']})")
-    print(f"took {summary['seconds']:.1f} s")
+    r = res["replay"]
+    lo, hi = r["ci95"]
+    print(
+        f"state map: {res['n_states']} states, {res['search_steps']:,} search steps "
+        f"-> {res['state_map']}"
+    )
+    print(
+        f"vision in the loop: {r['successes']}/{r['episodes']} scored = {r['success_rate']:.1%} "
+        f"(95% CI {lo:.1%}-{hi:.1%}), mean {r['mean_steps']:.0f} steps; "
+        f"failures {r['failure_causes'] or 'none'}"
+    )
+    print(
+        f"recording: {res['rrd']} (view with: rerun {res['rrd']}); "
+        f"{res['frames']} PNG frames in {res['frames_dir']}"
+    )
+    print(f"took {res['seconds']:.0f} s")
     return 0

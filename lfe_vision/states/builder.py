@@ -109,7 +109,7 @@ class StateSpaceBuilder:
         max_trial_steps: int = 150,
         verify: bool = True,
         coverage_target: float = 0.95,
-        precision_target: float = 0.8,
+        precision_target: float = 0.9,
         min_points: int = 40,
         min_trials: int = 5,
         max_split: int = 3,

@@ -184,6 +184,10 @@ class SoccerSim:
             raise RuntimeError(f"episode is over ({self.outcome.name}); call reset()")
         self.data.ctrl[:] = wheel_ctrl(self.config, self._noise.wheels(int(act)))
         mujoco.mj_step(self.model, self.data, nstep=self.config.physics_substeps)
+        # mj_step leaves poses and cameras as they were before its last integration; bring them
+        # to the new state so a frame rendered now shows it (physics depends on state only).
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
         self.steps += 1
         self._history.append((self.robot.copy(), self.ball.copy()))
         out = Outcome(int(outcome_of(self.config, self.ball, self.robot)[0]))

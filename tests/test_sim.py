@@ -148,3 +148,15 @@ def test_started_motors_move_at_once(sim, config):
     assert (sim.robot[0] - START.robot_x) / config.control_period == pytest.approx(
         config.wheel_speed, rel=0.05
     )
+
+
+def test_frames_after_a_step_show_the_new_state(sim, renderer):
+    """After step(), the rendered frame and the ground truth describe the same instant."""
+    from sim_render.render import SEG_BALL
+
+    sim.reset(Placement(0.0, 0.0, 0.0, 0.5, 0.1))
+    for _ in range(5):
+        res = sim.step(Action.BF)  # spinning: a stale camera would be ~1 degree behind
+    seg = renderer.segmentation(sim.data)
+    rows, cols = np.nonzero(seg == SEG_BALL)
+    assert abs((cols + 0.5 - 256).mean() - res.features.ball_pos) < 0.5

@@ -21,6 +21,7 @@ from pathlib import Path
 TARGETS = {
     "sim": "bench_sim",
     "states": "bench_states",
+    "dataset": "bench_dataset",
     "perception": "bench_perception",
 }
 

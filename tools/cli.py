@@ -22,6 +22,7 @@ SUBCOMMANDS = (
     "build-states",
     "replay",
     "bench",
+    "dataset",
     "tune",
 )
 

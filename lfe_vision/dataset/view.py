@@ -1,0 +1,133 @@
+"""Export a dataset to a Rerun recording (``.rrd``) for viewing: ``rerun FILE.rrd``.
+
+Per episode ``ep_XXXXX`` (timelines ``step`` and ``sim_time``):
+
+- ``ep_XXXXX/camera``: the frame (JPEG-compressed in the recording unless ``jpeg_quality`` is
+  None); ``ep_XXXXX/camera/segmentation``: the label image, when stored;
+- ``ep_XXXXX/features/<name>/truth`` and ``.../perceived``: the five features as time series
+  (perceived only when a perception object is given; hidden objects leave gaps);
+- ``ep_XXXXX/field/robot``, ``.../robot_heading``, ``.../ball``: top-down positions in metres on
+  the static map ``ep_XXXXX/field/lines`` (outline, half-way line, goal);
+- ``ep_XXXXX/events``: the outcome on the last step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import rerun as rr
+
+from lfe_vision.dataset.format import SEGMENTATION_LABELS
+from lfe_vision.dataset.reader import Dataset
+from lfe_vision.features import FEATURE_NAMES, Features
+
+#: Colours of the segmentation labels in the viewer.
+LABEL_COLOURS = {
+    0: (0, 0, 0),
+    1: (230, 40, 30),
+    2: (40, 90, 230),
+    3: (90, 40, 230),
+    4: (40, 200, 230),
+}
+
+
+class FeatureExtractor(Protocol):
+    """Anything with ``extract(frame) -> Features`` (e.g. ``lfe_vision.perception.Perception``)."""
+
+    def extract(self, frame: np.ndarray) -> Features:
+        """Features of one RGB frame."""
+
+
+def _field_lines(cfg: dict) -> list[np.ndarray]:
+    fl, fw, gw = 0.5 * cfg["field_length"], 0.5 * cfg["field_width"], 0.5 * cfg["goal_width"]
+    outline = np.array([[-fl, -fw], [fl, -fw], [fl, fw], [-fl, fw], [-fl, -fw]])
+    half = np.array([[0.0, -fw], [0.0, fw]])
+    depth = 0.2
+    goal = np.array([[fl, -gw], [fl + depth, -gw], [fl + depth, gw], [fl, gw]])
+    return [outline, half, goal]
+
+
+def export_rerun(
+    ds: Dataset,
+    path: str | Path,
+    *,
+    episodes: Sequence[int] | None = None,
+    perception: FeatureExtractor | None = None,
+    jpeg_quality: int | None = 90,
+    segmentation: bool = True,
+) -> Path:
+    """Write a Rerun recording of ``ds`` to ``path`` and return the path.
+
+    Args:
+        ds: an open dataset.
+        path: the ``.rrd`` file to write (its folder is created).
+        episodes: indices to export (default: all).
+        perception: when given, its perceived features are logged beside the ground truth (its
+            ``reset()``, when it has one, is called at the start of every episode).
+        jpeg_quality: JPEG quality of the frames in the recording; None stores raw pixels.
+        segmentation: log the segmentation track when the dataset has one.
+
+    Raises:
+        DatasetError: naming the file of a broken frame or table.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream("lfe_dataset", recording_id=f"{ds.name}-{ds.seed}")
+    rec.save(path)
+    labels = [
+        (k, name, LABEL_COLOURS.get(k, (255, 255, 255))) for k, name in SEGMENTATION_LABELS.items()
+    ]
+    rec.log("/", rr.AnnotationContext(labels), static=True)
+    robot_len = float(ds.scene_config["robot_length"])
+    lines = _field_lines(ds.scene_config)
+    for index in range(len(ds)) if episodes is None else episodes:
+        ep = ds[index]
+        steps = ep.steps()
+        seg = ep.segmentation if segmentation else None
+        base = ep.name
+        reset = getattr(perception, "reset", None)
+        if reset is not None:
+            reset()  # a new sequence: forget last-seen sides and smoothing
+        field_map = rr.LineStrips2D(lines, colors=[(200, 200, 200)])
+        rec.log(f"{base}/field/lines", field_map, static=True)
+        for k, frame in enumerate(ep.frames):
+            row = steps[k]
+            rec.set_time("step", sequence=int(row["step"]))
+            rec.set_time("sim_time", duration=float(row["time"]))
+            image = rr.Image(frame)
+            rec.log(f"{base}/camera", image.compress(jpeg_quality) if jpeg_quality else image)
+            if seg is not None:
+                rec.log(
+                    f"{base}/camera/segmentation",
+                    rr.SegmentationImage(seg[k].astype(np.uint16), opacity=0.5),
+                )
+            perceived = perception.extract(frame).vector() if perception is not None else None
+            for j, name in enumerate(FEATURE_NAMES):
+                if math.isfinite(row[name]):
+                    rec.log(f"{base}/features/{name}/truth", rr.Scalars(float(row[name])))
+                if perceived is not None and math.isfinite(perceived[j]):
+                    rec.log(f"{base}/features/{name}/perceived", rr.Scalars(float(perceived[j])))
+            x, y, yaw = float(row["robot_x"]), float(row["robot_y"]), float(row["robot_yaw"])
+            nose = [x + robot_len * math.cos(yaw), y + robot_len * math.sin(yaw)]
+            rec.log(
+                f"{base}/field/robot", rr.Points2D([[x, y]], radii=[0.1], colors=[(240, 240, 240)])
+            )
+            rec.log(
+                f"{base}/field/robot_heading",
+                rr.LineStrips2D([[[x, y], nose]], colors=[(255, 200, 0)]),
+            )
+            rec.log(
+                f"{base}/field/ball",
+                rr.Points2D(
+                    [[float(row["ball_x"]), float(row["ball_y"])]],
+                    radii=[0.09],
+                    colors=[(230, 40, 30)],
+                ),
+            )
+        rec.log(f"{base}/events", rr.TextLog(f"{ep.name}: {ep.outcome} after {len(ep)} frames"))
+    rec.flush(timeout_sec=30.0)
+    return path

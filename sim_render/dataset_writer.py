@@ -1,0 +1,545 @@
+"""Render a dataset from a recipe: parallel, resumable, byte-identical for any worker count.
+
+``make_dataset(recipe, out, workers=N, resume=...)`` renders the recipe's episodes in ``N``
+spawned worker processes (each creates its own MuJoCo renderer; never fork after GL init) and
+writes each episode atomically: into ``out/.tmp/ep_XXXXX`` first, then one rename to
+``out/episodes/ep_XXXXX``. A killed run therefore leaves only whole episodes (plus ``.tmp``,
+which the next run removes); ``resume=True`` renders the missing ones. ``dataset.json`` is written
+at the start (``"complete": false``) and rewritten at the end with every episode's record.
+
+Determinism: episode ``i`` depends only on the recipe and ``i``. Its random streams come from
+``numpy.random.SeedSequence(recipe.seed, spawn_key=(i,))`` (= ``SeedSequence(seed).spawn(n)[i]``),
+spawned into five children: placement, execution noise, policy, appearance, pixel noise. PNG
+(zlib) and Parquet encoding are deterministic, and the metadata holds no times or paths, so the
+same recipe gives the same bytes whatever the number of workers or interruptions.
+
+Frames and ground truth are of the same instant (the world state after ``step`` periods); the
+scene's ``sensor_delay`` matters only to a controller in closed loop, not to stored data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import shutil
+import signal
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+import lfe_vision
+from lfe_vision.actions import Action
+from lfe_vision.dataset.format import (
+    EPISODE_FILE,
+    EPISODES_DIR,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    FRAMES_DIR,
+    METADATA_FILE,
+    OUTCOME_NAMES,
+    PARQUET_COMPRESSION,
+    PNG_COMPRESSION,
+    SEGMENTATION_DIR,
+    SEGMENTATION_LABELS,
+    STEP_COLUMN_NAMES,
+    STEP_SCHEMA,
+    STEPS_FILE,
+    TMP_DIR,
+    dump_json,
+    encode_frame,
+    encode_labels,
+    episode_name,
+    frame_name,
+    load_json,
+    sha256_bytes,
+    sha256_file,
+    write_bytes_atomic,
+)
+from lfe_vision.errors import ConfigError, DatasetError, RenderError
+from lfe_vision.features import FEATURE_NAMES, SideTracker
+from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
+from sim_render.camera import CameraIntrinsics
+from sim_render.config import SceneConfig
+from sim_render.gl import mujoco
+from sim_render.placement import PlacementSampler
+from sim_render.recipe import PolicySpec, Recipe
+from sim_render.sim import Outcome, SoccerSim
+
+#: Order of the child seed sequences of one episode.
+SEED_STREAMS = ("placement", "execution", "policy", "appearance", "pixel_noise")
+
+Policy = Callable[[int], int]
+
+
+def episode_seeds(seed: int, index: int) -> dict[str, np.random.SeedSequence]:
+    """The named random streams of episode ``index`` (see the module docstring)."""
+    children = np.random.SeedSequence(seed, spawn_key=(index,)).spawn(len(SEED_STREAMS))
+    return dict(zip(SEED_STREAMS, children, strict=True))
+
+
+def make_policy(spec: PolicySpec, rng: np.random.Generator) -> Policy:
+    """A function ``frame index -> action id`` for ``spec`` (the extension point for new kinds)."""
+    if spec.kind == "repeat":
+        action = int(Action[spec.action])
+        return lambda k: action
+    if spec.kind == "random":
+        choices = np.array([int(Action[a]) for a in spec.actions])
+        state = {"action": int(choices[0])}
+
+        def random_policy(k: int) -> int:
+            if k % spec.hold == 0:
+                state["action"] = int(rng.choice(choices))
+            return state["action"]
+
+        return random_policy
+    raise ConfigError(f"policy.kind {spec.kind!r} is not available yet")
+
+
+def dataset_metadata(
+    recipe: Recipe, episodes: list[dict[str, Any]], *, complete: bool
+) -> dict[str, Any]:
+    """The content of ``dataset.json`` (no times, paths or worker counts: deterministic)."""
+    config = recipe.scene_config()
+    intr = CameraIntrinsics.from_config(config)
+    return {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "complete": complete,
+        "name": recipe.name,
+        "description": recipe.description,
+        "seed": recipe.seed,
+        "recipe": recipe.to_dict(),
+        "scene_config": json.loads(json.dumps(config.to_dict())),
+        "camera": {
+            "focal_px": intr.focal_px,
+            "width": intr.width,
+            "height": intr.height,
+            "fovy_deg": intr.fovy_deg,
+            "cx": intr.width / 2 - 0.5,
+            "cy": intr.height / 2 - 0.5,
+            "convention": "pixel (col, row) = (cx + u, cy - v); u right, v up, from the centre",
+        },
+        "fps": 1.0 / config.control_period,
+        "frame_encoding": {
+            "codec": "png",
+            "channels": "rgb",
+            "zlib_level": PNG_COMPRESSION,
+            "strategy": "rle",
+            "filter": "sub",
+        },
+        "table_encoding": {"format": "parquet", "compression": PARQUET_COMPRESSION},
+        "segmentation_labels": {str(k): v for k, v in SEGMENTATION_LABELS.items()},
+        "software": {
+            "lfe_vision": lfe_vision.__version__,
+            "mujoco": mujoco.__version__,
+            "opencv": cv2.__version__,
+            "numpy": np.__version__,
+            "pyarrow": pa.__version__,
+        },
+        "n_episodes": len(episodes),
+        "n_frames": sum(r["n_frames"] for r in episodes),
+        "episodes": episodes,
+    }
+
+
+class EpisodeRenderer:
+    """Renders episodes of one recipe; owns a simulator and a GL renderer (one per process)."""
+
+    def __init__(self, recipe: Recipe) -> None:
+        from sim_render.render import Renderer
+
+        self.recipe = recipe
+        self.config: SceneConfig = recipe.scene_config()
+        self.sim = SoccerSim(self.config)
+        self.renderer = Renderer(self.sim.model, self.config)
+        self.applier = AppearanceApplier(self.sim.model)
+        self.sampler = PlacementSampler(
+            self.config, recipe.placement.kind, recipe.placement.difficulty
+        )
+
+    def close(self) -> None:
+        """Free the GL context."""
+        self.renderer.close()
+
+    def render(self, index: int, folder: Path) -> dict[str, Any]:
+        """Render episode ``index`` into ``folder`` (created); return its record (not written)."""
+        r = self.recipe
+        seeds = episode_seeds(r.seed, index)
+        placement = self.sampler.sample(1, seed=int(seeds["placement"].generate_state(1)[0]))[0]
+        exec_seed = int(seeds["execution"].generate_state(1)[0])
+        policy = make_policy(r.policy, np.random.default_rng(seeds["policy"]))
+        look = Appearance.sample(
+            np.random.default_rng(seeds["appearance"]),
+            light=r.randomise.light,
+            colour=r.randomise.colour,
+            noise_sigma=r.randomise.noise_sigma,
+        )
+        noise_rng = np.random.default_rng(seeds["pixel_noise"])
+        self.applier.apply(look)
+        sim = self.sim
+        sim.reset(placement, seed=exec_seed)
+        sides = SideTracker()
+        (folder / FRAMES_DIR).mkdir(parents=True)
+        if r.segmentation:
+            (folder / SEGMENTATION_DIR).mkdir()
+        files: dict[str, dict[str, Any]] = {}
+
+        def put(rel: str, data: bytes) -> None:
+            (folder / rel).write_bytes(data)
+            files[rel] = {"sha256": sha256_bytes(data), "bytes": len(data)}
+
+        columns: dict[str, list] = {name: [] for name in STEP_COLUMN_NAMES}
+        outcome = Outcome.RUNNING
+        k = 0
+        while True:
+            frame = add_pixel_noise(self.renderer.render(sim.data), look.noise_sigma, noise_rng)
+            put(f"{FRAMES_DIR}/{frame_name(k)}", encode_frame(frame))
+            if r.segmentation:
+                put(
+                    f"{SEGMENTATION_DIR}/{frame_name(k)}",
+                    encode_labels(self.renderer.segmentation(sim.data)),
+                )
+            feats = sides.update(sim.camera.compute(sim.robot, sim.ball).features(0))
+            last = outcome.done or k == r.frames - 1
+            action = -1 if last else policy(k)
+            final = outcome if outcome.done else Outcome.TIMEOUT
+            row = {
+                "episode": index,
+                "step": k,
+                "time": float(sim.data.time),
+                "action": action,
+                "outcome": int(final) if last else int(Outcome.RUNNING),
+                "robot_x": sim.robot[0],
+                "robot_y": sim.robot[1],
+                "robot_yaw": sim.robot[2],
+                "ball_x": sim.ball[0],
+                "ball_y": sim.ball[1],
+                "ball_z": sim.ball[2],
+                "ball_vx": sim.ball_velocity[0],
+                "ball_vy": sim.ball_velocity[1],
+                "ball_vz": sim.ball_velocity[2],
+                "ball_visible": feats.ball_visible,
+                "goal_visible": feats.goal_visible,
+                "ball_side": int(feats.ball_side),
+                "goal_side": int(feats.goal_side),
+            }
+            for name in FEATURE_NAMES:
+                row[name] = getattr(feats, name)
+            for name in STEP_COLUMN_NAMES:
+                columns[name].append(row[name])
+            if last:
+                break
+            outcome = sim.step(action).outcome
+            k += 1
+        table = pa.table(
+            {f.name: pa.array(columns[f.name], type=f.type) for f in STEP_SCHEMA},
+            schema=STEP_SCHEMA,
+        )
+        pq.write_table(table, folder / STEPS_FILE, compression=PARQUET_COMPRESSION)
+        files[STEPS_FILE] = {
+            "sha256": sha256_file(folder / STEPS_FILE),
+            "bytes": (folder / STEPS_FILE).stat().st_size,
+        }
+        record = {
+            "index": index,
+            "name": episode_name(index),
+            "n_frames": k + 1,
+            "outcome": OUTCOME_NAMES[int(final)],
+            "seed": {"entropy": r.seed, "spawn_key": [index], "streams": list(SEED_STREAMS)},
+            "placement": placement.to_dict(),
+            "appearance": dataclasses.asdict(look),
+            "segmentation": r.segmentation,
+            "files": dict(sorted(files.items())),
+        }
+        return json.loads(dump_json(record))
+
+
+def write_episode(
+    renderer: EpisodeRenderer, root: Path, index: int, parent_pid: int | None = None
+) -> dict[str, Any]:
+    """Render episode ``index`` under ``root/.tmp`` and rename it into ``root/episodes``.
+
+    ``parent_pid``: in a worker, the pid of the process that started it; when that process is
+    gone (the run was killed) the episode is left in ``.tmp`` instead of being published.
+    """
+    name = episode_name(index)
+    tmp = root / TMP_DIR / name
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    record = renderer.render(index, tmp)
+    (tmp / EPISODE_FILE).write_bytes(dump_json(record))
+    if parent_pid is not None and os.getppid() != parent_pid:
+        raise SystemExit(f"parent {parent_pid} is gone; {name} left unpublished")
+    os.rename(tmp, root / EPISODES_DIR / name)
+    return record
+
+
+# Worker processes ---------------------------------------------------------------------------
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(recipe: dict[str, Any], root: str, parent_pid: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+    _WORKER.update(
+        recipe=Recipe.from_dict(recipe), root=Path(root), parent=parent_pid, renderer=None
+    )
+
+
+def _work(index: int) -> dict[str, Any]:
+    if _WORKER["renderer"] is None:
+        _WORKER["renderer"] = EpisodeRenderer(_WORKER["recipe"])
+    return write_episode(_WORKER["renderer"], _WORKER["root"], index, _WORKER["parent"])
+
+
+# The driver ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MakeResult:
+    """What ``make_dataset`` did."""
+
+    path: Path
+    episodes: int  # in the dataset
+    written: int  # rendered by this run
+    skipped: int  # already complete (resume)
+    frames_written: int
+    seconds: float
+    workers: int
+
+    @property
+    def frames_per_second(self) -> float:
+        """Frames written per second of wall time (0 when nothing was written)."""
+        return self.frames_written / self.seconds if self.seconds > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly summary."""
+        d = dataclasses.asdict(self)
+        d["path"] = str(self.path)
+        d["frames_per_second"] = round(self.frames_per_second, 2)
+        return d
+
+
+class _Progress:
+    """Progress on a stream: an updating line on a terminal, a line every few seconds otherwise."""
+
+    def __init__(self, stream: IO[str] | None, total: int, done: int, frames_hint: int) -> None:
+        self.stream, self.total, self.done = stream, total, done
+        self.start = time.perf_counter()
+        self.frames = 0
+        self.frames_hint = frames_hint
+        self.last = 0.0
+        self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
+
+    def update(self, frames: int) -> None:
+        self.done += 1
+        self.frames += frames
+        now = time.perf_counter()
+        if self.stream is None or (
+            not self.tty and now - self.last < 2.0 and self.done < self.total
+        ):
+            return
+        self.last = now
+        dt = now - self.start
+        fps = self.frames / dt if dt > 0 else 0.0
+        left = (self.total - self.done) * self.frames_hint / fps if fps > 0 else float("nan")
+        line = (
+            f"make: {self.done}/{self.total} episodes, {self.frames} frames written, "
+            f"{fps:.1f} frames/s, ETA {left:.0f} s"
+        )
+        end = "\n" if not self.tty or self.done == self.total else ""
+        print(("\r" if self.tty else "") + line, end=end, file=self.stream, flush=True)
+
+
+def _first_difference(a: Any, b: Any, prefix: str = "") -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                return _first_difference(a.get(k), b.get(k), f"{prefix}{k}.")
+    return f"{prefix.rstrip('.')}: {a!r} vs {b!r}"
+
+
+def _episode_intact(folder: Path, record: dict[str, Any]) -> bool:
+    for rel, entry in record["files"].items():
+        p = folder / rel
+        if (
+            not p.is_file()
+            or p.stat().st_size != entry["bytes"]
+            or sha256_file(p) != entry["sha256"]
+        ):
+            return False
+    return True
+
+
+def _prepare(
+    recipe: Recipe, out: Path, resume: bool, log: IO[str] | None
+) -> dict[int, dict[str, Any]]:
+    """Check ``out`` and return the records of episodes already complete there."""
+    meta_path = out / METADATA_FILE
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"{out}: exists and is not a folder")
+    if meta_path.exists():
+        if not resume:
+            raise DatasetError(
+                f"{out} already holds a dataset; pass --resume to finish it or choose another --out"
+            )
+        meta = load_json(meta_path)
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
+            raise DatasetError(f"{meta_path}: not an {FORMAT_NAME} metadata file")
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise DatasetError(
+                f"{meta_path}: format version {meta.get('format_version')!r}, "
+                f"cannot resume with version {FORMAT_VERSION}"
+            )
+        if meta.get("recipe") != recipe.to_dict():
+            raise DatasetError(
+                f"{out} was made from a different recipe "
+                f"({_first_difference(meta.get('recipe'), recipe.to_dict())}); "
+                "use another --out"
+            )
+    elif out.exists() and any(out.iterdir()):
+        raise DatasetError(
+            f"{out} is not empty and holds no {METADATA_FILE}; refusing to write into it"
+        )
+    (out / EPISODES_DIR).mkdir(parents=True, exist_ok=True)
+    if (out / TMP_DIR).exists():
+        shutil.rmtree(out / TMP_DIR)
+    done: dict[int, dict[str, Any]] = {}
+    for index in range(recipe.episodes):
+        folder = out / EPISODES_DIR / episode_name(index)
+        if not folder.exists():
+            continue
+        try:
+            record = load_json(folder / EPISODE_FILE)
+            ok = (
+                isinstance(record, dict)
+                and record.get("index") == index
+                and _episode_intact(folder, record)
+            )
+        except (DatasetError, KeyError, TypeError, AttributeError):
+            ok = False
+        if ok:
+            done[index] = record
+        else:
+            if log is not None:
+                print(f"make: {folder} is damaged; rendering it again", file=log)
+            shutil.rmtree(folder)
+    if not meta_path.exists() or not resume:
+        write_bytes_atomic(meta_path, dump_json(dataset_metadata(recipe, [], complete=False)))
+    return done
+
+
+def default_workers() -> int:
+    """All cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def make_dataset(
+    recipe: Recipe,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    resume: bool = False,
+    progress: IO[str] | None = sys.stderr,
+) -> MakeResult:
+    """Render ``recipe`` into the folder ``out``.
+
+    Args:
+        recipe: what to render (already validated).
+        out: the dataset folder; created, or finished when ``resume`` is true.
+        workers: worker processes (default: all cores); 1 renders in this process.
+        resume: keep the complete episodes already in ``out`` and render the rest.
+        progress: stream for progress lines (None: quiet).
+
+    Raises:
+        DatasetError: ``out`` holds something else, or (with ``resume``) another recipe's data.
+        RenderError: a worker process died (finished episodes stay; resume).
+        KeyboardInterrupt: on Ctrl-C, after stopping the workers; finished episodes stay.
+    """
+    out = Path(out)
+    n_workers = default_workers() if workers is None else int(workers)
+    if n_workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers!r}")
+    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+        os.environ["MUJOCO_GL"] = "egl"  # inherited by the spawned workers
+    start = time.perf_counter()
+    records = _prepare(recipe, out, resume, progress)
+    todo = [i for i in range(recipe.episodes) if i not in records]
+    n_workers = max(1, min(n_workers, len(todo)))
+    bar = _Progress(progress, recipe.episodes, len(records), recipe.frames)
+    frames = 0
+    try:
+        if todo and n_workers == 1:
+            renderer = EpisodeRenderer(recipe)
+            try:
+                for index in todo:
+                    records[index] = write_episode(renderer, out, index)
+                    frames += records[index]["n_frames"]
+                    bar.update(records[index]["n_frames"])
+            finally:
+                renderer.close()
+        elif todo:
+            pool = ProcessPoolExecutor(
+                n_workers,
+                mp_context=mp.get_context("spawn"),
+                initializer=_init_worker,
+                initargs=(recipe.to_dict(), str(out), os.getpid()),
+            )
+            try:
+                futures = [pool.submit(_work, index) for index in todo]
+                for future in as_completed(futures):
+                    record = future.result()
+                    records[record["index"]] = record
+                    frames += record["n_frames"]
+                    bar.update(record["n_frames"])
+            except BrokenProcessPool as exc:
+                raise RenderError(
+                    f"a worker process died while rendering ({exc}); the finished episodes are "
+                    f"kept in {out}: run the same command with --resume"
+                ) from None
+            except BaseException:
+                # Stop now (Ctrl-C or an error): drop queued episodes, end the running workers;
+                # their half-written episodes stay in .tmp, which the next run removes.
+                procs = list((getattr(pool, "_processes", None) or {}).values())
+                pool.shutdown(wait=False, cancel_futures=True)
+                for proc in procs:
+                    proc.terminate()
+                raise
+            finally:
+                pool.shutdown(wait=True)
+    except KeyboardInterrupt:
+        if progress is not None:
+            print(
+                f"\nmake: interrupted; {len(records)}/{recipe.episodes} episodes are complete "
+                f"in {out}; "
+                "run the same command with --resume to finish",
+                file=progress,
+            )
+        raise
+    ordered = [records[i] for i in range(recipe.episodes)]
+    write_bytes_atomic(
+        out / METADATA_FILE, dump_json(dataset_metadata(recipe, ordered, complete=True))
+    )
+    shutil.rmtree(out / TMP_DIR, ignore_errors=True)
+    return MakeResult(
+        out,
+        recipe.episodes,
+        len(todo),
+        recipe.episodes - len(todo),
+        frames,
+        time.perf_counter() - start,
+        n_workers,
+    )

@@ -1,0 +1,101 @@
+"""``lfe bench dataset``: frames written per second by ``lfe dataset make``, 1 worker vs all.
+
+Each repeat renders the same recipe (random actions held 5 frames, light and colour
+randomisation, no pixel noise, no segmentation) into a fresh temporary folder, first with one
+worker (in this process), then with all cores (spawned workers, start-up included). The median
+frames/s of each is reported, and the speed-up as the median of the per-repeat ratios. Targets
+(issue 4): all workers >= 1.6x one worker on 2 cores, and >= 60 frames/s with all workers.
+The machine is shared: ``load_average_1min`` (before, after) tells how busy it was.
+
+Examples::
+
+    lfe bench dataset --json
+    lfe bench dataset --json --repeats 3 --out out/bench_dataset.json
+    lfe bench dataset --quick --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from sim_render.dataset_writer import default_workers, make_dataset
+from sim_render.recipe import Recipe
+
+TARGET_SPEEDUP = 1.6
+TARGET_FPS = 60.0
+
+
+def bench_recipe(episodes: int, frames: int) -> Recipe:
+    """The benchmark's workload."""
+    return Recipe.from_dict(
+        {
+            "name": "bench",
+            "seed": 1234,
+            "episodes": episodes,
+            "frames": frames,
+            "segmentation": False,
+            "placement": {"kind": "visible", "difficulty": [0.0, 1.0]},
+            "policy": {"kind": "random", "hold": 5},
+            "randomise": {"light": 0.2, "colour": 0.1, "noise_sigma": 0.0},
+        },
+        source="bench",
+    )
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Measure and return the benchmark's JSON object."""
+    workers = default_workers()
+    quick = bool(getattr(args, "quick", False))
+    repeats = 1 if quick else max(1, int(getattr(args, "repeats", 5)))
+    episodes, frames = (2 * workers, 10) if quick else (8 * workers, 60)
+    recipe = bench_recipe(episodes, frames)
+    runs: list[dict[str, Any]] = []
+    load_before = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="lfe-bench-dataset-") as tmp:
+        for r in range(repeats):
+            for n in (1, workers):
+                res = make_dataset(recipe, Path(tmp) / f"run{r}_w{n}", workers=n, progress=None)
+                runs.append(
+                    {
+                        "workers": n,
+                        "frames": res.frames_written,
+                        "seconds": round(res.seconds, 3),
+                        "frames_per_second": round(res.frames_per_second, 2),
+                    }
+                )
+    one = statistics.median(x["frames_per_second"] for x in runs if x["workers"] == 1)
+    every = statistics.median(x["frames_per_second"] for x in runs if x["workers"] == workers)
+    # Speed-up: the median over repeats of each back-to-back pair's ratio, which cancels most of
+    # the slow drift of a shared machine's load.
+    pairs = [
+        b["frames_per_second"] / a["frames_per_second"]
+        for a, b in zip(runs[0::2], runs[1::2], strict=True)
+        if a["frames_per_second"] > 0
+    ]
+    speedup = statistics.median(pairs) if pairs else 0.0
+    return {
+        "target": "dataset",
+        "workers_all": workers,
+        "workload": {
+            "episodes": episodes,
+            "frames_per_episode": frames,
+            "segmentation": False,
+            "noise_sigma": 0.0,
+            "repeats": repeats,
+            "quick": quick,
+        },
+        "one_worker_frames_per_second": round(one, 2),
+        "all_workers_frames_per_second": round(every, 2),
+        "speedup": round(speedup, 3),
+        "target_speedup": TARGET_SPEEDUP,
+        "target_frames_per_second": TARGET_FPS,
+        "meets_speedup": bool(speedup >= TARGET_SPEEDUP),
+        "meets_frames_per_second": bool(every >= TARGET_FPS),
+        "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
+        "runs": runs,
+    }

@@ -1,0 +1,165 @@
+"""``lfe dataset``: make, verify, summarise, replay and view rendered datasets.
+
+The format is described in ``datasets/README.md``. Examples::
+
+    lfe dataset make datasets/recipes/random_walk.toml --out out/random_walk
+    lfe dataset make datasets/recipes/random_walk.toml --out out/random_walk --resume
+    lfe dataset make datasets/recipes/random_walk.toml --out out/rw1 --workers 1
+    lfe dataset verify out/random_walk            # exit status 1 when anything is wrong
+    lfe dataset info datasets/reference/reference_clean --json
+    lfe dataset replay datasets/reference/reference_clean --config perception.json --json
+    lfe dataset view datasets/reference/reference_clean --rrd out/reference.rrd
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``dataset`` subcommand and its actions."""
+    p = sub.add_parser(
+        "dataset",
+        help="rendered datasets: make, verify, info, replay, view",
+        description=__doc__.splitlines()[0],
+    )
+    actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+
+    m = actions.add_parser("make", help="render a dataset from a recipe")
+    m.add_argument("recipe", type=Path, help="recipe file (.toml or .json), see datasets/recipes/")
+    m.add_argument("--out", type=Path, required=True, help="dataset folder to write")
+    m.add_argument(
+        "--workers", type=int, default=None, help="worker processes (default: all cores)"
+    )
+    m.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    m.add_argument("--quiet", action="store_true", help="no progress lines")
+    m.add_argument("--json", action="store_true", help="print a JSON summary")
+    m.set_defaults(func=cmd_make)
+
+    v = actions.add_parser("verify", help="check schema, checksums, frame counts and tables")
+    v.add_argument("dir", type=Path)
+    v.add_argument("--json", action="store_true", help="print a JSON report")
+    v.set_defaults(func=cmd_verify)
+
+    i = actions.add_parser("info", help="counts, outcomes, feature ranges")
+    i.add_argument("dir", type=Path)
+    i.add_argument("--json", action="store_true", help="print JSON")
+    i.set_defaults(func=cmd_info)
+
+    r = actions.add_parser("replay", help="run perception over the frames, error vs ground truth")
+    r.add_argument("dir", type=Path)
+    r.add_argument("--config", type=Path, help="perception config JSON (default: built-in)")
+    r.add_argument("--json", action="store_true", help="print JSON")
+    r.set_defaults(func=cmd_replay)
+
+    w = actions.add_parser("view", help="write a Rerun recording (.rrd) of the episodes")
+    w.add_argument("dir", type=Path)
+    w.add_argument("--rrd", type=Path, required=True, help="recording file to write")
+    w.add_argument("--episodes", type=_int_list, help="comma-separated episode indices")
+    w.add_argument("--config", type=Path, help="perception config JSON (default: built-in)")
+    w.add_argument("--no-perception", action="store_true", help="ground truth only")
+    w.add_argument("--raw", action="store_true", help="raw frames instead of JPEG in the recording")
+    w.set_defaults(func=cmd_view)
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        return [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated ints, got {text!r}") from None
+
+
+def _print_json(obj: Any) -> None:
+    print(json.dumps(obj, indent=2))
+
+
+def cmd_make(args: argparse.Namespace) -> int:
+    """Validate the recipe (before any rendering), then render the dataset."""
+    from sim_render.dataset_writer import make_dataset
+    from sim_render.recipe import load_recipe
+
+    recipe = load_recipe(args.recipe)
+    result = make_dataset(
+        recipe,
+        args.out,
+        workers=args.workers,
+        resume=args.resume,
+        progress=None if args.quiet else sys.stderr,
+    )
+    if args.json:
+        _print_json(result.to_dict())
+    else:
+        print(
+            f"{result.path}: {result.episodes} episodes ({result.written} rendered, "
+            f"{result.skipped} already complete), {result.frames_written} frames in "
+            f"{result.seconds:.1f} s ({result.frames_per_second:.1f} frames/s, "
+            f"{result.workers} workers)"
+        )
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    """Check everything; exit status 1 when any problem is found."""
+    from lfe_vision.dataset.verify import format_report, verify_dataset
+
+    report = verify_dataset(args.dir)
+    if args.json:
+        _print_json(report.to_dict())
+    else:
+        print(format_report(report))
+    return 0 if report.ok else 1
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    """Print the summary of a dataset."""
+    from lfe_vision.dataset import Dataset, dataset_info
+    from lfe_vision.dataset.summary import format_info
+
+    info = dataset_info(Dataset.open(args.dir))
+    if args.json:
+        _print_json(info)
+    else:
+        print(format_info(info))
+    return 0
+
+
+def load_perception(config: Path | None) -> Any:
+    """A ``Perception`` from a config file (or the built-in defaults)."""
+    from lfe_vision.perception import Perception, PerceptionConfig
+
+    return Perception(PerceptionConfig.load(config) if config else PerceptionConfig())
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Run perception over the stored frames and print the per-feature error table."""
+    from lfe_vision.dataset.replay import format_replay, replay_dataset
+
+    from lfe_vision.dataset import Dataset
+
+    result = replay_dataset(Dataset.open(args.dir), load_perception(args.config))
+    if args.json:
+        _print_json(result.to_dict())
+    else:
+        print(format_replay(result))
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Write the Rerun recording."""
+    from lfe_vision.dataset import Dataset
+    from lfe_vision.dataset.view import export_rerun
+
+    perception = None if args.no_perception else load_perception(args.config)
+    path = export_rerun(
+        Dataset.open(args.dir),
+        args.rrd,
+        episodes=args.episodes,
+        perception=perception,
+        jpeg_quality=None if args.raw else 90,
+    )
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB); open it with: rerun {path}")
+    return 0

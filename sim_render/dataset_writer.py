@@ -80,7 +80,7 @@ from sim_render.sim import Outcome, SoccerSim
 #: Order of the child seed sequences of one episode.
 SEED_STREAMS = ("placement", "execution", "policy", "appearance", "pixel_noise")
 
-Policy = Callable[[int], int]
+Policy = Callable[[int, np.ndarray], int]  # (frame index, frame the robot sees) -> action
 
 
 def episode_seeds(seed: int, index: int) -> dict[str, np.random.SeedSequence]:
@@ -90,15 +90,22 @@ def episode_seeds(seed: int, index: int) -> dict[str, np.random.SeedSequence]:
 
 
 def make_policy(spec: PolicySpec, rng: np.random.Generator) -> Policy:
-    """A function ``frame index -> action id`` for ``spec`` (the extension point for new kinds)."""
+    """A function ``(frame index, frame) -> action id`` for ``spec`` (the point to add kinds)."""
     if spec.kind == "repeat":
         action = int(Action[spec.action])
-        return lambda k: action
+        return lambda k, frame: action
+    if spec.kind == "state_map":
+        from lfe_vision.control import Controller
+        from lfe_vision.perception import Perception
+        from lfe_vision.states.statemap import StateMap
+
+        controller = Controller(StateMap.load(spec.path), Perception())
+        return lambda k, frame: int(controller.act(frame)[0])
     if spec.kind == "random":
         choices = np.array([int(Action[a]) for a in spec.actions])
         state = {"action": int(choices[0])}
 
-        def random_policy(k: int) -> int:
+        def random_policy(k: int, frame: np.ndarray) -> int:
             if k % spec.hold == 0:
                 state["action"] = int(rng.choice(choices))
             return state["action"]
@@ -213,7 +220,7 @@ class EpisodeRenderer:
                 )
             feats = sides.update(sim.camera.compute(sim.robot, sim.ball).features(0))
             last = outcome.done or k == r.frames - 1
-            action = -1 if last else policy(k)
+            action = -1 if last else policy(k, frame)
             final = outcome if outcome.done else Outcome.TIMEOUT
             row = {
                 "episode": index,

@@ -13,10 +13,6 @@ frames of a mix of placement kinds (the fractions are ``DEFAULT_MIX``):
 - ``near_goal``: the robot 0.2-0.6 m in front of the goal line, facing it: the crossbar spans the
   image and the poles are often out of view.
 
-``near_clip`` (metres) optionally overrides the renderer's near clip plane (the scene's own is
-1 cm since the simulator fixed its ``znear``, which had been 1 % of the model extent, 0.24 m,
-and cut holes into a ball or pole close to the camera).
-
 Each frame gets a mild appearance randomisation (``Appearance.sample``: light +-20 %, every colour
 channel +-10 %, Gaussian pixel noise of 2 grey levels) unless ``appearance=False``. The same
 ``seed`` gives the same frames, bit for bit.
@@ -193,7 +189,6 @@ def iter_frames(
     mix: Mapping[str, float] | None = None,
     appearance: bool = True,
     segmentation: bool = True,
-    near_clip: float | None = None,
 ) -> Iterator[EvalFrame]:
     """Render ``n`` evaluation frames one by one (see the module docstring).
 
@@ -205,7 +200,6 @@ def iter_frames(
             order of ``KINDS``, with the kinds interleaved by a seeded shuffle.
         appearance: randomise light, colours and add pixel noise (else the scene's own look).
         segmentation: also render the segmentation labels (about 10 ms a frame).
-        near_clip: distance (m) of the renderer's near clip plane; None keeps the scene's.
     """
     if not isinstance(n, int) or n < 0:
         raise ConfigError(f"n must be an int >= 0, got {n!r}")
@@ -214,10 +208,6 @@ def iter_frames(
     kinds = _kind_counts(n, fractions)
     rng.shuffle(kinds)
     sim = SoccerSim(scene)
-    if near_clip is not None:
-        if not near_clip > 0:
-            raise ConfigError(f"near_clip must be a positive distance in m, got {near_clip!r}")
-        sim.model.vis.map.znear = near_clip / sim.model.stat.extent
     maker = _PlacementMaker(sim, rng)
     applier = AppearanceApplier(sim.model)
     renderer = Renderer(sim.model, sim.config)
@@ -244,7 +234,6 @@ def render_frameset(
     mix: Mapping[str, float] | None = None,
     appearance: bool = True,
     segmentation: bool = True,
-    near_clip: float | None = None,
 ) -> FrameSet:
     """Render ``n`` evaluation frames into arrays; arguments as for ``iter_frames``."""
     cfg = scene or SceneConfig()
@@ -259,7 +248,6 @@ def render_frameset(
         mix=mix,
         appearance=appearance,
         segmentation=segmentation,
-        near_clip=near_clip,
     )
     for i, r in enumerate(frame_iter):
         frames[i] = r.frame

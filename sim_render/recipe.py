@@ -114,7 +114,8 @@ class PolicySpec:
 
     ``random``: draws one of ``actions`` uniformly and holds it for ``hold`` frames.
     ``repeat``: takes ``action`` on every frame.
-    ``state_map``: the controller of a saved state map (``path``); not available yet.
+    ``state_map``: the ``lfe_vision.control.Controller`` of the state map saved at ``path``,
+    driving from the rendered frames through the default perception pipeline.
     """
 
     kind: str = "random"
@@ -127,10 +128,10 @@ class PolicySpec:
         if self.kind not in POLICY_KINDS:
             raise ConfigError(f"policy.kind must be one of {POLICY_KINDS}, got {self.kind!r}")
         if self.kind == "state_map":
-            raise ConfigError(
-                "policy.kind 'state_map' is not available yet: it needs the saved state map of a "
-                "later issue; use 'random' or 'repeat'"
-            )
+            if not isinstance(self.path, str) or not self.path:
+                raise ConfigError("policy.path is required when policy.kind is 'state_map'")
+            if not Path(self.path).is_file():
+                raise ConfigError(f"policy.path: no state map file at {self.path!r}")
         _check_int("policy.hold", self.hold, 1, MAX_FRAMES)
         if self.kind == "repeat":
             if self.action is None:
@@ -140,7 +141,7 @@ class PolicySpec:
             object.__setattr__(self, "action", _action_name("policy.action", self.action))
         elif self.action is not None:
             raise ConfigError(f"policy.action is only used by kind 'repeat', not {self.kind!r}")
-        if self.path is not None:
+        if self.path is not None and self.kind != "state_map":
             raise ConfigError(f"policy.path is only used by kind 'state_map', not {self.kind!r}")
         if (
             isinstance(self.actions, str)

@@ -69,8 +69,12 @@ def test_toml_and_json_give_the_same_recipe(tmp_path: Path) -> None:
         ({"policy": {"actions": ["FF", 12]}}, r"policy.actions\[1\]: unknown action 12"),
         ({"policy": {"actions": []}}, r"policy.actions must be a non-empty list"),
         (
-            {"policy": {"kind": "state_map", "path": "m.json"}},
-            r"policy.kind 'state_map' is not available yet",
+            {"policy": {"kind": "state_map"}},
+            r"policy.path is required when policy.kind is 'state_map'",
+        ),
+        (
+            {"policy": {"kind": "state_map", "path": "no/such/map.json"}},
+            r"policy.path: no state map file at 'no/such/map.json'",
         ),
         ({"randomise": {"light": 1.0}}, r"randomise.light must be a number in \[0.0, 1.0\)"),
         ({"randomise": {"noise_sigma": -1}}, r"randomise.noise_sigma must be a number"),
@@ -103,9 +107,10 @@ def test_bad_files_name_the_file(tmp_path: Path) -> None:
 def test_policies() -> None:
     rng = np.random.default_rng(0)
     repeat = make_policy(PolicySpec(kind="repeat", action="SF"), rng)
-    assert {repeat(k) for k in range(10)} == {3}
+    frame = np.zeros((480, 512, 3), dtype=np.uint8)
+    assert {repeat(k, frame) for k in range(10)} == {3}
     rand = make_policy(PolicySpec(kind="random", hold=3, actions=("FF", "BB")), rng)
-    seq = [rand(k) for k in range(30)]
+    seq = [rand(k, frame) for k in range(30)]
     assert set(seq) <= {0, 8} and len(set(seq)) == 2
     assert all(seq[3 * i] == seq[3 * i + 1] == seq[3 * i + 2] for i in range(10))
 

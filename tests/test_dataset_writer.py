@@ -256,3 +256,31 @@ def test_ctrl_c_stops_the_workers_and_says_how_to_resume(tmp_path: Path) -> None
     for name in names:
         assert (out / "episodes" / name / EPISODE_FILE).exists()
     assert not load_json(out / "dataset.json")["complete"]
+
+
+def test_state_map_policy_drives_from_the_frames(tmp_path: Path) -> None:
+    """A recipe can drive with a saved state map: the controller acts on the rendered frames."""
+    import numpy as np
+
+    from lfe_vision.actions import Action
+    from lfe_vision.dataset import Dataset
+    from lfe_vision.states.statemap import State, StateMap
+    from lfe_vision.states.transform import transform
+
+    # One huge level-1 state whose action is "spin left": wherever ball and goal are in view.
+    centre = transform(np.array([[80.0, 0.0, 60.0, 0.0, 0.0]]))[0]
+    smap = StateMap([State(centre, np.eye(5) * 100.0, int(Action.BF), 1, 7.0)])
+    path = smap.save(tmp_path / "spin.json")
+    recipe = small_recipe(
+        episodes=1,
+        frames=8,
+        segmentation=False,
+        policy={"kind": "state_map", "path": str(path)},
+        randomise={"light": 0.0, "colour": 0.0, "noise_sigma": 0.0},
+    )
+    make_dataset(recipe, tmp_path / "ds", workers=1, progress=None)
+    steps = Dataset.open(tmp_path / "ds")[0].steps()
+    seen = steps["ball_visible"] & steps["goal_visible"]
+    assert seen[0]  # visible placements
+    actions = steps["action"][:-1]
+    assert (actions[seen[:-1]] == int(Action.BF)).all()

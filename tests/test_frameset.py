@@ -52,7 +52,6 @@ def test_border_kinds_put_objects_at_the_border():
     [
         ({"mix": {"sideways": 1.0}}, r"unknown frame kind\(s\) \['sideways'\]"),
         ({"mix": {"visible": -1.0}}, "mix fractions must be >= 0 with a positive sum"),
-        ({"near_clip": 0.0}, "near_clip must be a positive distance"),
     ],
 )
 def test_bad_arguments_are_named(kwargs, match):

@@ -29,7 +29,11 @@ SUBCOMMANDS = (
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``lfe`` argument parser with every subcommand registered."""
-    parser = argparse.ArgumentParser(prog="lfe", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="lfe",
+        description="lfe-vision: a camera-driven robot learns to shoot a ball into a goal from "
+        "pixels (simulator, perception, datasets, state-space construction, benchmarks).",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBCOMMANDS:
         importlib.import_module(f"lfe_vision.tools.{name.replace('-', '_')}").register(sub)

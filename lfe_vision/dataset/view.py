@@ -24,6 +24,7 @@ import rerun as rr
 from lfe_vision.dataset.format import SEGMENTATION_LABELS
 from lfe_vision.dataset.reader import Dataset
 from lfe_vision.features import FEATURE_NAMES, Features
+from lfe_vision.viz import field_lines
 
 #: Colours of the segmentation labels in the viewer.
 LABEL_COLOURS = {
@@ -40,15 +41,6 @@ class FeatureExtractor(Protocol):
 
     def extract(self, frame: np.ndarray) -> Features:
         """Features of one RGB frame."""
-
-
-def _field_lines(cfg: dict) -> list[np.ndarray]:
-    fl, fw, gw = 0.5 * cfg["field_length"], 0.5 * cfg["field_width"], 0.5 * cfg["goal_width"]
-    outline = np.array([[-fl, -fw], [fl, -fw], [fl, fw], [-fl, fw], [-fl, -fw]])
-    half = np.array([[0.0, -fw], [0.0, fw]])
-    depth = 0.2
-    goal = np.array([[fl, -gw], [fl + depth, -gw], [fl + depth, gw], [fl, gw]])
-    return [outline, half, goal]
 
 
 def export_rerun(
@@ -83,7 +75,8 @@ def export_rerun(
     ]
     rec.log("/", rr.AnnotationContext(labels), static=True)
     robot_len = float(ds.scene_config["robot_length"])
-    lines = _field_lines(ds.scene_config)
+    cfg = ds.scene_config
+    lines = field_lines(cfg["field_length"], cfg["field_width"], cfg["goal_width"])
     for index in range(len(ds)) if episodes is None else episodes:
         ep = ds[index]
         steps = ep.steps()

@@ -2,8 +2,8 @@
 
 ``make_dataset(recipe, out, workers=N, resume=...)`` renders the recipe's episodes in ``N``
 spawned worker processes (each creates its own MuJoCo renderer; never fork after GL init) and
-writes each episode atomically: into ``out/.tmp/ep_XXXXX`` first, then one rename to
-``out/episodes/ep_XXXXX``. A killed run therefore leaves only whole episodes (plus ``.tmp``,
+writes each episode atomically: into ``out/.tmp/ep_NNNNN`` first, then one rename to
+``out/episodes/ep_NNNNN``. A killed run therefore leaves only whole episodes (plus ``.tmp``,
 which the next run removes); ``resume=True`` renders the missing ones. ``dataset.json`` is written
 at the start (``"complete": false``) and rewritten at the end with every episode's record.
 

@@ -1,6 +1,6 @@
 """Rerun recordings of closed-loop episodes with vision in the loop (``lfe replay --rrd``).
 
-Per episode ``ep_XXX`` (timeline ``step``): the onboard frame, the perceived features as time
+Per episode ``ep_NNN`` (timeline ``step``): the onboard frame, the perceived features as time
 series, the state index and its level, the action as text, the robot and ball on a top-down
 field map with the robot's trajectory. Static: the state ellipsoids sliced at goal position
 and orientation zero (``states/slices``, axes = transformed ball size, ball position, goal

@@ -1,14 +1,14 @@
 """Export a dataset to a Rerun recording (``.rrd``) for viewing: ``rerun FILE.rrd``.
 
-Per episode ``ep_XXXXX`` (timelines ``step`` and ``sim_time``):
+Per episode ``ep_NNNNN`` (timelines ``step`` and ``sim_time``):
 
-- ``ep_XXXXX/camera``: the frame (JPEG-compressed in the recording unless ``jpeg_quality`` is
-  None); ``ep_XXXXX/camera/segmentation``: the label image, when stored;
-- ``ep_XXXXX/features/<name>/truth`` and ``.../perceived``: the five features as time series
+- ``ep_NNNNN/camera``: the frame (JPEG-compressed in the recording unless ``jpeg_quality`` is
+  None); ``ep_NNNNN/camera/segmentation``: the label image, when stored;
+- ``ep_NNNNN/features/<name>/truth`` and ``.../perceived``: the five features as time series
   (perceived only when a perception object is given; hidden objects leave gaps);
-- ``ep_XXXXX/field/robot``, ``.../robot_heading``, ``.../ball``: top-down positions in metres on
-  the static map ``ep_XXXXX/field/lines`` (outline, half-way line, goal);
-- ``ep_XXXXX/events``: the outcome on the last step.
+- ``ep_NNNNN/field/robot``, ``.../robot_heading``, ``.../ball``: top-down positions in metres on
+  the static map ``ep_NNNNN/field/lines`` (outline, half-way line, goal);
+- ``ep_NNNNN/events``: the outcome on the last step.
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ ground-truth features and the single-robot ``Controller`` on frames share one im
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol  # noqa: F401
+from typing import Any, Protocol
 
 import numpy as np
 

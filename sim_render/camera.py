@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lfe_vision.features import N_FEATURES, Features, Side
+from lfe_vision.features import N_FEATURES, Features
 from sim_render.config import SceneConfig
 from sim_render.gl import mujoco
 from sim_render.scene import CAMERA_NAME
@@ -469,7 +469,3 @@ class GroundTruthCamera:
         vec[goal_vis, 4] = orient[goal_vis]
         return GroundTruth(vec, ball_vis, goal_vis, bi, poles)  # type: ignore[arg-type]
 
-
-def side_of(u: float) -> Side:
-    """Side of a horizontal image position."""
-    return Side.of(u)

@@ -36,6 +36,9 @@ def test_recovers_mean_and_covariance(known):
     np.testing.assert_allclose(e.mean_, mean, atol=0.05)
     np.testing.assert_allclose(e.covariance_, true_cov, atol=0.03)
     assert e.boundary_ == 7.0
+    # The boundary's semi-axes are the true ellipsoid's: sqrt(lambda_i (m + 2)).
+    lengths, _ = e.semi_axes
+    np.testing.assert_allclose(np.sort(lengths), [0.2, 0.5, 1.0, 2.0, 3.0], rtol=0.03)
     # Almost every sample lies inside the fitted boundary; points just outside the true one don't.
     assert e.contains(x).mean() > 0.97
     outside = mean + 1.15 * (axes @ np.eye(5)).T  # 15 % beyond the true surface on each axis

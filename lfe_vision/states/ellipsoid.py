@@ -111,10 +111,3 @@ class ConcentrationEllipsoid:
         self._check()
         lam, vec = np.linalg.eigh(self.covariance_)
         return np.sqrt(lam * self.boundary_), vec
-
-    def log_volume(self) -> float:
-        """Log of the ellipsoid's volume, up to the unit ball's constant."""
-        self._check()
-        return float(
-            0.5 * len(self.mean_) * np.log(self.boundary_) + np.log(np.diag(self._chol)).sum()
-        )

@@ -19,6 +19,7 @@ that works whatever the robot did before (the ~100 ms motor lag).
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,7 +144,8 @@ class FastTrialRunner:
         turned = np.zeros(n)
         unseen = np.zeros(n, dtype=np.int64)  # periods in a row without both objects in view
         prev_yaw = sim.robot[:, 2].copy()
-        hist = [np.c_[sim.robot, sim.ball]]
+        # Poses of the last stall_steps + 1 periods (all the stall test looks at).
+        hist = deque([np.c_[sim.robot, sim.ball]], maxlen=self.stall_steps + 1)
         vec = self.observe(rng, np.arange(n))
         sides.update(vec, np.arange(n))
         policy = MapPolicy(target, self.policy_config) if target is not None else None
@@ -205,7 +207,7 @@ class FastTrialRunner:
             if self.lost_steps:
                 outcome[open_a & (unseen >= self.lost_steps) & (outcome < 0)] = proto.LOST
             if self.stall_steps and len(hist) > self.stall_steps:
-                past = hist[-1 - self.stall_steps]
+                past = hist[0]
                 now = hist[-1]
                 moved = np.abs(now - past)
                 moved[:, 2] = np.abs(wrap_angle(now[:, 2] - past[:, 2]))

@@ -35,6 +35,7 @@ def run(args: argparse.Namespace) -> dict:
     from sim_render.batch import BatchSim, default_threads, run_repeated_trials
     from sim_render.gl import mujoco
     from sim_render.render import Renderer
+    from sim_render.sim import ROBOT_QPOS
 
     cfg = SceneConfig()
     quick = getattr(args, "quick", False)
@@ -49,7 +50,7 @@ def run(args: argparse.Namespace) -> dict:
 
     def render() -> int:
         for i in range(n_frames):
-            sim.data.qpos[9] = 0.002 * i  # turn the robot a little each frame
+            sim.data.qpos[ROBOT_QPOS.stop - 1] = 0.002 * i  # turn (yaw) a little each frame
             mujoco.mj_kinematics(sim.model, sim.data)
             mujoco.mj_camlight(sim.model, sim.data)
             renderer.render(sim.data, out=buf)

@@ -97,3 +97,49 @@ def test_bounded_boundary_by_hand():
 def test_bad_hyperparameters(runner, kwargs, match):
     with pytest.raises(ConfigError, match=match):
         StateSpaceBuilder(**kwargs).fit(runner)
+
+
+def _content(m):
+    d = m.to_dict()
+    for level in d["metadata"]["levels"]:
+        level.pop("seconds")  # wall time
+    return d
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_interrupted_build_resumes_to_the_same_map(runner, small_build, tmp_path):
+    """Ctrl-C after level 1, then resume: the map equals the uninterrupted build's."""
+    ckpt = tmp_path / "map.partial.json"
+
+    def stop_after_level_1(line):
+        if line.startswith("level 2:"):  # level 1 is finished and saved by now
+            raise _Interrupt
+
+    with pytest.raises(_Interrupt):
+        StateSpaceBuilder(
+            starts_per_level=80, max_levels=2, seed=3, progress=stop_after_level_1
+        ).fit(runner, checkpoint=ckpt)
+    assert ckpt.exists() and ckpt.with_suffix(".npz").exists()
+    lines = []
+    resumed = StateSpaceBuilder(starts_per_level=80, max_levels=2, seed=3, progress=lines.append)
+    resumed.fit(runner, checkpoint=ckpt)
+    assert lines[0].startswith("resumed from") and not any(x.startswith("level 1") for x in lines)
+    assert _content(resumed.state_map_) == _content(small_build.state_map_)
+    assert resumed.search_steps_ == small_build.search_steps_
+    np.testing.assert_array_equal(resumed.positives_.vectors, small_build.positives_.vectors)
+    assert not ckpt.exists()  # removed once the build is complete
+
+
+def test_resume_refuses_other_settings(runner, tmp_path):
+    ckpt = tmp_path / "m.partial.json"
+    StateSpaceBuilder(starts_per_level=20, max_levels=1, seed=1)._save_checkpoint(
+        ckpt, StateMap(), [], 0, 0.0, False
+    )
+    with pytest.raises(ConfigError, match="starts_per_level"):
+        StateSpaceBuilder(starts_per_level=30, max_levels=1, seed=1).fit(runner, checkpoint=ckpt)
+    ckpt.write_text("{not json")
+    with pytest.raises(Exception, match="unreadable"):
+        StateSpaceBuilder(starts_per_level=20, max_levels=1, seed=1).fit(runner, checkpoint=ckpt)

@@ -1,10 +1,13 @@
 """``lfe build-states``: build a state map by the paper's algorithm and save it.
 
 Prints the per-level report as it goes (trials, successes, states, coverage, search steps).
+Progress is saved after every level to ``OUT.partial.json``; after an interruption,
+``--resume`` continues from there (same settings, same map as an uninterrupted build).
 
 Examples::
 
     lfe build-states --out out/map.json
+    lfe build-states --out out/map.json --resume     # after Ctrl-C: continue where it stopped
     lfe build-states --mode split --starts 400 --out out/map_split.json --seed 1
     lfe build-states --runner rendered --starts 40 --max-levels 2 --out out/map_rendered.json
 """
@@ -44,6 +47,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--precision", type=float, default=0.9, help="precision target per state")
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")
     p.add_argument("--json", action="store_true", help="print the report as JSON at the end")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted build from OUT.partial.json (otherwise it starts afresh)",
+    )
     p.set_defaults(func=main)
 
 
@@ -58,6 +66,7 @@ def build(
     precision: float = 0.9,
     perception: Path | None = None,
     progress=None,
+    resume: bool = False,
 ) -> dict:
     """Build, save and return a summary (path, states, search steps, coverage, levels)."""
     from lfe_vision.states.builder import StateSpaceBuilder
@@ -70,6 +79,9 @@ def build(
         trial_runner = RenderedTrialRunner(perception=p)
     else:
         trial_runner = FastTrialRunner()
+    checkpoint = checkpoint_path(out)
+    if not resume:
+        checkpoint.unlink(missing_ok=True)
     t0 = time.perf_counter()
     try:
         builder = StateSpaceBuilder(
@@ -79,7 +91,7 @@ def build(
             precision_target=precision,
             seed=seed,
             progress=progress,
-        ).fit(trial_runner)
+        ).fit(trial_runner, checkpoint=checkpoint)
     finally:
         trial_runner.close()
     smap = builder.state_map_
@@ -95,6 +107,12 @@ def build(
     }
 
 
+def checkpoint_path(out: Path) -> Path:
+    """Where an interrupted build of ``out`` keeps its progress."""
+    out = Path(out)
+    return out.with_name(out.stem + ".partial.json")
+
+
 def main(args: argparse.Namespace) -> int:
     """Build the map and print the report."""
     summary = build(
@@ -107,6 +125,7 @@ def main(args: argparse.Namespace) -> int:
         precision=args.precision,
         perception=args.perception,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
+        resume=args.resume,
     )
     print(
         f"{summary['n_states']} states, {summary['search_steps']:,} search steps, "

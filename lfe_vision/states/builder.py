@@ -22,6 +22,12 @@ Level ``L`` (the paper's ``S_L``):
    reaches ``coverage_target``, a level adds nothing, or after ``max_levels``.
 
 Search time is counted in control periods over all trials, verification included.
+
+Interrupt and resume: with ``fit(runner, checkpoint=PATH)`` the builder writes its progress
+after every finished level (the map so far, the reports, the search steps and the kept
+positives, atomically) and, when ``PATH`` exists, continues after its last level. Every
+level's starts and trials are seeded by the level number alone, so a resumed build gives the
+same map as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,6 +46,7 @@ from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_FEATURES
 from lfe_vision.states import runner as proto
+from lfe_vision.states.boundary import BOUNDARIES, full_boundary
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.statemap import UNKNOWN, State, StateMap
 from lfe_vision.states.transform import SCALE, transform
@@ -61,6 +69,26 @@ class LevelReport:
     coverage: float = 0.0
     search_steps: int = 0
     seconds: float = 0.0
+
+
+@dataclass(frozen=True)
+class Positives:
+    """The vectors the builder kept (step 3): raw features (n, 5), winning action, level."""
+
+    vectors: np.ndarray
+    actions: np.ndarray
+    levels: np.ndarray
+
+    @classmethod
+    def concat(cls, parts: list[tuple[np.ndarray, np.ndarray, int]]) -> Positives:
+        """Join per-level ``(vectors, actions, level)`` parts."""
+        if not parts:
+            return cls(np.empty((0, N_FEATURES)), np.empty(0, np.int64), np.empty(0, np.int64))
+        return cls(
+            np.concatenate([v for v, _, _ in parts]).reshape(-1, N_FEATURES),
+            np.concatenate([a for _, a, _ in parts]).astype(np.int64),
+            np.concatenate([np.full(len(a), lv) for _, a, lv in parts]).astype(np.int64),
+        )
 
 
 def bounded_boundary(
@@ -97,13 +125,20 @@ class StateSpaceBuilder:
     """Builds a ``StateMap`` by the paper's algorithm; scikit-learn estimator shape.
 
     Hyperparameters are only stored by ``__init__``; ``fit(runner)`` sets ``state_map_``,
-    ``report_`` (one ``LevelReport`` per level), ``search_steps_`` and ``coverage_``.
+    ``report_`` (one ``LevelReport`` per level), ``search_steps_``, ``coverage_`` and
+    ``positives_`` (the kept vectors with their winning actions, for other discretisations).
+
+    ``boundary`` (``states/boundary.py``): ``"concentration"`` bounds each state by the paper's
+    ``m + 2``; ``"gaussian"`` by the ``gaussian_quantile`` of ``chi2(m)`` (the discussion's
+    Gaussian variant); either is then lowered to the precision target.
     """
 
     def __init__(
         self,
         *,
         mode: str = "paper",
+        boundary: str = "concentration",
+        gaussian_quantile: float = 0.9,
         starts_per_level: int = 300,
         max_levels: int = 8,
         max_trial_steps: int = 150,
@@ -120,6 +155,8 @@ class StateSpaceBuilder:
         progress: Callable[[str], None] | None = None,
     ) -> None:
         self.mode = mode
+        self.boundary = boundary
+        self.gaussian_quantile = gaussian_quantile
         self.starts_per_level = starts_per_level
         self.max_levels = max_levels
         self.max_trial_steps = max_trial_steps
@@ -138,6 +175,9 @@ class StateSpaceBuilder:
     def _validate(self) -> None:
         if self.mode not in MODES:
             raise ConfigError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.boundary not in BOUNDARIES:
+            raise ConfigError(f"boundary must be one of {BOUNDARIES}, got {self.boundary!r}")
+        full_boundary(self.boundary, N_FEATURES, self.gaussian_quantile)  # validates the quantile
         for name in (
             "starts_per_level",
             "max_levels",
@@ -159,7 +199,8 @@ class StateSpaceBuilder:
     def params(self) -> dict[str, Any]:
         """The hyperparameters (stored in the map's metadata)."""
         names = (
-            "mode starts_per_level max_levels max_trial_steps verify coverage_target "
+            "mode boundary gaussian_quantile "
+            "starts_per_level max_levels max_trial_steps verify coverage_target "
             "precision_target "
             "min_points min_trials max_split reg difficulty_schedule coverage_samples seed"
         ).split()
@@ -170,16 +211,28 @@ class StateSpaceBuilder:
             self.progress(text)
 
     # -------------------------------------------------------------------------------------
-    def fit(self, runner: proto.TrialRunner) -> StateSpaceBuilder:
-        """Build the map by running trials through ``runner``."""
+    def fit(
+        self, runner: proto.TrialRunner, *, checkpoint: str | Path | None = None
+    ) -> StateSpaceBuilder:
+        """Build the map by running trials through ``runner``.
+
+        ``checkpoint``: a file to save progress to after every level and to resume from when
+        it exists (see the module docstring); removed when the build is complete.
+        """
         self._validate()
         smap = StateMap(metadata={"builder": self.params()})
         feasible = runner.feasible_vectors(self.coverage_samples, seed=self.seed + 99_991)
         feasible = feasible[np.isfinite(feasible).all(axis=1)]
         reports: list[LevelReport] = []
+        self._kept: list[tuple[np.ndarray, np.ndarray, int]] = []
         total_steps = 0
         coverage = 0.0
-        for level in range(1, self.max_levels + 1):
+        first, finished = 1, False
+        if checkpoint is not None and Path(checkpoint).exists():
+            smap, reports, total_steps, coverage, finished = self._resume(Path(checkpoint))
+            first = len(reports) + 1
+            self._say(f"resumed from {checkpoint} after level {len(reports)}")
+        for level in range(first, 0 if finished else self.max_levels + 1):
             t0 = time.perf_counter()
             lo_hi = self.difficulty_schedule[min(level - 1, len(self.difficulty_schedule) - 1)]
             starts = self._starts(runner, smap, level, lo_hi)
@@ -227,7 +280,10 @@ class StateSpaceBuilder:
             )
             for r in rejected:
                 self._say(f"  not a state: {r}")
-            if not states or coverage >= self.coverage_target:
+            done = not states or coverage >= self.coverage_target
+            if checkpoint is not None:
+                self._save_checkpoint(Path(checkpoint), smap, reports, total_steps, coverage, done)
+            if done:
                 break
         smap.metadata.update(
             json.loads(
@@ -244,7 +300,65 @@ class StateSpaceBuilder:
         self.report_ = reports
         self.search_steps_ = int(total_steps)
         self.coverage_ = coverage
+        self.positives_ = Positives.concat(self._kept)
+        if checkpoint is not None:
+            for path in (Path(checkpoint), Path(checkpoint).with_suffix(".npz")):
+                path.unlink(missing_ok=True)
         return self
+
+    # -- checkpoints ------------------------------------------------------------------------
+    def _save_checkpoint(
+        self,
+        path: Path,
+        smap: StateMap,
+        reports: list[LevelReport],
+        steps: int,
+        cov: float,
+        done: bool,
+    ) -> None:
+        """Progress after a level: JSON (map, reports, counters) + NPZ (kept positives)."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        kept = Positives.concat(getattr(self, "_kept", []))
+        npz = path.with_suffix(".npz")
+        with open(npz.with_name(npz.name + ".tmp"), "wb") as fh:
+            np.savez(fh, vectors=kept.vectors, actions=kept.actions, levels=kept.levels)
+        npz.with_name(npz.name + ".tmp").replace(npz)
+        doc = {
+            "format": "lfe-build-checkpoint",
+            "version": 1,
+            "builder": self.params(),
+            "state_map": smap.to_dict(),
+            "levels": [asdict(r) for r in reports],
+            "search_steps": int(steps),
+            "coverage": cov,
+            "finished": bool(done),
+        }
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(json.loads(json.dumps(doc))))
+        tmp.replace(path)
+
+    def _resume(self, path: Path):
+        """Read a checkpoint written with the same hyperparameters."""
+        try:
+            doc = json.loads(path.read_text())
+            if doc.get("format") != "lfe-build-checkpoint" or doc.get("version") != 1:
+                raise StateMapError(f"{path} is not a build checkpoint (version 1)")
+            theirs = {k: v for k, v in doc["builder"].items() if k != "max_levels"}
+            smap = StateMap.from_dict(doc["state_map"], source=str(path))
+            reports = [LevelReport(**r) for r in doc["levels"]]
+            with np.load(path.with_suffix(".npz")) as z:
+                vec, act, lev = z["vectors"], z["actions"], z["levels"]
+        except (OSError, KeyError, TypeError, ValueError) as exc:
+            raise StateMapError(f"build checkpoint {path} is unreadable: {exc}") from exc
+        ours = {k: v for k, v in self.params().items() if k != "max_levels"}
+        if ours != theirs:
+            diff = sorted(k for k in ours if ours[k] != theirs.get(k))
+            raise ConfigError(
+                f"checkpoint {path} was written with other builder settings ({diff}); "
+                "remove it or build with the same settings"
+            )
+        self._kept = [(vec[lev == lv], act[lev == lv], int(lv)) for lv in np.unique(lev)]
+        return smap, reports, int(doc["search_steps"]), float(doc["coverage"]), doc["finished"]
 
     def _starts(self, runner: proto.TrialRunner, smap: StateMap, level: int, lo_hi) -> list[Any]:
         """Starts whose first view is outside every state found so far (the paper's step 2)."""
@@ -283,6 +397,7 @@ class StateSpaceBuilder:
         pos_row = usable & winner[trial]  # fitted: vectors where this action is the best one
         ok_row = usable & res.success[trial]  # counted in precision: the action works from here
         neg_row = usable & ~res.success[trial]
+        self._kept.append((vec[pos_row], res.actions[trial[pos_row]], level))
         states: list[State] = []
         rejected: list[dict[str, Any]] = []
         for a in range(N_ACTIONS):
@@ -366,7 +481,7 @@ class StateSpaceBuilder:
             )
         except (ValueError, StateMapError):
             return None
-        full = float(N_FEATURES + 2)
+        full = full_boundary(self.boundary, N_FEATURES, self.gaussian_quantile)
         d_pos = e.mahalanobis(zp)
         d_ok = e.mahalanobis(zo)
         d_neg = e.mahalanobis(zn) if len(zn) else np.empty(0)

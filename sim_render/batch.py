@@ -134,6 +134,63 @@ class BatchSim:
             noise.reset(initial_wheels(self.config, p))
             self._noise.append(noise)
 
+    def reset_worlds(
+        self, rows: np.ndarray | list[int], placements: list[Placement], seeds: list[int]
+    ) -> None:
+        """Restart only the worlds ``rows`` at ``placements`` (the others keep running).
+
+        World ``rows[i]`` ends up exactly as ``reset`` would leave a world started at
+        ``placements[i]`` with seed ``seeds[i]``, so a batch can stay full while episodes end.
+        """
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        if not (len(rows) == len(placements) == len(seeds)):
+            raise ValueError(
+                f"rows, placements and seeds must have one entry each per world, got "
+                f"{len(rows)}, {len(placements)} and {len(seeds)}"
+            )
+        if len(rows) == 0:
+            return
+        if rows.min() < 0 or rows.max() >= self.n:
+            raise ValueError(f"rows must lie in 0..{self.n - 1}, got {rows.tolist()}")
+        self.states[rows] = self._engine.initial_states(placements)
+        self.outcome[rows] = int(Outcome.RUNNING)
+        self.steps[rows] = 0
+        for r, p, s in zip(rows, placements, seeds, strict=True):
+            noise = CommandNoise(self.config, int(s))
+            noise.reset(initial_wheels(self.config, p))
+            self._noise[r] = noise
+
+    def get_state(self) -> dict:
+        """Everything that determines the next steps (physics, counters, noise streams).
+
+        JSON-friendly apart from numpy arrays; ``set_state`` restores it exactly (checkpoints).
+        """
+        return {
+            "states": self.states.copy(),
+            "outcome": self.outcome.copy(),
+            "steps": self.steps.copy(),
+            "noise_rng": [nz.rng.bit_generator.state for nz in self._noise],
+            "noise_previous": np.array([nz.previous for nz in self._noise]).reshape(-1, 2),
+        }
+
+    def set_state(self, state: dict) -> None:
+        """Restore a ``get_state`` snapshot taken from a BatchSim of the same scene."""
+        states = np.asarray(state["states"], dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != self._engine.layout.nstate:
+            raise ValueError(
+                f"snapshot states must have shape (n, {self._engine.layout.nstate}), "
+                f"got {states.shape}"
+            )
+        self.states = states.copy()
+        self.outcome = np.asarray(state["outcome"], dtype=np.int64).copy()
+        self.steps = np.asarray(state["steps"], dtype=np.int64).copy()
+        self._noise = []
+        for rng_state, prev in zip(state["noise_rng"], state["noise_previous"], strict=True):
+            noise = CommandNoise(self.config, 0)
+            noise.rng.bit_generator.state = rng_state
+            noise.previous = np.asarray(prev, dtype=np.float64).copy()
+            self._noise.append(noise)
+
     @property
     def n(self) -> int:
         """Number of worlds."""

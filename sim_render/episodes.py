@@ -1,7 +1,8 @@
 """Closed-loop episodes with vision in the loop: rendered frames -> perception -> controller.
 
 Each episode: reset at a placement, then every control period render the onboard frame (the
-one ``sensor_delay`` periods old when the scene has latency), let the ``Controller`` choose an
+one ``sensor_delay`` periods old when the scene has latency), pass it through the optional
+frame hook (image disturbances: ``sim_render.disturbances``), let the controller choose an
 action from it, and step the simulator, until the goal, a failure or the step limit. Episodes
 run in parallel worker processes (spawn: every worker builds its own GL context), and the
 result is the same whatever the number of workers (each episode is seeded by its index).
@@ -28,13 +29,17 @@ class EpisodeSpec:
     """Everything a worker needs to run episodes (picklable)."""
 
     config: SceneConfig
-    state_map: dict  # StateMap.to_dict()
+    state_map: dict  # a saved policy of any format (lfe_vision.policies), e.g. StateMap.to_dict()
     perception: dict | None = (
         None  # PerceptionConfig.to_dict() (incl. Kalman smoothing); None = defaults
     )
     policy: dict | None = None  # PolicyConfig fields
     frame_hook: str | None = None  # "module:function" applied to each frame (disturbances)
     options: dict = field(default_factory=dict)
+    # With a config, ``frame_hook`` names a factory called once per episode with it, returning
+    # the hook (so hooks may keep per-episode memory), e.g.
+    # "sim_render.disturbances:FrameDisturber.from_dict" with Disturbances.to_dict().
+    frame_hook_config: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -49,15 +54,13 @@ class EpisodeResult:
 
 
 def _controller(spec: EpisodeSpec):
-    from lfe_vision.control import Controller, PolicyConfig
     from lfe_vision.perception import Perception, PerceptionConfig
-    from lfe_vision.states.statemap import StateMap
+    from lfe_vision.policies import controller_from_dict
 
     perception = Perception(
         PerceptionConfig.from_dict(spec.perception) if spec.perception else None
     )
-    policy = PolicyConfig(**spec.policy) if spec.policy else None
-    return Controller(StateMap.from_dict(spec.state_map), perception, config=policy)
+    return controller_from_dict(spec.state_map, perception, spec.policy)
 
 
 def _hook(spec: EpisodeSpec) -> Callable[[np.ndarray, np.random.Generator], np.ndarray] | None:
@@ -66,7 +69,12 @@ def _hook(spec: EpisodeSpec) -> Callable[[np.ndarray, np.random.Generator], np.n
     import importlib
 
     module, name = spec.frame_hook.split(":")
-    return getattr(importlib.import_module(module), name)
+    target = importlib.import_module(module)
+    for part in name.split("."):
+        target = getattr(target, part)
+    if spec.frame_hook_config is not None:
+        return target(spec.frame_hook_config)
+    return target
 
 
 def episode_steps(

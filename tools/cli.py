@@ -21,6 +21,7 @@ SUBCOMMANDS = (
     "demo",
     "build-states",
     "replay",
+    "qlearn",
     "bench",
     "dataset",
     "tune",

@@ -1,4 +1,7 @@
-"""``lfe replay``: closed-loop episodes with vision in the loop, from a saved state map.
+"""``lfe replay``: closed-loop episodes with vision in the loop, from a saved policy.
+
+``--state-map`` takes any saved policy file (``lfe_vision.policies``: a state map, or a
+baseline such as the ``lfe-q-table`` of ``lfe qlearn``).
 
 Renders every control period, runs perception and the controller, and reports the success
 rate with its 95 % interval, mean steps to score and failure causes. ``--rrd`` also records
@@ -56,18 +59,37 @@ def replay(
 ) -> dict:
     """Run the episodes and return the summary."""
     from lfe_vision.perception import PerceptionConfig
-    from lfe_vision.states.statemap import StateMap
+    from lfe_vision.policies import load_policy_dict
+    from lfe_vision.states.statemap import FORMAT, StateMap
     from sim_render import PlacementSampler, SceneConfig
     from sim_render.episodes import EpisodeSpec, run_episodes
 
-    smap = StateMap.load(state_map)
+    policy = load_policy_dict(state_map)
+    if policy["format"] == FORMAT:  # validate state maps fully before starting workers
+        policy = StateMap.from_dict(policy).to_dict()
     cfg = SceneConfig()
     places = PlacementSampler(cfg, placements).sample(episodes, seed=seed)
     pcfg = PerceptionConfig.load(perception).to_dict() if perception else None
-    spec = EpisodeSpec(cfg, smap.to_dict(), pcfg)
+    spec = EpisodeSpec(cfg, policy, pcfg)
     summary = run_episodes(spec, places, seed=seed, workers=workers, progress=progress)
-    summary.update({"n_states": len(smap), "placements": placements, "state_map": str(state_map)})
+    summary.update(
+        {
+            "n_states": _n_states(policy),
+            "format": policy["format"],
+            "placements": placements,
+            "state_map": str(state_map),
+        }
+    )
     return summary
+
+
+def _n_states(policy: dict) -> int | None:
+    """Number of discrete states of a saved policy of any format (None if it does not say)."""
+    if isinstance(policy.get("n_states"), int):
+        return policy["n_states"]
+    if isinstance(policy.get("states"), list):
+        return len(policy["states"])
+    return None
 
 
 def main(args: argparse.Namespace) -> int:
@@ -76,6 +98,16 @@ def main(args: argparse.Namespace) -> int:
     def progress(done: int, total: int) -> None:
         print(f"  {done}/{total} episodes", file=sys.stderr, flush=True)
 
+    if args.rrd:  # say it before the episodes run, not after
+        from lfe_vision.errors import StateMapError
+        from lfe_vision.policies import load_policy_dict
+        from lfe_vision.states.statemap import FORMAT
+
+        fmt = load_policy_dict(args.state_map)["format"]
+        if fmt != FORMAT:
+            raise StateMapError(
+                f"--rrd records state maps (format {FORMAT!r}) only; {args.state_map} is {fmt!r}"
+            )
     summary = replay(
         args.state_map,
         episodes=args.episodes,

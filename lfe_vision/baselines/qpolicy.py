@@ -1,0 +1,226 @@
+"""A learned Q table as a saved policy (format ``lfe-q-table``) and its closed-loop controller.
+
+``QTablePolicy`` is the file: the 319 x 9 table, the discretisation's thresholds, the
+hysteresis and the training config and report. ``QPolicy`` is the greedy decision rule for many
+robots at once (fast evaluation on exact features); ``QController`` is one robot on frames,
+with the interface of ``lfe_vision.control.Controller``. Both act as in training: the greedy
+action of the accepted discrete state, held while that state stays the same, where a new state
+is accepted only after ``persist`` periods in a row (``qlearning.StateTracker``). Greedy ties
+(e.g. a state training never updated: all zeros) go to the lowest action id (FF).
+
+File (JSON, floats written with ``repr`` precision, so a load gives back the same numbers)::
+
+    {"format": "lfe-q-table", "version": 1, "n_states": 319, "n_actions": 9,
+     "thresholds": {...}, "persist": 2, "q": [[...] x 9] x 319, "visits": [[...]] (optional),
+     "config": {...}, "report": {...}}
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lfe_vision.actions import N_ACTIONS, Action
+from lfe_vision.baselines import handmade
+from lfe_vision.baselines.qlearning import StateTracker
+from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.features import Features
+
+FORMAT = "lfe-q-table"
+FORMAT_VERSION = 1
+
+
+class QTableError(StateMapError):
+    """A saved Q-table policy is missing, corrupted, or of a foreign format or version."""
+
+
+@dataclass
+class QTablePolicy:
+    """A greedy policy over the hand-made states, as saved and loaded."""
+
+    q: np.ndarray  # (319, 9)
+    thresholds: handmade.Thresholds = field(default_factory=handmade.Thresholds)
+    persist: int = 2
+    visits: np.ndarray | None = None  # (319, 9) updates per state and action
+    config: dict = field(default_factory=dict)
+    report: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.q = np.asarray(self.q, dtype=np.float64)
+        shape = (handmade.N_STATES, N_ACTIONS)
+        if self.q.shape != shape:
+            raise QTableError(f"Q table must have shape {shape}, got {self.q.shape}")
+        if not np.isfinite(self.q).all():
+            raise QTableError("Q table holds non-finite values")
+        if self.visits is not None:
+            self.visits = np.asarray(self.visits, dtype=np.int64)
+            if self.visits.shape != shape:
+                raise QTableError(f"visits must have shape {shape}, got {self.visits.shape}")
+        if not isinstance(self.persist, int) or isinstance(self.persist, bool) or self.persist < 1:
+            raise QTableError(f"persist must be an int >= 1, got {self.persist!r}")
+
+    def __len__(self) -> int:
+        return handmade.N_STATES
+
+    @property
+    def greedy(self) -> np.ndarray:
+        """Greedy action per state (319,), ties to the lowest id."""
+        return np.argmax(self.q, axis=1)
+
+    # -- file --------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON document (see the module docstring)."""
+        return {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "n_states": handmade.N_STATES,
+            "n_actions": N_ACTIONS,
+            "thresholds": self.thresholds.to_dict(),
+            "persist": self.persist,
+            "q": self.q.tolist(),
+            "visits": None if self.visits is None else self.visits.tolist(),
+            "config": self.config,
+            "report": self.report,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any) -> QTablePolicy:
+        """Inverse of ``to_dict``; QTableError naming what is wrong otherwise."""
+        if not isinstance(d, dict):
+            raise QTableError(
+                f"not a Q-table policy: expected a JSON object, got {type(d).__name__}"
+            )
+        if d.get("format") != FORMAT:
+            raise QTableError(
+                f"not a Q-table policy: format {d.get('format')!r}, expected {FORMAT!r}"
+            )
+        if d.get("version") != FORMAT_VERSION:
+            raise QTableError(
+                f"Q-table policy version {d.get('version')!r} is not supported "
+                f"(this build reads version {FORMAT_VERSION})"
+            )
+        missing = [k for k in ("thresholds", "persist", "q") if k not in d]
+        if missing:
+            raise QTableError(f"Q-table policy lacks {missing}")
+        if d.get("n_states", handmade.N_STATES) != handmade.N_STATES:
+            raise QTableError(f"n_states is {d.get('n_states')!r}, expected {handmade.N_STATES}")
+        try:
+            thresholds = handmade.Thresholds.from_dict(d["thresholds"])
+        except (ConfigError, TypeError) as exc:
+            raise QTableError(f"bad thresholds in Q-table policy: {exc}") from None
+        try:
+            q = np.array(d["q"], dtype=np.float64)
+            visits = None if d.get("visits") is None else np.array(d["visits"], dtype=np.int64)
+        except (TypeError, ValueError) as exc:
+            raise QTableError(f"Q table is not a numeric 319 x 9 array: {exc}") from None
+        return cls(
+            q=q,
+            thresholds=thresholds,
+            persist=d["persist"],
+            visits=visits,
+            config=dict(d.get("config") or {}),
+            report=dict(d.get("report") or {}),
+        )
+
+    def save(self, path: str | Path) -> Path:
+        """Write the JSON file (parents created); returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(), allow_nan=False))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> QTablePolicy:
+        """Read a file written by ``save`` (QTableError if missing, corrupted or foreign)."""
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise QTableError(f"{path}: no such Q-table policy file") from None
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise QTableError(f"{path} is not a Q-table policy (not JSON: {exc})") from None
+        try:
+            return cls.from_dict(d)
+        except QTableError as exc:
+            raise QTableError(f"{path}: {exc}") from None
+
+
+class QPolicy:
+    """The greedy rule for ``n`` robots at once (see the module docstring)."""
+
+    def __init__(self, policy: QTablePolicy) -> None:
+        self.policy = policy
+        self._greedy = policy.greedy
+        self.reset(1)
+
+    def reset(self, n: int) -> None:
+        """New episodes for ``n`` robots."""
+        self.tracker = StateTracker(n, self.policy.persist)
+        self.action = np.full(n, int(Action.SS), dtype=np.int64)
+
+    def act(
+        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Actions (n,) for vectors (n, 5) and last-seen sides; info: state, raw_state, new."""
+        raw = handmade.classify(
+            np.atleast_2d(vectors), ball_side, goal_side, self.policy.thresholds
+        )
+        state, changed = self.tracker.update(raw)
+        self.action = np.where(changed, self._greedy[state], self.action)
+        return self.action.copy(), {"state": state, "raw_state": raw, "new": changed}
+
+
+class QController:
+    """One robot in closed loop on frames: ``act(frame) -> (Action, info)``.
+
+    Args:
+        policy: the saved Q-table policy.
+        perception: turns frames into ``Features`` and remembers the last-seen sides
+            (``lfe_vision.perception.Perception``).
+    """
+
+    def __init__(self, policy: QTablePolicy, perception: Any) -> None:
+        self.policy = policy
+        self.rule = QPolicy(policy)
+        self.perception = perception
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new episode."""
+        self.rule.reset(1)
+        if hasattr(self.perception, "reset"):
+            self.perception.reset()
+
+    def act_features(self, features: Features) -> tuple[Action, dict[str, Any]]:
+        """The action for already-extracted features (sides as last seen)."""
+        actions, info = self.rule.act(
+            features.vector()[None],
+            np.array([int(features.ball_side)]),
+            np.array([int(features.goal_side)]),
+        )
+        state = int(info["state"][0])
+        return Action(int(actions[0])), {
+            "features": features,
+            "state": state,
+            "raw_state": int(info["raw_state"][0]),
+            "state_name": handmade.name(state),
+            "level": None,
+            "reason": "state" if bool(info["new"][0]) else "hold",
+        }
+
+    def act(self, frame: np.ndarray) -> tuple[Action, dict[str, Any]]:
+        """Perceive ``frame`` and return the action with what led to it."""
+        return self.act_features(self.perception.extract(frame))
+
+
+def controller_factory(d: dict, perception: Any, policy: dict | None = None) -> QController:
+    """``lfe_vision.policies`` factory for ``lfe-q-table`` files (no decision-rule options)."""
+    if policy:
+        raise ConfigError(
+            f"Q-table policies take no decision-rule options (PolicyConfig), got {sorted(policy)}"
+        )
+    return QController(QTablePolicy.from_dict(d), perception)

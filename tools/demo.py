@@ -5,6 +5,8 @@
    from seeded held-out ``visible`` placements and print the success rate.
 3. Record the first episodes to a Rerun file and write the first one's onboard frames as
    lossless PNGs.
+4. Table 1 at the small scale (``lfe reproduce --scale small --out OUT/reproduce``: every
+   method on the same held-out placements, vision in the loop; cached, so a re-run is quick).
 
 Examples::
 
@@ -34,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--levels", type=int, default=4, help="levels at most")
     p.add_argument("--episodes", type=int, default=40, help="closed-loop episodes with vision")
     p.add_argument("--record", type=int, default=2, help="episodes to record")
+    p.add_argument("--no-table", action="store_true", help="skip step 4 (Table 1, small)")
     p.set_defaults(func=main)
 
 
@@ -45,6 +48,7 @@ def run_demo(
     levels: int = 4,
     episodes: int = 40,
     record: int = 2,
+    table: bool = True,
     say=print,
 ) -> dict:
     """Run the small pipeline into ``out`` and return what it measured and wrote."""
@@ -58,7 +62,7 @@ def run_demo(
 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    say(f"1/3 building a state map ({starts} starts per level, up to {levels} levels)")
+    say(f"1/4 building a state map ({starts} starts per level, up to {levels} levels)")
     built = build(
         out / "state_map.json",
         starts=starts,
@@ -70,14 +74,14 @@ def run_demo(
         f"    {built['n_states']} states, {built['search_steps']:,} search steps, "
         f"coverage {built['coverage']:.1%}"
     )
-    say(f"2/3 replaying {episodes} episodes with vision in the loop")
+    say(f"2/4 replaying {episodes} episodes with vision in the loop")
     summary = replay(
         out / "state_map.json",
         episodes=episodes,
         progress=lambda d, n: say(f"    {d}/{n} episodes"),
     )
     summary.pop("episodes_detail")
-    say(f"3/3 recording {record} episodes")
+    say(f"3/4 recording {record} episodes")
     smap = StateMap.load(out / "state_map.json")
     rrd = record_episodes(smap, out / "replay.rrd", episodes=record, seed=HELD_OUT_SEED)
     frames = out / "frames"
@@ -93,7 +97,16 @@ def run_demo(
             cv2.cvtColor(rec["frame"], cv2.COLOR_RGB2BGR),
         )
         n_frames += 1
+    table1 = None
+    if table:
+        from lfe_vision.tools.reproduce import reproduce
+
+        say("4/4 Table 1 at the small scale (every method, vision in the loop)")
+        table1 = reproduce(
+            out / "reproduce", scale="small", restart=True, say=lambda s: say("    " + s)
+        )
     return {
+        "table1": table1,
         "state_map": str(out / "state_map.json"),
         "n_states": built["n_states"],
         "search_steps": built["search_steps"],
@@ -114,6 +127,7 @@ def main(args: argparse.Namespace) -> int:
         levels=args.levels,
         episodes=args.episodes,
         record=args.record,
+        table=not args.no_table,
         say=lambda s: print(s, file=sys.stderr, flush=True),
     )
     r = res["replay"]
@@ -131,5 +145,8 @@ def main(args: argparse.Namespace) -> int:
         f"recording: {res['rrd']} (view with: rerun {res['rrd']}); "
         f"{res['frames']} PNG frames in {res['frames_dir']}"
     )
+    if res["table1"] is not None:
+        print(f"Table 1, small scale ({args.out / 'reproduce' / 'table1.md'}):")
+        print(res["table1"]["markdown"])
     print(f"took {res['seconds']:.0f} s")
     return 0

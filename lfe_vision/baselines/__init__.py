@@ -6,6 +6,7 @@
   ``lfe_vision.policies`` so that rendered episodes and ``lfe replay`` run it like a state map.
 """
 
+from lfe_vision.baselines import kdtree as kdtree  # registers the "lfe-kd-states" format
 from lfe_vision.baselines.qpolicy import FORMAT, QController, QTablePolicy, controller_factory
 from lfe_vision.policies import register_format
 

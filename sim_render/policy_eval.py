@@ -1,0 +1,84 @@
+"""Fast closed-loop evaluation of any vectorised policy on exact (or noisy) features.
+
+``sim_render.closed_loop.run_map_fast`` does this for a ``StateMap``'s ``MapPolicy``; this is
+the same loop for any policy with the vectorised decision-rule shape
+
+    policy.reset(n);  actions, info = policy.act(vectors (n, 5), ball_side (n,), goal_side (n,))
+
+(``MapPolicy``, ``lfe_vision.baselines.kdtree.KdPolicy``, the Q table's ``QPolicy``), so that
+variants are compared on the same worlds, sensor delay and noise. Vision in the loop is
+``sim_render.episodes.run_episodes``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from lfe_vision.evaluation import summarize_episodes
+from sim_render.batch import BatchSim
+from sim_render.config import SceneConfig
+from sim_render.placement import Placement
+from sim_render.runners import FeatureNoise, SideMemory
+from sim_render.sim import Outcome
+
+
+class VectorPolicy(Protocol):
+    """A decision rule for many robots at once."""
+
+    def reset(self, n: int) -> None:
+        """Forget everything (new episodes for ``n`` robots)."""
+
+    def act(
+        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Actions (n,) for feature vectors (n, 5) and last-seen sides (n,)."""
+
+
+def run_policy_fast(
+    policy: VectorPolicy,
+    placements: list[Placement],
+    *,
+    config: SceneConfig | None = None,
+    noise: FeatureNoise | None = None,
+    seed: int = 0,
+    sim: BatchSim | None = None,
+) -> dict:
+    """Run ``policy`` from every placement until each episode ends; summarise.
+
+    Returns ``summarize_episodes`` plus ``outcome`` and ``steps`` arrays and
+    ``unknown_share`` (share of periods with ``info["state"] == -1``).
+    """
+    cfg = config or SceneConfig()
+    own = sim is None
+    sim = sim or BatchSim(cfg)
+    rng = np.random.default_rng(seed)
+    noise = noise or FeatureNoise()
+    try:
+        n = len(placements)
+        sim.reset(placements, seeds=rng.integers(0, 2**31, n))
+        policy.reset(n)
+        sides = SideMemory(n)
+        history: list[np.ndarray] = []
+        delay = cfg.sensor_delay
+        unknown = periods = 0
+        while sim.active.any():
+            active = sim.active.copy()
+            vec = noise.apply(sim.ground_truth().vectors, rng)
+            history.append(vec)
+            seen = history[max(0, len(history) - 1 - delay)]
+            sides.update(seen, np.arange(n))
+            actions, info = policy.act(seen, sides.ball, sides.goal)
+            unknown += int((np.asarray(info["state"])[active] < 0).sum())
+            periods += int(active.sum())
+            sim.step(actions)
+        names = [Outcome(int(o)).name for o in sim.outcome]
+        summary = summarize_episodes(names, sim.steps.tolist())
+        summary["outcome"] = sim.outcome.copy()
+        summary["steps"] = sim.steps.copy()
+        summary["unknown_share"] = unknown / periods if periods else float("nan")
+        return summary
+    finally:
+        if own:
+            sim.close()

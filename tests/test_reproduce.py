@@ -1,0 +1,157 @@
+"""``lfe reproduce`` at the tiny scale (every row, resumable) and the Figure 5 plots."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from lfe_vision.tools.reproduce import LABELS, METHODS, SCALES, reproduce
+
+from lfe_vision.actions import Action
+from lfe_vision.errors import ConfigError
+from lfe_vision.figures import ACTION_COLOURS, SliceGrid, division, log_figure5, write_figure5
+from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
+from lfe_vision.states.statemap import State, StateMap
+from lfe_vision.states.transform import transform
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    lines: list[str] = []
+    table = reproduce(out, scale="tiny", say=lines.append)
+    return out, table, lines
+
+
+def test_table_has_every_row(tiny_run):
+    out, table, lines = tiny_run
+    on_disk = json.loads((out / "table1.json").read_text())
+    assert [r["method"] for r in on_disk["rows"]] == list(METHODS)
+    tiny = SCALES["tiny"]
+    for r in on_disk["rows"]:
+        assert r["n_states"] >= 1 and r["search_steps"] > 0 and r["wall_seconds"] > 0
+        assert r["vision_visible"]["episodes"] == tiny.episodes
+        assert r["vision_anywhere"]["episodes"] == tiny.episodes_anywhere
+        assert r["exact_visible"]["episodes"] == tiny.fast_episodes
+        for k in ("vision_visible", "vision_anywhere", "exact_visible"):
+            lo, hi = r[k]["ci95"]
+            assert 0.0 <= lo <= r[k]["success_rate"] <= hi <= 1.0
+    rows = {r["method"]: r for r in on_disk["rows"]}
+    assert rows["previous"]["n_states"] == 319
+    # kd partitions the paper-mode build's trials: same search steps, more states.
+    assert rows["kd"]["search_steps"] == rows["paper"]["search_steps"]
+    assert rows["kd"]["n_states"] > rows["paper"]["n_states"]
+    assert on_disk["paper"][0] == {
+        "method": "previous",
+        "n_states": 243,
+        "search_steps": 500e6,
+        "success_rate": 0.774,
+    }
+    md = (out / "table1.md").read_text().splitlines()
+    body = [ln for ln in md if ln.startswith("| ") and not ln.startswith("| method")]
+    assert len(body) == len(METHODS)
+    assert all(ln.count("|") == md[0].count("|") for ln in body)
+    for key, ln in zip(METHODS, body, strict=True):
+        assert ln.startswith(f"| {LABELS[key]} | {rows[key]['n_states']} |")
+    assert "243 / 500 M / 77.4 %" in body[0] and "33 / 41 M / 83.3 %" in body[1]
+    assert any(ln.startswith("[5/5]") for ln in lines)  # progress lines
+
+
+def test_policies_load_through_the_common_entry_point(tiny_run):
+    from lfe_vision.policies import controller_from_dict, load_policy_dict
+
+    _, table, _ = tiny_run
+    formats = set()
+    for r in table["rows"]:
+        d = load_policy_dict(r["policy"])
+        formats.add(d["format"])
+        assert hasattr(controller_from_dict(d, None), "act")
+    assert formats == {"lfe-q-table", "lfe-state-map", "lfe-kd-states"}
+    smap = StateMap.load(table["rows"][3]["policy"])
+    assert smap.metadata["builder"]["boundary"] == "gaussian"
+
+
+def test_run_is_resumable(tiny_run):
+    out, table, _ = tiny_run
+    (out / "rows" / "gaussian.vision.json").unlink()  # as if interrupted there
+    lines: list[str] = []
+    again = reproduce(out, scale="tiny", say=lines.append)
+    cached = [ln for ln in lines if "cached" in ln]
+    # Per method: build, vision, exact-feature steps; all cached but the deleted one.
+    assert len(cached) == 3 * len(METHODS) - 1
+    assert not any("gaussian.vision: cached" in ln for ln in lines)
+    assert again["rows"] == table["rows"]  # the same numbers: recomputed episodes are seeded
+    with pytest.raises(ConfigError, match="another scale"):
+        reproduce(out, scale="small", say=lines.append)
+
+
+def test_figure5_written_by_reproduce(tiny_run):
+    out, table, _ = tiny_run
+    for lv in (1, 2):
+        img = cv2.imread(str(out / f"figure5_level{lv}.png"))
+        assert img is not None and img.shape == (600, 700, 3)
+    assert (out / "figure5.rrd").stat().st_size > 0
+    assert [p["level"] for p in table["figure5"]["panels"]] == [1, 2]
+
+
+# -- Figure 5 on a map with known content -------------------------------------------------------
+def _known_map() -> StateMap:
+    """Level 1: FF around a near ball in front; level 2: BB around a far ball to the right."""
+    rng = np.random.default_rng(0)
+
+    def state(ball_size, ball_pos, goal_size, action, level):
+        x = np.column_stack(
+            [
+                ball_size * np.exp(0.15 * rng.normal(size=500)),
+                ball_pos + 15 * rng.normal(size=500),
+                goal_size * np.exp(0.15 * rng.normal(size=500)),
+                5 * rng.normal(size=500),
+                0.02 * rng.normal(size=500),
+            ]
+        )
+        e = ConcentrationEllipsoid(reg=0.0).fit(transform(x))
+        return State(e.mean_, e.covariance_, int(action), level, 7.0)
+
+    return StateMap([state(150, 0, 80, Action.FF, 1), state(30, 100, 30, Action.BB, 2)])
+
+
+def _colour_pixels(img_bgr: np.ndarray, action: Action, tol: int = 40) -> int:
+    rgb = np.array(ACTION_COLOURS[int(action)])
+    d = np.abs(img_bgr[..., ::-1].astype(int) - rgb).sum(axis=2)
+    return int((d < tol).sum())
+
+
+def test_figure5_pngs_show_the_states_of_each_level(tmp_path):
+    smap = _known_map()
+    grid = SliceGrid(n=30)
+    summary = write_figure5(smap, tmp_path, grid=grid)
+    a = cv2.imread(str(tmp_path / "figure5_level1.png"))
+    b = cv2.imread(str(tmp_path / "figure5_level2.png"))
+    assert a is not None and b is not None
+    assert _colour_pixels(a, Action.FF) > 100 and _colour_pixels(a, Action.BB) == 0
+    assert _colour_pixels(b, Action.FF) > 100 and _colour_pixels(b, Action.BB) > 20
+    # The counts equal an independent membership test of the grid vectors.
+    z = transform(grid.vectors())
+    ff = smap.states[0].ellipsoid.contains(z)
+    bb = smap.states[1].ellipsoid.contains(z)
+    p1, p2 = summary["panels"]
+    assert p1["actions"] == {"FF": int(ff.sum())}
+    assert not (ff & bb).any() and bb.sum() > 0
+    assert p2["actions"] == {"FF": int(ff.sum()), "BB": int(bb.sum())}
+    assert json.loads((tmp_path / "figure5.json").read_text()) == summary
+    x, act = division(smap, 2, grid)
+    assert x.shape == (30**3, 5) and (x[:, 3:] == 0).all()
+    assert set(np.unique(act)) <= {-1, int(Action.FF), int(Action.BB)}
+
+
+def test_figure5_rerun_recording(tmp_path):
+    from rerun.chunk import RrdReader
+
+    path = log_figure5(_known_map(), tmp_path / "f5.rrd")
+    counts = {}
+    for chunk in RrdReader(path).stream().to_chunks():
+        if chunk.entity_path.startswith("/figure5/"):
+            batch = chunk.to_record_batch()
+            assert "Ellipsoids3D:half_sizes" in batch.schema.names
+            counts[chunk.entity_path] = len(batch.column("Ellipsoids3D:centers")[0])
+    assert counts == {"/figure5/level_1": 1, "/figure5/level_2": 2}

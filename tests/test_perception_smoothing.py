@@ -88,3 +88,23 @@ def test_reset_forgets():
     sm.update(obs((40.0, 5.0)))
     sm.reset()
     assert not sm.update(obs()).ball_visible
+
+
+@pytest.mark.parametrize("lead", [2, 6])
+def test_lead_frames_reports_the_track_that_many_frames_ahead(lead):
+    rng = np.random.default_rng(1)
+    truth, meas = track(120, rng, 0.5)
+    sm = FeatureSmoother(
+        SmoothingConfig(enabled=True, process_var=0.01, measurement_var=0.25, lead_frames=lead)
+    )
+    out = np.array([sm.update(obs(m[:2], m[2:])).vector() for m in meas])
+    ahead = truth + lead * (truth[1] - truth[0])  # constant velocity: the future is linear
+    err = out[60:, :4] - ahead[60:, :4]  # the velocity's noise grows with the lead
+    assert np.abs(err).mean() < 0.7 and np.abs(err).max() < 3.0
+    assert np.abs(err.mean(axis=0)).max() < 0.3  # unbiased
+    assert np.abs(out[60:, 1] - truth[60:, 1]).min() > 3.0 * lead - 1.5  # really ahead
+
+
+def test_lead_frames_is_validated():
+    with pytest.raises(Exception, match="lead_frames"):
+        SmoothingConfig(lead_frames=-1)

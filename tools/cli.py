@@ -22,6 +22,7 @@ SUBCOMMANDS = (
     "build-states",
     "replay",
     "qlearn",
+    "robustness",
     "reproduce",
     "bench",
     "dataset",

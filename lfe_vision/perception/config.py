@@ -101,6 +101,8 @@ class SmoothingConfig:
     predicted values); after that it is reported lost, and the next detection re-initialises the
     filter. A detection whose normalised innovation squared exceeds ``reset_gate`` (a jump, e.g.
     a pole leaving the image) also re-initialises it; ``None`` disables the gate.
+    ``lead_frames``: report the estimate extrapolated this many frames ahead (``p + lead v``),
+    to compensate a known sensor delay; 0 reports the current estimate.
     """
 
     enabled: bool = False
@@ -109,8 +111,13 @@ class SmoothingConfig:
     max_missed: int = 5
     reset_gate: float | None = 50.0
     orient_scale: float = 100.0
+    lead_frames: int = 0
 
     def __post_init__(self) -> None:
+        if not _is_int(self.lead_frames) or not 0 <= self.lead_frames <= 30:
+            raise ConfigError(
+                f"smoothing.lead_frames must be an int in [0, 30], got {self.lead_frames!r}"
+            )
         if not isinstance(self.enabled, bool):
             raise ConfigError(f"smoothing.enabled must be a bool, got {self.enabled!r}")
         for name in ("process_var", "measurement_var", "orient_scale"):

@@ -57,6 +57,11 @@ class _Track:
         self.active = True
         self.missed = 0
 
+    def report(self) -> np.ndarray:
+        """The position estimate, extrapolated ``lead_frames`` ahead: ``p + lead v``."""
+        nz, lead = self.nz, self.config.lead_frames
+        return self.kf.x[:nz, 0] + lead * self.kf.x[nz:, 0]
+
     def step(self, z: np.ndarray | None) -> np.ndarray | None:
         """One frame: ``z`` (nz,) measured values or None; returns the estimate or None (lost)."""
         if z is not None:
@@ -75,14 +80,14 @@ class _Track:
                 else:
                     kf.update(zc)
                 self.missed = 0
-            return self.kf.x[: self.nz, 0].copy()
+            return self.report()
         if not self.active or self.missed >= self.config.max_missed:
             self.active = False
             return None
         self.kf.predict()
         self.kf.update(None)  # predict-only step: posterior = prior
         self.missed += 1
-        return self.kf.x[: self.nz, 0].copy()
+        return self.report()
 
     def reset(self) -> None:
         """Forget the track."""

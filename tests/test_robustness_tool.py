@@ -1,0 +1,111 @@
+"""``lfe robustness``: a small sweep end to end, its files, its numbers and resuming."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from lfe_vision.tools import robustness as rob
+from lfe_vision.tools.cli import build_parser
+
+from lfe_vision.actions import Action
+from lfe_vision.evaluation import wilson_interval
+from lfe_vision.states.statemap import State, StateMap
+
+
+@pytest.fixture(scope="module")
+def map_path(tmp_path_factory):
+    # A forward state (ball and goal ahead) and a turn state; the fallback does the rest.
+    smap = StateMap(
+        [
+            State(np.array([5.0, 0, 4.5, 0, 0]), np.eye(5) * 0.3, int(Action.FF), 1, 7.0),
+            State(np.array([4.0, 0.3, 4.0, 0, 0]), np.eye(5) * 0.3, int(Action.FS), 2, 7.0),
+        ]
+    )
+    path = tmp_path_factory.mktemp("rob") / "map.json"
+    smap.save(path)
+    return path
+
+
+def test_method_specs():
+    assert rob.parse_method("qlearn=out/q.json") == rob.Method("qlearn", rob.Path("out/q.json"))
+    for bad in ("out/q.json", "=x.json", "q="):
+        with pytest.raises(argparse.ArgumentTypeError, match="NAME=PATH"):
+            rob.parse_method(bad)
+    args = build_parser().parse_args(["robustness", "--state-map", "m.json", "--quick"])
+    assert args.func is rob.main and args.quick
+
+
+def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):
+    lines: list[str] = []
+    kw = dict(
+        disturbances=["frame_drop"],
+        episodes=2,
+        base_episodes=2,
+        max_steps=40,
+        out=tmp_path,
+        workers=1,
+        quick=True,
+    )
+    report = rob.robustness(map_path, progress=lines.append, **kw)
+    # 2 strengths (one of them the base level) x 2 variants = 4 cells.
+    assert len(lines) == 4 and all("scored" in ln for ln in lines)
+    assert report["lines"] == ["proposed/raw", "proposed/kalman"]
+    sweep = report["sweeps"][0]
+    assert sweep["name"] == "frame_drop" and sweep["strengths"] == [0.0, 0.3]
+    # Every reported cell agrees with the cached episodes it came from.
+    cells = [json.loads(p.read_text()) for p in sorted((tmp_path / "cells").glob("*.json"))]
+    assert len(cells) == 4
+    for c in cells:
+        s = c["summary"]
+        k = s["outcomes"].count("SCORED")
+        assert s["successes"] == k and s["episodes"] == len(s["outcomes"]) == 2
+        assert s["ci95"] == pytest.approx(list(wilson_interval(k, 2)))
+    # An independent run of the strongest cell with the episodes API gives the same outcomes.
+    from sim_render import PlacementSampler, SceneConfig
+    from sim_render.disturbances import DEFAULT
+    from sim_render.episodes import EpisodeSpec, run_episodes
+
+    d = dataclasses.replace(DEFAULT, frame_drop_prob=0.3)
+    places = PlacementSampler(SceneConfig(), "visible").sample(2, seed=report["seed"])
+    spec = EpisodeSpec(
+        d.scene(SceneConfig(max_steps=40)),
+        json.loads(map_path.read_text()),
+        rob._perception_dict(None, "raw", None),
+        frame_hook="sim_render.disturbances:FrameDisturber.from_dict",
+        frame_hook_config=d.to_dict(),
+    )
+    direct = run_episodes(spec, places, seed=report["seed"], workers=1)
+    raw = next(
+        c
+        for c in cells
+        if c["cell"]["disturbances"] == d.to_dict()
+        and not c["cell"]["perception"].get("smoothing", {}).get("enabled", False)
+    )
+    assert [e["outcome"] for e in direct["episodes_detail"]] == raw["summary"]["outcomes"]
+    # Files: JSON, Markdown with one row per strength, one plot per disturbance.
+    on_disk = json.loads((tmp_path / "robustness.json").read_text())
+    assert on_disk["sweeps"] == json.loads(json.dumps(report["sweeps"]))
+    md = (tmp_path / "robustness.md").read_text()
+    section = md[md.index("## frame_drop") :].splitlines()
+    rows = [r for r in section if r.startswith("| 0")]
+    assert len(rows) == 2 and all(r.count("|") == 2 + len(report["lines"]) for r in rows)
+    assert "(base)" in rows[0]
+    import matplotlib.image
+
+    png = matplotlib.image.imread(tmp_path / "frame_drop.png")
+    assert png.ndim == 3 and png.shape[0] > 100
+    # Resume: nothing is run again and the report is the same.
+    again: list[str] = []
+    report2 = rob.robustness(map_path, progress=again.append, **kw)
+    assert len(again) == 4 and all(ln.endswith("cached") for ln in again)
+    assert report2["sweeps"] == report["sweeps"]
+    # A subset (base level only, one variant) comes from the same cache.
+    only: list[str] = []
+    sub = rob.robustness(map_path, progress=only.append, base_only=True, variants=["kalman"], **kw)
+    assert only == ["[1/1] proposed/kalman base: cached"]
+    assert sub["sweeps"] == [] and list(sub["base_level"]) == ["proposed/kalman"]
+    assert sub["base_level"]["proposed/kalman"] == report["base_level"]["proposed/kalman"]

@@ -104,7 +104,7 @@ class MapPolicy:
         keep_fb = fall & (self.fallback_for > 0) & (self.fallback_for < cfg.fallback_hold)
         fresh = fall & ~keep_fb
         if fresh.any():
-            actions[fresh] = self._fallback(vectors[fresh], ball_side[fresh], goal_side[fresh])
+            actions[fresh] = fallback_actions(vectors[fresh], ball_side[fresh], goal_side[fresh])
         actions[keep_fb] = self.action[keep_fb]
         reason[fall] = REASON_FALLBACK
         self.fallback_for = np.where(fall, self.fallback_for + 1, 0)
@@ -114,16 +114,19 @@ class MapPolicy:
         self.action = actions.astype(np.int64)
         return self.action.copy(), {"state": np.where(known, state, UNKNOWN), "reason": reason}
 
-    @staticmethod
-    def _fallback(vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray) -> np.ndarray:
-        ball_vis = np.isfinite(vectors[:, 1])
-        goal_vis = np.isfinite(vectors[:, 3])
-        left_spin, right_spin = int(Action.BF), int(Action.FB)
-        out = np.where(np.asarray(ball_side) == int(Side.RIGHT), right_spin, left_spin)
-        goal_spin = np.where(np.asarray(goal_side) == int(Side.RIGHT), right_spin, left_spin)
-        out = np.where(ball_vis & ~goal_vis, goal_spin, out)
-        arc = np.where(np.nan_to_num(vectors[:, 1]) >= 0, int(Action.FS), int(Action.SF))
-        return np.where(ball_vis & goal_vis, arc, out)
+
+def fallback_actions(
+    vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+) -> np.ndarray:
+    """The documented fallback for unknown views (module docstring, rule 3), vectorised."""
+    ball_vis = np.isfinite(vectors[:, 1])
+    goal_vis = np.isfinite(vectors[:, 3])
+    left_spin, right_spin = int(Action.BF), int(Action.FB)
+    out = np.where(np.asarray(ball_side) == int(Side.RIGHT), right_spin, left_spin)
+    goal_spin = np.where(np.asarray(goal_side) == int(Side.RIGHT), right_spin, left_spin)
+    out = np.where(ball_vis & ~goal_vis, goal_spin, out)
+    arc = np.where(np.nan_to_num(vectors[:, 1]) >= 0, int(Action.FS), int(Action.SF))
+    return np.where(ball_vis & goal_vis, arc, out)
 
 
 class FeatureSource(Protocol):

@@ -6,16 +6,13 @@ vision-in-the-loop counterpart (rendered frames through perception) is ``sim_ren
 
 from __future__ import annotations
 
-import numpy as np
-
 from lfe_vision.control import MapPolicy, PolicyConfig
-from lfe_vision.evaluation import summarize_episodes
 from lfe_vision.states.statemap import StateMap
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
 from sim_render.placement import Placement
-from sim_render.runners import FeatureNoise, SideMemory
-from sim_render.sim import Outcome
+from sim_render.policy_eval import run_policy_fast
+from sim_render.runners import FeatureNoise
 
 
 def run_map_fast(
@@ -28,32 +25,10 @@ def run_map_fast(
     seed: int = 0,
     sim: BatchSim | None = None,
 ) -> dict:
-    """Run the map's policy from every placement until each episode ends; summarise."""
-    cfg = config or SceneConfig()
-    own = sim is None
-    sim = sim or BatchSim(cfg)
-    rng = np.random.default_rng(seed)
-    noise = noise or FeatureNoise()
-    try:
-        n = len(placements)
-        sim.reset(placements, seeds=rng.integers(0, 2**31, n))
-        pol = MapPolicy(state_map, policy)
-        pol.reset(n)
-        sides = SideMemory(n)
-        history: list[np.ndarray] = []
-        delay = cfg.sensor_delay
-        while sim.active.any():
-            vec = noise.apply(sim.ground_truth().vectors, rng)
-            history.append(vec)
-            seen = history[max(0, len(history) - 1 - delay)]
-            sides.update(seen, np.arange(n))
-            actions, _ = pol.act(seen, sides.ball, sides.goal)
-            sim.step(actions)
-        names = [Outcome(int(o)).name for o in sim.outcome]
-        summary = summarize_episodes(names, sim.steps.tolist())
-        summary["outcome"] = sim.outcome.copy()
-        summary["steps"] = sim.steps.copy()
-        return summary
-    finally:
-        if own:
-            sim.close()
+    """Run the map's policy from every placement until each episode ends; summarise.
+
+    The loop is ``sim_render.policy_eval.run_policy_fast`` with the map's ``MapPolicy``.
+    """
+    return run_policy_fast(
+        MapPolicy(state_map, policy), placements, config=config, noise=noise, seed=seed, sim=sim
+    )

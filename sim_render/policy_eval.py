@@ -1,7 +1,7 @@
 """Fast closed-loop evaluation of any vectorised policy on exact (or noisy) features.
 
-``sim_render.closed_loop.run_map_fast`` does this for a ``StateMap``'s ``MapPolicy``; this is
-the same loop for any policy with the vectorised decision-rule shape
+``sim_render.closed_loop.run_map_fast`` is this loop with a ``StateMap``'s ``MapPolicy``; it
+takes any policy with the vectorised decision-rule shape
 
     policy.reset(n);  actions, info = policy.act(vectors (n, 5), ball_side (n,), goal_side (n,))
 

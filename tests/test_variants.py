@@ -256,12 +256,12 @@ def test_kd_policy_vectorised_equals_one_robot_at_a_time():
         np.testing.assert_array_equal(got[:, i], alone)
 
 
-def test_generic_fast_eval_equals_run_map_fast():
-    """run_policy_fast(MapPolicy(map)) reproduces run_map_fast episode by episode."""
+def test_generic_fast_eval_equals_a_plain_single_robot_loop():
+    """run_policy_fast(MapPolicy(map)) equals SoccerSim.step, one robot at a time."""
     from lfe_vision.control import MapPolicy
+    from lfe_vision.features import Side
     from lfe_vision.states.statemap import State, StateMap
-    from sim_render import PlacementSampler, SceneConfig
-    from sim_render.closed_loop import run_map_fast
+    from sim_render import PlacementSampler, SceneConfig, SoccerSim
     from sim_render.policy_eval import run_policy_fast
 
     _, _, z = _blobs()
@@ -269,8 +269,21 @@ def test_generic_fast_eval_equals_run_map_fast():
     smap = StateMap([State(e.mean_, e.covariance_, int(Action.FF), 1, 7.0)])
     cfg = SceneConfig(max_steps=60)
     places = PlacementSampler(cfg, "visible").sample(8, seed=4)
-    ref = run_map_fast(smap, places, config=cfg, seed=2)
     got = run_policy_fast(MapPolicy(smap), places, config=cfg, seed=2)
-    np.testing.assert_array_equal(got["steps"], ref["steps"])
-    np.testing.assert_array_equal(got["outcome"], ref["outcome"])
+    sim = SoccerSim(cfg)
+    for i, place in enumerate(places):
+        features = sim.reset(place, seed=0)
+        pol = MapPolicy(smap)
+        pol.reset(1)
+        ball = goal = int(Side.UNKNOWN)
+        while True:
+            v = features.vector()
+            ball = int(Side.of(v[1])) if np.isfinite(v[1]) else ball
+            goal = int(Side.of(v[3])) if np.isfinite(v[3]) else goal
+            action, _ = pol.act(v[None], np.array([ball]), np.array([goal]))
+            res = sim.step(int(action[0]))
+            features = res.features
+            if res.outcome.done:
+                break
+        assert (int(got["outcome"][i]), int(got["steps"][i])) == (int(res.outcome), sim.steps)
     assert 0.0 <= got["unknown_share"] <= 1.0

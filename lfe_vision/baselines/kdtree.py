@@ -50,8 +50,8 @@ from lfe_vision.control import (
     REASON_STATE,
     REASONS,
     FeatureSource,
-    MapPolicy,
     PolicyConfig,
+    fallback_actions,
 )
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_FEATURES, Features
@@ -420,7 +420,7 @@ class KdPolicy:
         keep_fb = fall & (self.fallback_for > 0) & (self.fallback_for < cfg.fallback_hold)
         fresh = fall & ~keep_fb
         if fresh.any():
-            actions[fresh] = MapPolicy._fallback(
+            actions[fresh] = fallback_actions(
                 vectors[fresh], np.asarray(ball_side)[fresh], np.asarray(goal_side)[fresh]
             )
         actions[keep_fb] = self.action[keep_fb]

@@ -136,8 +136,51 @@ class FeatureSource(Protocol):
         """Features of one frame."""
 
 
-class Controller:
-    """One robot in closed loop: ``act(frame) -> (action, info)``.
+class VectorController:
+    """One robot in closed loop around a vectorised decision rule: ``act(frame) -> (action, info)``.
+
+    The frame -> features -> action plumbing every method shares (``Controller`` for state
+    maps, the baselines' ``KdController`` and ``QController``): ``rule`` has the shape of
+    ``MapPolicy`` (``reset(n)``, ``act(vectors, ball_side, goal_side) -> (actions, info)`` with
+    ``info["state"]``); subclasses add what they know about a state in ``describe``.
+    """
+
+    def __init__(self, rule: Any, perception: FeatureSource) -> None:
+        self.rule = rule
+        self.perception = perception
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new episode."""
+        self.rule.reset(1)
+        if hasattr(self.perception, "reset"):
+            self.perception.reset()
+
+    def describe(self, state: int, info: dict[str, np.ndarray]) -> dict[str, Any]:
+        """Extra ``info`` entries for the chosen state (``info`` is the rule's, for one robot)."""
+        return {"reason": REASONS[int(info["reason"][0])]}
+
+    def act_features(self, features: Features) -> tuple[Action, dict[str, Any]]:
+        """The action for already-extracted features."""
+        actions, info = self.rule.act(
+            features.vector()[None],
+            np.array([int(features.ball_side)]),
+            np.array([int(features.goal_side)]),
+        )
+        state = int(info["state"][0])
+        return Action(int(actions[0])), {
+            "features": features,
+            "state": state,
+            **self.describe(state, info),
+        }
+
+    def act(self, frame: np.ndarray) -> tuple[Action, dict[str, Any]]:
+        """Perceive ``frame`` and return the action with what led to it."""
+        return self.act_features(self.perception.extract(frame))
+
+
+class Controller(VectorController):
+    """One robot in closed loop on a state map: ``act(frame) -> (action, info)``.
 
     Args:
         state_map: the learned map.
@@ -149,31 +192,14 @@ class Controller:
     def __init__(
         self, state_map: StateMap, perception: FeatureSource, *, config: PolicyConfig | None = None
     ) -> None:
-        self.policy = MapPolicy(state_map, config)
-        self.perception = perception
-        self.reset()
+        super().__init__(MapPolicy(state_map, config), perception)
 
-    def reset(self) -> None:
-        """Start a new episode."""
-        self.policy.reset(1)
-        if hasattr(self.perception, "reset"):
-            self.perception.reset()
+    @property
+    def policy(self) -> MapPolicy:
+        """The decision rule (a ``MapPolicy``)."""
+        return self.rule
 
-    def act_features(self, features: Features) -> tuple[Action, dict[str, Any]]:
-        """The action for already-extracted features."""
-        actions, info = self.policy.act(
-            features.vector()[None],
-            np.array([int(features.ball_side)]),
-            np.array([int(features.goal_side)]),
-        )
-        state = int(info["state"][0])
-        return Action(int(actions[0])), {
-            "features": features,
-            "state": state,
-            "level": None if state < 0 else int(self.policy.state_map.states[state].level),
-            "reason": REASONS[int(info["reason"][0])],
-        }
-
-    def act(self, frame: np.ndarray) -> tuple[Action, dict[str, Any]]:
-        """Perceive ``frame`` and return the action with what led to it."""
-        return self.act_features(self.perception.extract(frame))
+    def describe(self, state: int, info: dict[str, np.ndarray]) -> dict[str, Any]:
+        """Level of the state, and why the action was chosen."""
+        level = None if state < 0 else int(self.rule.state_map.states[state].level)
+        return {"level": level, **super().describe(state, info)}

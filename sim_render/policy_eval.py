@@ -12,6 +12,7 @@ variants are compared on the same worlds, sensor delay and noise. Vision in the 
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any, Protocol
 
 import numpy as np
@@ -47,8 +48,9 @@ def run_policy_fast(
 ) -> dict:
     """Run ``policy`` from every placement until each episode ends; summarise.
 
-    Returns ``summarize_episodes`` plus ``outcome`` and ``steps`` arrays and
-    ``unknown_share`` (share of periods with ``info["state"] == -1``).
+    Returns ``summarize_episodes`` plus ``outcome`` and ``steps`` arrays, ``unknown_share``
+    (share of periods with ``info["state"] == -1``) and ``mean_states_visited`` (distinct known
+    states per episode).
     """
     cfg = config or SceneConfig()
     own = sim is None
@@ -60,24 +62,33 @@ def run_policy_fast(
         sim.reset(placements, seeds=rng.integers(0, 2**31, n))
         policy.reset(n)
         sides = SideMemory(n)
-        history: list[np.ndarray] = []
-        delay = cfg.sensor_delay
+        rows = np.arange(n)
+        history: deque[np.ndarray] = deque(maxlen=cfg.sensor_delay + 1)
+        visits: list[np.ndarray] = []  # (world, state) pairs of known states
         unknown = periods = 0
         while sim.active.any():
             active = sim.active.copy()
-            vec = noise.apply(sim.ground_truth().vectors, rng)
-            history.append(vec)
-            seen = history[max(0, len(history) - 1 - delay)]
-            sides.update(seen, np.arange(n))
+            history.append(noise.apply(sim.ground_truth().vectors, rng))
+            seen = history[0]  # sensor_delay periods old once the stream is that long
+            sides.update(seen, rows)
             actions, info = policy.act(seen, sides.ball, sides.goal)
-            unknown += int((np.asarray(info["state"])[active] < 0).sum())
+            state = np.asarray(info["state"])
+            unknown += int((state[active] < 0).sum())
             periods += int(active.sum())
+            known = active & (state >= 0)
+            visits.append(np.c_[rows[known], state[known]])
             sim.step(actions)
         names = [Outcome(int(o)).name for o in sim.outcome]
         summary = summarize_episodes(names, sim.steps.tolist())
         summary["outcome"] = sim.outcome.copy()
         summary["steps"] = sim.steps.copy()
         summary["unknown_share"] = unknown / periods if periods else float("nan")
+        pairs = np.unique(np.concatenate(visits), axis=0) if visits else np.empty((0, 2))
+        summary["mean_states_visited"] = (
+            float(np.bincount(pairs[:, 0].astype(np.int64), minlength=n).mean())
+            if n
+            else float("nan")
+        )
         return summary
     finally:
         if own:

@@ -16,11 +16,11 @@ import numpy as np
 
 from lfe_vision.baselines.handmade import Thresholds
 from lfe_vision.baselines.qpolicy import QPolicy, QTablePolicy
-from lfe_vision.evaluation import summarize_episodes
 from lfe_vision.features import Side
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
 from sim_render.placement import Placement, PlacementSampler
+from sim_render.policy_eval import run_policy_fast
 from sim_render.runners import FeatureNoise, SideMemory
 from sim_render.sim import Outcome
 
@@ -177,44 +177,12 @@ def run_q_fast(
 ) -> dict:
     """Greedy episodes of ``policy`` from every placement until each ends; summarise.
 
-    Same conventions as ``closed_loop.run_map_fast``: exact features (plus optional noise),
-    observed ``sensor_delay`` periods late, last-seen sides per world.
+    The loop of ``policy_eval.run_policy_fast`` (exact features plus optional noise, observed
+    ``sensor_delay`` periods late, last-seen sides per world) with the table's ``QPolicy``.
     """
-    cfg = config or SceneConfig()
-    own = sim is None
-    sim = sim or BatchSim(cfg)
-    rng = np.random.default_rng(seed)
-    noise = noise or FeatureNoise()
-    try:
-        n = len(placements)
-        sim.reset(placements, seeds=rng.integers(0, 2**31, n))
-        rule = QPolicy(policy)
-        rule.reset(n)
-        sides = SideMemory(n)
-        history: list[np.ndarray] = []
-        visited = np.zeros((n, len(policy)), dtype=bool)
-        delay = cfg.sensor_delay
-        rows = np.arange(n)
-        while sim.active.any():
-            vec = noise.apply(sim.ground_truth().vectors, rng)
-            history.append(vec)
-            if len(history) > delay + 1:
-                history.pop(0)
-            seen = history[0]
-            sides.update(seen, rows)
-            actions, info = rule.act(seen, sides.ball, sides.goal)
-            active = sim.active
-            visited[rows[active], info["state"][active]] = True
-            sim.step(actions)
-        names = [Outcome(int(o)).name for o in sim.outcome]
-        summary = summarize_episodes(names, sim.steps.tolist())
-        summary["mean_states_visited"] = float(visited.sum(axis=1).mean()) if n else float("nan")
-        summary["outcome"] = sim.outcome.copy()
-        summary["steps"] = sim.steps.copy()
-        return summary
-    finally:
-        if own:
-            sim.close()
+    return run_policy_fast(
+        QPolicy(policy), placements, config=config, noise=noise, seed=seed, sim=sim
+    )
 
 
 class QEvaluator:

@@ -48,13 +48,13 @@ from lfe_vision.control import (
     REASON_FALLBACK,
     REASON_HOLD,
     REASON_STATE,
-    REASONS,
     FeatureSource,
     PolicyConfig,
+    VectorController,
     fallback_actions,
 )
 from lfe_vision.errors import ConfigError, StateMapError
-from lfe_vision.features import N_FEATURES, Features
+from lfe_vision.features import N_FEATURES
 from lfe_vision.policies import register_format
 from lfe_vision.states.statemap import TRANSFORM, UNKNOWN
 from lfe_vision.states.transform import SCALE, transform
@@ -432,40 +432,23 @@ class KdPolicy:
         return self.action.copy(), {"state": np.where(known, state, UNKNOWN), "reason": reason}
 
 
-class KdController:
+class KdController(VectorController):
     """One robot in closed loop on kd states: ``act(frame) -> (action, info)``."""
 
     def __init__(
         self, states: KdStates, perception: FeatureSource, *, config: PolicyConfig | None = None
     ) -> None:
-        self.policy = KdPolicy(states, config)
-        self.perception = perception
-        self.reset()
+        super().__init__(KdPolicy(states, config), perception)
 
-    def reset(self) -> None:
-        """Start a new episode."""
-        self.policy.reset(1)
-        if hasattr(self.perception, "reset"):
-            self.perception.reset()
+    @property
+    def policy(self) -> KdPolicy:
+        """The decision rule (a ``KdPolicy``)."""
+        return self.rule
 
-    def act_features(self, features: Features) -> tuple[Action, dict[str, Any]]:
-        """The action for already-extracted features."""
-        actions, info = self.policy.act(
-            features.vector()[None],
-            np.array([int(features.ball_side)]),
-            np.array([int(features.goal_side)]),
-        )
-        state = int(info["state"][0])
-        return Action(int(actions[0])), {
-            "features": features,
-            "state": state,
-            "level": None if state < 0 else int(self.policy.states.level[state]),
-            "reason": REASONS[int(info["reason"][0])],
-        }
-
-    def act(self, frame: np.ndarray) -> tuple[Action, dict[str, Any]]:
-        """Perceive ``frame`` and return the action with what led to it."""
-        return self.act_features(self.perception.extract(frame))
+    def describe(self, state: int, info: dict[str, np.ndarray]) -> dict[str, Any]:
+        """Level of the leaf's vectors, and why the action was chosen."""
+        level = None if state < 0 else int(self.rule.states.level[state])
+        return {"level": level, **super().describe(state, info)}
 
 
 def _kd_controller(d: dict, perception: Any, policy: dict | None) -> KdController:

@@ -27,8 +27,8 @@ import numpy as np
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.baselines import handmade
 from lfe_vision.baselines.qlearning import StateTracker
+from lfe_vision.control import VectorController
 from lfe_vision.errors import ConfigError, StateMapError
-from lfe_vision.features import Features
 
 FORMAT = "lfe-q-table"
 FORMAT_VERSION = 1
@@ -174,7 +174,7 @@ class QPolicy:
         return self.action.copy(), {"state": state, "raw_state": raw, "new": changed}
 
 
-class QController:
+class QController(VectorController):
     """One robot in closed loop on frames: ``act(frame) -> (Action, info)``.
 
     Args:
@@ -185,36 +185,16 @@ class QController:
 
     def __init__(self, policy: QTablePolicy, perception: Any) -> None:
         self.policy = policy
-        self.rule = QPolicy(policy)
-        self.perception = perception
-        self.reset()
+        super().__init__(QPolicy(policy), perception)
 
-    def reset(self) -> None:
-        """Start a new episode."""
-        self.rule.reset(1)
-        if hasattr(self.perception, "reset"):
-            self.perception.reset()
-
-    def act_features(self, features: Features) -> tuple[Action, dict[str, Any]]:
-        """The action for already-extracted features (sides as last seen)."""
-        actions, info = self.rule.act(
-            features.vector()[None],
-            np.array([int(features.ball_side)]),
-            np.array([int(features.goal_side)]),
-        )
-        state = int(info["state"][0])
-        return Action(int(actions[0])), {
-            "features": features,
-            "state": state,
+    def describe(self, state: int, info: dict[str, np.ndarray]) -> dict[str, Any]:
+        """The hand-made state's name, before hysteresis, and whether the action is new."""
+        return {
             "raw_state": int(info["raw_state"][0]),
             "state_name": handmade.name(state),
             "level": None,
             "reason": "state" if bool(info["new"][0]) else "hold",
         }
-
-    def act(self, frame: np.ndarray) -> tuple[Action, dict[str, Any]]:
-        """Perceive ``frame`` and return the action with what led to it."""
-        return self.act_features(self.perception.extract(frame))
 
 
 def controller_factory(d: dict, perception: Any, policy: dict | None = None) -> QController:

@@ -10,12 +10,12 @@ the same way.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from lfe_vision.errors import StateMapError
+from lfe_vision.jsonfile import read_json
 
 #: format name -> factory(policy dict, perception, policy-config dict or None) -> controller.
 _FACTORIES: dict[str, Callable[[dict, Any, dict | None], Any]] = {}
@@ -62,13 +62,7 @@ def controller_from_dict(d: Any, perception: Any, policy: dict | None = None) ->
 
 def load_policy_dict(path: str | Path) -> dict:
     """Read a saved policy file (any format) as a dict, with a clear error when unreadable."""
-    path = Path(path)
-    try:
-        d = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise StateMapError(f"{path}: no such policy file") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise StateMapError(f"{path} is not a policy file (not JSON: {exc})") from None
+    d = read_json(path, what="policy file", error=StateMapError)
     if not isinstance(d, dict) or "format" not in d:
         raise StateMapError(f"{path} is not a policy file (no 'format' field)")
     return d

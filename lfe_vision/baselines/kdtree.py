@@ -36,7 +36,6 @@ Saved as one JSON file, format ``lfe-kd-states`` version ``FORMAT_VERSION`` (flo
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -55,6 +54,7 @@ from lfe_vision.control import (
 )
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_FEATURES
+from lfe_vision.jsonfile import read_json, write_json
 from lfe_vision.policies import register_format
 from lfe_vision.states.statemap import TRANSFORM, UNKNOWN
 from lfe_vision.states.transform import SCALE, transform
@@ -352,25 +352,12 @@ class KdStates:
 
     def save(self, path: str | Path) -> Path:
         """Write the partition to ``path`` (JSON), atomically."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict()))
-        tmp.replace(path)
-        return path
+        return write_json(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> KdStates:
         """Read a partition written by ``save``."""
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise StateMapError(f"cannot read kd state file {path}: {exc}") from exc
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise StateMapError(f"{path} is corrupted (not valid JSON: {exc})") from exc
+        d = read_json(path, what="kd state file", error=StateMapError)
         return cls.from_dict(d, source=str(path))
 
 

@@ -17,7 +17,6 @@ File (JSON, floats written with ``repr`` precision, so a load gives back the sam
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from lfe_vision.baselines import handmade
 from lfe_vision.baselines.qlearning import StateTracker
 from lfe_vision.control import VectorController
 from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.jsonfile import read_json, write_json
 
 FORMAT = "lfe-q-table"
 FORMAT_VERSION = 1
@@ -127,22 +127,13 @@ class QTablePolicy:
         )
 
     def save(self, path: str | Path) -> Path:
-        """Write the JSON file (parents created); returns the path."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), allow_nan=False))
-        return path
+        """Write the JSON file atomically (parents created); returns the path."""
+        return write_json(path, self.to_dict(), allow_nan=False)
 
     @classmethod
     def load(cls, path: str | Path) -> QTablePolicy:
         """Read a file written by ``save`` (QTableError if missing, corrupted or foreign)."""
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise QTableError(f"{path}: no such Q-table policy file") from None
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise QTableError(f"{path} is not a Q-table policy (not JSON: {exc})") from None
+        d = read_json(path, what="Q-table policy", error=QTableError)
         try:
             return cls.from_dict(d)
         except QTableError as exc:

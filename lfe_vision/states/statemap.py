@@ -16,7 +16,6 @@ written with ``repr`` precision, so a load gives back exactly the same numbers.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +25,7 @@ import numpy as np
 from lfe_vision.actions import Action
 from lfe_vision.errors import StateMapError
 from lfe_vision.features import Features
+from lfe_vision.jsonfile import read_json, write_json
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.transform import transform
 
@@ -187,12 +187,7 @@ class StateMap:
 
     def save(self, path: str | Path) -> Path:
         """Write the map to ``path`` (JSON), atomically."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1))
-        tmp.replace(path)
-        return path
+        return write_json(path, self.to_dict(), indent=1)
 
     @classmethod
     def from_dict(cls, d: Any, source: str = "<dict>") -> StateMap:
@@ -217,13 +212,5 @@ class StateMap:
     @classmethod
     def load(cls, path: str | Path) -> StateMap:
         """Read a map written by ``save``."""
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise StateMapError(f"cannot read state map {path}: {exc}") from exc
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise StateMapError(f"{path} is corrupted (not valid JSON: {exc})") from exc
+        d = read_json(path, what="state map", error=StateMapError)
         return cls.from_dict(d, source=str(path))

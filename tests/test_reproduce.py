@@ -29,7 +29,11 @@ def test_table_has_every_row(tiny_run):
     assert [r["method"] for r in on_disk["rows"]] == list(METHODS)
     tiny = SCALES["tiny"]
     for r in on_disk["rows"]:
-        assert r["n_states"] >= 1 and r["search_steps"] > 0 and r["wall_seconds"] > 0
+        if r["method"] == "fallback":  # the reference: no states, no search
+            assert r["n_states"] == 0 and r["search_steps"] == 0
+            assert len(StateMap.load(r["policy"])) == 0
+        else:
+            assert r["n_states"] >= 1 and r["search_steps"] > 0 and r["wall_seconds"] > 0
         assert r["vision_visible"]["episodes"] == tiny.episodes
         assert r["vision_anywhere"]["episodes"] == tiny.episodes_anywhere
         assert r["exact_visible"]["episodes"] == tiny.fast_episodes
@@ -54,7 +58,7 @@ def test_table_has_every_row(tiny_run):
     for key, ln in zip(METHODS, body, strict=True):
         assert ln.startswith(f"| {LABELS[key]} | {rows[key]['n_states']} |")
     assert "243 / 500 M / 77.4 %" in body[0] and "33 / 41 M / 83.3 %" in body[1]
-    assert any(ln.startswith("[5/5]") for ln in lines)  # progress lines
+    assert any(ln.startswith(f"[{len(METHODS)}/{len(METHODS)}]") for ln in lines)  # progress lines
 
 
 def test_policies_load_through_the_common_entry_point(tiny_run):

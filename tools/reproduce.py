@@ -9,7 +9,10 @@ placements (``replay.HELD_OUT_SEED``): ``visible`` ones and ``anywhere`` ones. M
 - ``paper`` / ``split``: the proposed builder, one ellipsoid per action / split clusters;
 - ``gaussian``: the builder with the Gaussian boundary (``states/boundary.py``);
 - ``kd``: a kd-tree partition of the paper-mode build's kept vectors (``baselines/kdtree.py``;
-  the same trials, so the same search steps).
+  the same trials, so the same search steps);
+- ``fallback``: a reference, not a method: an empty state map, so the controller's documented
+  fallback rule (``lfe_vision.control``) drives alone, with no search at all. What a learned
+  policy adds is its distance above this row.
 
 Writes under DIR: ``table1.md``, ``table1.json``, ``figure5_level1.png``,
 ``figure5_level2.png``, ``figure5.json``, ``figure5.rrd`` (Figure 5 of the paper-mode map), the
@@ -40,13 +43,14 @@ from typing import Any
 from lfe_vision.tools.replay import HELD_OUT_SEED
 
 #: Method keys in table order, and their row labels.
-METHODS = ("previous", "paper", "split", "gaussian", "kd")
+METHODS = ("previous", "paper", "split", "gaussian", "kd", "fallback")
 LABELS = {
     "previous": "Previous work: Q-learning, 319 hand-made states",
     "paper": "Proposed, paper mode (one ellipsoid per action)",
     "split": "Proposed, split mode",
     "gaussian": "Variant: Gaussian boundary (chi2(5) 0.9 quantile)",
     "kd": "Variant: kd-tree leaves (same trials as paper mode)",
+    "fallback": "Reference: the fallback rule alone (empty map, no search)",
 }
 #: The paper's Table 1 (states, search steps, success rate %).
 PAPER = {"previous": (243, 500e6, 77.4), "paper": (33, 41e6, 83.3)}
@@ -230,6 +234,16 @@ def _build_kd(scale: Scale, out: Path, paper: dict, say) -> dict:
         "fit_seconds": fit,
         "points": kd.metadata["points"],
     }
+
+
+def _empty_map(out: Path) -> dict:
+    """The ``fallback`` reference row's policy: a state map with no states."""
+    from lfe_vision.states.statemap import StateMap
+
+    path = StateMap([], {"note": "empty map: the fallback rule alone"}).save(
+        out / "policies" / "fallback.json"
+    )
+    return {"policy": str(path), "n_states": 0, "search_steps": 0, "wall_seconds": 0.0}
 
 
 def train_previous_work(scale: Scale, out: Path, say, q_table: Path | None = None) -> dict:
@@ -422,6 +436,8 @@ def reproduce(
             return _build_paper(runner(), scale, out, say)
         if key == "kd":
             return _build_kd(scale, out, built["paper"], say)
+        if key == "fallback":
+            return _empty_map(out)
         mode, boundary = ("split", "concentration") if key == "split" else ("paper", "gaussian")
         return _build(runner(), scale, mode, boundary, out / "policies" / f"{key}.json", say)[0]
 

@@ -9,6 +9,8 @@ Examples::
     lfe build-states --out out/map.json
     lfe build-states --out out/map.json --resume     # after Ctrl-C: continue where it stopped
     lfe build-states --mode split --starts 400 --out out/map_split.json --seed 1
+    lfe build-states --mode split --max-split 6 --max-levels 16 --starts 800 \
+        --difficulty 0-0.4,0-0.7,0-1,0.4-1 --out out/map_split_hard.json   # the best map
     lfe build-states --runner rendered --starts 40 --max-levels 2 --out out/map_rendered.json
 """
 
@@ -45,6 +47,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--starts", type=int, default=300, help="start placements per level")
     p.add_argument("--max-levels", type=int, default=8)
     p.add_argument("--precision", type=float, default=0.9, help="precision target per state")
+    p.add_argument(
+        "--max-split", type=int, default=3, help="split mode: most ellipsoids per action and level"
+    )
+    p.add_argument(
+        "--difficulty",
+        type=parse_difficulty,
+        default=DEFAULT_DIFFICULTY,
+        help="LEM schedule: start difficulty range per level, e.g. 0-0.4,0-0.7,0-1 "
+        "(the last range holds for every later level)",
+    )
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")
     p.add_argument("--json", action="store_true", help="print the report as JSON at the end")
     p.add_argument(
@@ -53,6 +65,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="continue an interrupted build from OUT.partial.json (otherwise it starts afresh)",
     )
     p.set_defaults(func=main)
+
+
+DEFAULT_DIFFICULTY = ((0.0, 0.4), (0.0, 0.7), (0.0, 1.0))
+
+
+def parse_difficulty(text: str) -> tuple[tuple[float, float], ...]:
+    """``"0-0.4,0-1"`` -> ``((0.0, 0.4), (0.0, 1.0))``, with an error naming a bad range."""
+    schedule = []
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        try:
+            lo_hi = (float(lo), float(hi))
+        except ValueError:
+            lo_hi = None
+        if not sep or lo_hi is None or not 0.0 <= lo_hi[0] <= lo_hi[1] <= 1.0:
+            raise argparse.ArgumentTypeError(
+                f"difficulty range {part.strip()!r} is not LO-HI with 0 <= LO <= HI <= 1"
+            )
+        schedule.append(lo_hi)
+    return tuple(schedule)
 
 
 def build(
@@ -64,6 +96,8 @@ def build(
     starts: int = 300,
     max_levels: int = 8,
     precision: float = 0.9,
+    max_split: int = 3,
+    difficulty: tuple[tuple[float, float], ...] = DEFAULT_DIFFICULTY,
     perception: Path | None = None,
     progress=None,
     resume: bool = False,
@@ -89,6 +123,8 @@ def build(
             starts_per_level=starts,
             max_levels=max_levels,
             precision_target=precision,
+            max_split=max_split,
+            difficulty_schedule=tuple(difficulty),
             seed=seed,
             progress=progress,
         ).fit(trial_runner, checkpoint=checkpoint)
@@ -123,6 +159,8 @@ def main(args: argparse.Namespace) -> int:
         starts=args.starts,
         max_levels=args.max_levels,
         precision=args.precision,
+        max_split=args.max_split,
+        difficulty=args.difficulty,
         perception=args.perception,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
         resume=args.resume,

@@ -20,7 +20,6 @@ that works whatever the robot did before (the ~100 ms motor lag).
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,22 +30,9 @@ from lfe_vision.states import runner as proto
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
+from sim_render.feature_noise import FeatureNoise
 from sim_render.placement import Placement, PlacementSampler
 from sim_render.sim import Outcome, wrap_angle
-
-
-@dataclass(frozen=True)
-class FeatureNoise:
-    """Gaussian noise added to ground-truth features: sigma per feature (x1..x5)."""
-
-    sigma: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
-
-    def apply(self, vectors: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Vectors plus noise (NaN stays NaN)."""
-        s = np.asarray(self.sigma)
-        if not s.any():
-            return vectors
-        return vectors + rng.standard_normal(vectors.shape) * s
 
 
 class SideMemory:

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import pytest
 from lfe_vision.tools.build_states import build, parse_difficulty
 
+from lfe_vision.errors import ConfigError
 from lfe_vision.states.statemap import StateMap
 
 
@@ -26,3 +28,14 @@ def test_options_reach_the_builder(tmp_path):
     params = StateMap.load(out).metadata["builder"]
     assert params["max_split"] == 5
     assert params["difficulty_schedule"] == [[0.1, 0.3]]
+
+
+def test_noise_from_a_dataset_is_fitted_and_recorded(tmp_path):
+    reference = Path(__file__).resolve().parents[1] / "datasets" / "reference" / "reference_clean"
+    out = tmp_path / "noisy.json"
+    build(out, starts=16, max_levels=1, noise_from=reference)
+    noise = StateMap.load(out).metadata["feature_noise"]
+    assert noise["fit_report"]["dataset"] == str(reference)
+    assert noise["sigma"][0] > 0  # perception's ball size is never exact
+    with pytest.raises(ConfigError, match="noise-from is for the fast runner"):
+        build(tmp_path / "r.json", runner="rendered", noise_from=reference)

@@ -12,6 +12,7 @@ Examples::
     lfe build-states --mode split --max-split 6 --max-levels 16 --starts 800 \
         --difficulty 0-0.4,0-0.7,0-1,0.4-1 --out out/map_split_hard.json   # the best map
     lfe build-states --runner rendered --starts 40 --max-levels 2 --out out/map_rendered.json
+    lfe build-states --noise-from datasets/reference/reference_clean --out out/map_noisy.json
 """
 
 from __future__ import annotations
@@ -58,6 +59,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(the last range holds for every later level)",
     )
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")
+    p.add_argument(
+        "--noise-from",
+        type=Path,
+        metavar="DATASET",
+        help="fast runner: add perception-like feature noise, fitted by running perception "
+        "(--perception, or the default) on this dataset's frames against its ground truth",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON at the end")
     p.add_argument(
         "--resume",
@@ -99,20 +107,31 @@ def build(
     max_split: int = 3,
     difficulty: tuple[tuple[float, float], ...] = DEFAULT_DIFFICULTY,
     perception: Path | None = None,
+    noise_from: Path | None = None,
     progress=None,
     resume: bool = False,
 ) -> dict:
     """Build, save and return a summary (path, states, search steps, coverage, levels)."""
+    from lfe_vision.errors import ConfigError
     from lfe_vision.states.builder import StateSpaceBuilder
+    from sim_render.feature_noise import FeatureNoise
     from sim_render.runners import FastTrialRunner, RenderedTrialRunner
 
+    noise = None
+    if noise_from is not None:
+        if runner != "fast":
+            raise ConfigError("--noise-from is for the fast runner (rendered trials perceive)")
+        from lfe_vision.perception import Perception, PerceptionConfig
+
+        p = Perception(PerceptionConfig.load(perception) if perception else None)
+        noise = FeatureNoise.from_dataset(noise_from, frames=None, perception=p)
     if runner == "rendered":
         from lfe_vision.perception import Perception, PerceptionConfig
 
         p = Perception(PerceptionConfig.load(perception) if perception else None)
         trial_runner = RenderedTrialRunner(perception=p)
     else:
-        trial_runner = FastTrialRunner()
+        trial_runner = FastTrialRunner(noise=noise)
     checkpoint = checkpoint_path(out)
     if not resume:
         checkpoint.unlink(missing_ok=True)
@@ -132,6 +151,8 @@ def build(
         trial_runner.close()
     smap = builder.state_map_
     smap.metadata.update({"runner": runner, "wall_seconds": time.perf_counter() - t0})
+    if noise is not None:
+        smap.metadata["feature_noise"] = noise.to_dict()
     smap.save(out)
     return {
         "path": str(out),
@@ -162,6 +183,7 @@ def main(args: argparse.Namespace) -> int:
         max_split=args.max_split,
         difficulty=args.difficulty,
         perception=args.perception,
+        noise_from=args.noise_from,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
         resume=args.resume,
     )

@@ -468,4 +468,3 @@ class GroundTruthCamera:
         vec[goal_vis, 3] = pos[goal_vis]
         vec[goal_vis, 4] = orient[goal_vis]
         return GroundTruth(vec, ball_vis, goal_vis, bi, poles)  # type: ignore[arg-type]
-

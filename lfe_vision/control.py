@@ -14,9 +14,18 @@ ground-truth features and the single-robot ``Controller`` on frames share one im
    robot keeps the action of the state it was in (short spells, e.g. a dropped frame). After
    that the fallback: ball not visible -> spin towards the side it was last seen on; ball
    visible but goal not -> spin towards the goal's last-seen side; both visible but in no
-   state -> arc towards the ball (acting as the nearest state instead was measured worse: 83 %
-   against 90 % on exact features). A fallback action is held for ``fallback_hold`` frames (no
-   chattering between looking for the ball and looking for the goal).
+   state -> ``PolicyConfig.fallback``:
+
+   - ``"line_up"`` (default): arc away from the goal's side of the ball - forward-right
+     (``FS``) when the goal appears left of the ball in the image, forward-left (``SF``) when
+     right of it. It needs only the sign of ``goal_pos - ball_pos``. Best of eight rules on
+     1,000 development placements (README), e.g. 92.2 % against 88.7 % for ``arc_to_ball``
+     with the same map, and 88.0 % against 79.9 % with no states at all.
+   - ``"arc_to_ball"``: arc towards the side the ball is on (the rule before; acting as the
+     nearest state instead was measured worse still).
+
+   A fallback action is held for ``fallback_hold`` frames (no chattering between looking for
+   the ball and looking for the goal).
 """
 
 from __future__ import annotations
@@ -31,6 +40,9 @@ from lfe_vision.errors import ConfigError
 from lfe_vision.features import Features, Side
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 
+#: The rules for "both visible but in no state" (module docstring, rule 3).
+FALLBACKS = ("line_up", "arc_to_ball")
+
 #: Why an action was chosen (``info["reason"]``).
 REASON_STATE, REASON_HOLD, REASON_FALLBACK = 0, 1, 2
 REASONS = ("state", "hold", "fallback")
@@ -43,8 +55,11 @@ class PolicyConfig:
     hysteresis: bool = True
     hold_unknown: int = 4
     fallback_hold: int = 8
+    fallback: str = "line_up"
 
     def __post_init__(self) -> None:
+        if self.fallback not in FALLBACKS:
+            raise ConfigError(f"fallback must be one of {FALLBACKS}, got {self.fallback!r}")
         for name in ("hold_unknown", "fallback_hold"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 0:
@@ -104,7 +119,9 @@ class MapPolicy:
         keep_fb = fall & (self.fallback_for > 0) & (self.fallback_for < cfg.fallback_hold)
         fresh = fall & ~keep_fb
         if fresh.any():
-            actions[fresh] = fallback_actions(vectors[fresh], ball_side[fresh], goal_side[fresh])
+            actions[fresh] = fallback_actions(
+                vectors[fresh], ball_side[fresh], goal_side[fresh], cfg.fallback
+            )
         actions[keep_fb] = self.action[keep_fb]
         reason[fall] = REASON_FALLBACK
         self.fallback_for = np.where(fall, self.fallback_for + 1, 0)
@@ -116,16 +133,22 @@ class MapPolicy:
 
 
 def fallback_actions(
-    vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+    vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray, rule: str = "line_up"
 ) -> np.ndarray:
     """The documented fallback for unknown views (module docstring, rule 3), vectorised."""
+    if rule not in FALLBACKS:
+        raise ConfigError(f"fallback must be one of {FALLBACKS}, got {rule!r}")
     ball_vis = np.isfinite(vectors[:, 1])
     goal_vis = np.isfinite(vectors[:, 3])
     left_spin, right_spin = int(Action.BF), int(Action.FB)
     out = np.where(np.asarray(ball_side) == int(Side.RIGHT), right_spin, left_spin)
     goal_spin = np.where(np.asarray(goal_side) == int(Side.RIGHT), right_spin, left_spin)
     out = np.where(ball_vis & ~goal_vis, goal_spin, out)
-    arc = np.where(np.nan_to_num(vectors[:, 1]) >= 0, int(Action.FS), int(Action.SF))
+    ball_pos, goal_pos = np.nan_to_num(vectors[:, 1]), np.nan_to_num(vectors[:, 3])
+    if rule == "line_up":
+        arc = np.where(goal_pos >= ball_pos, int(Action.SF), int(Action.FS))
+    else:
+        arc = np.where(ball_pos >= 0, int(Action.FS), int(Action.SF))
     return np.where(ball_vis & goal_vis, arc, out)
 
 

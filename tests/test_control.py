@@ -74,3 +74,44 @@ def test_vectorised_policy_equals_one_robot_at_a_time():
             for t in range(30)
         ]
         np.testing.assert_array_equal(got[:, i], want)
+
+
+def _both_visible(ball_pos: float, goal_pos: float) -> np.ndarray:
+    """Raw features with ball and goal in view (sizes 30 px and 120 px)."""
+    return np.array([[30.0, ball_pos, 120.0, goal_pos, 0.0]])
+
+
+def test_line_up_fallback_arcs_away_from_the_goals_side_of_the_ball():
+    from lfe_vision.control import fallback_actions
+
+    left, right = np.array([int(Side.LEFT)]), np.array([int(Side.RIGHT)])
+    # Goal left of the ball in the image -> forward-right; right of it -> forward-left,
+    # wherever the ball is in the image.
+    for ball in (-100.0, 0.0, 100.0):
+        assert fallback_actions(_both_visible(ball, ball - 40), left, left)[0] == Action.FS
+        assert fallback_actions(_both_visible(ball, ball + 40), left, left)[0] == Action.SF
+    # The former rule follows the ball's side instead.
+    old = "arc_to_ball"
+    assert fallback_actions(_both_visible(100.0, 0.0), left, left, old)[0] == Action.FS
+    assert fallback_actions(_both_visible(-100.0, 0.0), left, left, old)[0] == Action.SF
+    # Nothing changes for lost objects: spin towards the last-seen side.
+    lost_ball = np.array([[np.nan, np.nan, 120.0, 0.0, 0.0]])
+    assert fallback_actions(lost_ball, right, left)[0] == Action.FB
+
+
+def test_both_visible_in_no_state_uses_the_configured_fallback():
+    smap = two_turns()
+    view = _both_visible(200.0, 260.0)  # ball far right, the goal further right: no state
+    for rule, want in (("line_up", Action.SF), ("arc_to_ball", Action.FS)):
+        pol = MapPolicy(smap, PolicyConfig(fallback=rule, hold_unknown=0))
+        ((a, s, r),) = run(pol, [view])
+        assert s == -1 and r == REASON_FALLBACK and a == int(want), rule
+
+
+def test_unknown_fallback_rule_is_named():
+    import pytest
+
+    from lfe_vision.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="fallback must be one of"):
+        PolicyConfig(fallback="nearest")

@@ -408,7 +408,10 @@ class KdPolicy:
         fresh = fall & ~keep_fb
         if fresh.any():
             actions[fresh] = fallback_actions(
-                vectors[fresh], np.asarray(ball_side)[fresh], np.asarray(goal_side)[fresh]
+                vectors[fresh],
+                np.asarray(ball_side)[fresh],
+                np.asarray(goal_side)[fresh],
+                cfg.fallback,
             )
         actions[keep_fb] = self.action[keep_fb]
         reason[fall] = REASON_FALLBACK

@@ -10,6 +10,8 @@ placements (``replay.HELD_OUT_SEED``): ``visible`` ones and ``anywhere`` ones. M
 - ``gaussian``: the builder with the Gaussian boundary (``states/boundary.py``);
 - ``kd``: a kd-tree partition of the paper-mode build's kept vectors (``baselines/kdtree.py``;
   the same trials, so the same search steps);
+- ``lean``: paper mode with ``Scale.lean_starts`` start placements per level, the cheapest
+  build that still scores (40 at full scale, chosen on development placements; README);
 - ``fallback``: a reference, not a method: an empty state map, so the controller's documented
   fallback rule (``lfe_vision.control``) drives alone, with no search at all. What a learned
   policy adds is its distance above this row.
@@ -43,13 +45,14 @@ from typing import Any
 from lfe_vision.tools.replay import HELD_OUT_SEED
 
 #: Method keys in table order, and their row labels.
-METHODS = ("previous", "paper", "split", "gaussian", "kd", "fallback")
+METHODS = ("previous", "paper", "split", "gaussian", "kd", "lean", "fallback")
 LABELS = {
     "previous": "Previous work: Q-learning, 319 hand-made states",
     "paper": "Proposed, paper mode (one ellipsoid per action)",
     "split": "Proposed, split mode",
     "gaussian": "Variant: Gaussian boundary (chi2(5) 0.9 quantile)",
     "kd": "Variant: kd-tree leaves (same trials as paper mode)",
+    "lean": "Proposed, paper mode, lean (fewer starts per level)",
     "fallback": "Reference: the fallback rule alone (empty map, no search)",
 }
 #: The paper's Table 1 (states, search steps, success rate %).
@@ -77,6 +80,7 @@ class Scale:
     fast_episodes: int  # exact-feature episodes (visible) per method, 0 = skip
     episode_limit: int | None = None  # step limit of evaluation episodes (None: the scene's)
     workers: int | None = None  # rendering processes (None: all cores)
+    lean_starts: int = 40  # start placements per level of the ``lean`` row
     figure_grid: int = 36  # Figure 5 grid points per axis
 
 
@@ -85,12 +89,12 @@ SCALES = {
         "tiny", starts=16, split_starts=16, max_levels=2, min_points=10, min_trials=2,
         max_trial_steps=150, q_steps=4_096, q_grid=False, q_batch=32, q_eval_episodes=4,
         q_evals=2, episodes=1, episodes_anywhere=1, fast_episodes=4, episode_limit=30,
-        workers=1, figure_grid=12,
+        workers=1, figure_grid=12, lean_starts=12,
     ),
     "small": Scale(
         "small", starts=60, split_starts=60, max_levels=3, min_points=40, min_trials=5,
         max_trial_steps=150, q_steps=150_000, q_grid=False, q_batch=128, q_eval_episodes=40,
-        q_evals=6, episodes=10, episodes_anywhere=5, fast_episodes=100,
+        q_evals=6, episodes=10, episodes_anywhere=5, fast_episodes=100, lean_starts=20,
     ),
     "full": Scale(
         "full", starts=300, split_starts=600, max_levels=8, min_points=40, min_trials=5,
@@ -438,6 +442,11 @@ def reproduce(
             return _build_kd(scale, out, built["paper"], say)
         if key == "fallback":
             return _empty_map(out)
+        if key == "lean":
+            lean = replace(scale, starts=scale.lean_starts)
+            return _build(
+                runner(), lean, "paper", "concentration", out / "policies" / "lean.json", say
+            )[0]
         mode, boundary = ("split", "concentration") if key == "split" else ("paper", "gaussian")
         return _build(runner(), scale, mode, boundary, out / "policies" / f"{key}.json", say)[0]
 

@@ -66,11 +66,17 @@ class PolicyConfig:
                 raise ConfigError(f"{name} must be an int >= 0, got {v!r}")
 
 
-class MapPolicy:
-    """The decision rule for ``n`` robots at once, with per-robot memory."""
+class StatePolicy:
+    """What every state-based decision rule shares, for ``n`` robots at once.
 
-    def __init__(self, state_map: StateMap, config: PolicyConfig | None = None) -> None:
-        self.state_map = state_map
+    Per-robot memory, holding an action through short unknown spells, and the fallback
+    (module docstring, rule 3).
+
+    Subclasses say which state each vector is in (hysteresis included) and its action:
+    ``_choose(vectors) -> (state, state_action)``, both (n,), state -1 when unknown.
+    """
+
+    def __init__(self, config: PolicyConfig | None = None) -> None:
         self.config = config or PolicyConfig()
         self.reset(1)
 
@@ -81,17 +87,58 @@ class MapPolicy:
         self.unknown_for = np.zeros(n, dtype=np.int64)
         self.fallback_for = np.zeros(n, dtype=np.int64)
 
+    def _choose(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
     def act(
         self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Actions (n,) for feature vectors (n, 5) and last-seen sides (n,) of ball and goal."""
-        sm, cfg = self.state_map, self.config
+        cfg = self.config
         vectors = np.atleast_2d(vectors)
+        state, state_action = self._choose(vectors)
+        known = state >= 0
+        actions = np.where(known, state_action, self.action)
+        reason = np.full(len(vectors), REASON_STATE)
+        # Unknown: hold the last state's action for a short spell, then fall back.
+        self.unknown_for = np.where(known, 0, self.unknown_for + 1)
+        hold = ~known & (self.state >= 0) & (self.unknown_for <= cfg.hold_unknown)
+        reason[hold] = REASON_HOLD
+        fall = ~known & ~hold
+        keep_fb = fall & (self.fallback_for > 0) & (self.fallback_for < cfg.fallback_hold)
+        fresh = fall & ~keep_fb
+        if fresh.any():
+            actions[fresh] = fallback_actions(
+                vectors[fresh],
+                np.asarray(ball_side)[fresh],
+                np.asarray(goal_side)[fresh],
+                cfg.fallback,
+            )
+        actions[keep_fb] = self.action[keep_fb]
+        reason[fall] = REASON_FALLBACK
+        self.fallback_for = np.where(fall, self.fallback_for + 1, 0)
+        self.fallback_for[fresh] = 1
+        # Remember the state only while it is known or held.
+        self.state = np.where(known, state, np.where(hold, self.state, UNKNOWN))
+        self.action = actions.astype(np.int64)
+        return self.action.copy(), {"state": np.where(known, state, UNKNOWN), "reason": reason}
+
+
+class MapPolicy(StatePolicy):
+    """The decision rule of a state map for ``n`` robots at once (module docstring, rules 1-2)."""
+
+    def __init__(self, state_map: StateMap, config: PolicyConfig | None = None) -> None:
+        self.state_map = state_map
+        super().__init__(config)
+
+    def _choose(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        sm = self.state_map
         n = len(vectors)
-        deltas = sm.deltas(vectors) if len(sm) else np.full((n, 0), np.inf)
-        new = sm.classify_deltas(deltas)
-        state = new.copy()
-        if cfg.hysteresis and len(sm):
+        if not len(sm):
+            return np.full(n, UNKNOWN, dtype=np.int64), np.zeros(n, dtype=np.int64)
+        deltas = sm.deltas(vectors)
+        state = sm.classify_deltas(deltas).copy()
+        if self.config.hysteresis:
             cur = self.state
             has = cur >= 0
             rows = np.flatnonzero(has)
@@ -108,28 +155,7 @@ class MapPolicy:
             state[lower] = lower_state[lower]
             keep = has & still_inside & ~lower
             state[keep] = cur[keep]
-        known = state >= 0
-        actions = np.where(known, sm.actions[np.maximum(state, 0)] if len(sm) else 0, self.action)
-        reason = np.full(n, REASON_STATE)
-        # Unknown: hold the last state's action for a short spell, then fall back.
-        self.unknown_for = np.where(known, 0, self.unknown_for + 1)
-        hold = ~known & (self.state >= 0) & (self.unknown_for <= cfg.hold_unknown)
-        reason[hold] = REASON_HOLD
-        fall = ~known & ~hold
-        keep_fb = fall & (self.fallback_for > 0) & (self.fallback_for < cfg.fallback_hold)
-        fresh = fall & ~keep_fb
-        if fresh.any():
-            actions[fresh] = fallback_actions(
-                vectors[fresh], ball_side[fresh], goal_side[fresh], cfg.fallback
-            )
-        actions[keep_fb] = self.action[keep_fb]
-        reason[fall] = REASON_FALLBACK
-        self.fallback_for = np.where(fall, self.fallback_for + 1, 0)
-        self.fallback_for[fresh] = 1
-        # Remember the state only while it is known or held.
-        self.state = np.where(known, state, np.where(hold, self.state, UNKNOWN))
-        self.action = actions.astype(np.int64)
-        return self.action.copy(), {"state": np.where(known, state, UNKNOWN), "reason": reason}
+        return state, sm.actions[np.maximum(state, 0)]
 
 
 def fallback_actions(

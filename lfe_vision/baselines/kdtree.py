@@ -43,20 +43,12 @@ from typing import Any
 import numpy as np
 
 from lfe_vision.actions import N_ACTIONS, Action
-from lfe_vision.control import (
-    REASON_FALLBACK,
-    REASON_HOLD,
-    REASON_STATE,
-    FeatureSource,
-    PolicyConfig,
-    VectorController,
-    fallback_actions,
-)
+from lfe_vision.control import FeatureSource, PolicyConfig, StatePolicy, VectorController
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_FEATURES
 from lfe_vision.jsonfile import read_json, write_json
 from lfe_vision.policies import register_format
-from lfe_vision.states.statemap import TRANSFORM, UNKNOWN
+from lfe_vision.states.statemap import TRANSFORM, UNKNOWN, check_header
 from lfe_vision.states.transform import SCALE, transform
 
 FORMAT = "lfe-kd-states"
@@ -317,17 +309,7 @@ class KdStates:
     @classmethod
     def from_dict(cls, d: Any, source: str = "<dict>") -> KdStates:
         """Inverse of ``to_dict``, raising StateMapError naming what is wrong."""
-        if not isinstance(d, dict) or d.get("format") != FORMAT:
-            raise StateMapError(f"{source} is not a kd state file (expected format {FORMAT!r})")
-        if d.get("version") != FORMAT_VERSION:
-            raise StateMapError(
-                f"{source} has kd-states format version {d.get('version')!r}; "
-                f"this version reads {FORMAT_VERSION}"
-            )
-        if d.get("transform") != TRANSFORM:
-            raise StateMapError(
-                f"{source} uses feature transform {d.get('transform')!r}; expected {TRANSFORM!r}"
-            )
+        check_header(d, source, fmt=FORMAT, version=FORMAT_VERSION, what="kd state file")
         try:
             nodes, states = d["nodes"], d["states"]
             obj = cls.__new__(cls)
@@ -368,58 +350,23 @@ def _majority(a: np.ndarray, lv: np.ndarray) -> tuple[int, int, float]:
     return act, int(lv[a == act].min()), float(counts[act] / len(a))
 
 
-class KdPolicy:
+class KdPolicy(StatePolicy):
     """The decision rule over kd states for ``n`` robots at once (see the module docstring)."""
 
     def __init__(self, states: KdStates, config: PolicyConfig | None = None) -> None:
         self.states = states
-        self.config = config or PolicyConfig()
-        self.reset(1)
+        super().__init__(config)
 
-    def reset(self, n: int) -> None:
-        """Forget everything (new episodes for ``n`` robots)."""
-        self.state = np.full(n, UNKNOWN, dtype=np.int64)
-        self.action = np.full(n, int(Action.SS), dtype=np.int64)
-        self.unknown_for = np.zeros(n, dtype=np.int64)
-        self.fallback_for = np.zeros(n, dtype=np.int64)
-
-    def act(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
-    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Actions (n,) for feature vectors (n, 5) and last-seen sides (n,) of ball and goal."""
-        ks, cfg = self.states, self.config
-        vectors = np.atleast_2d(vectors)
+    def _choose(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ks = self.states
         z = transform(vectors)
         state = ks.classify_z(z)
-        if cfg.hysteresis:
+        if self.config.hysteresis:
             cur = self.state
             still = ks.in_box_z(z, cur)
             lower = (state >= 0) & (cur >= 0) & (ks.level[state] < ks.level[np.maximum(cur, 0)])
-            keep = still & ~lower
-            state = np.where(keep, cur, state)
-        known = state >= 0
-        actions = np.where(known, ks.action[np.maximum(state, 0)], self.action)
-        reason = np.full(len(vectors), REASON_STATE)
-        self.unknown_for = np.where(known, 0, self.unknown_for + 1)
-        hold = ~known & (self.state >= 0) & (self.unknown_for <= cfg.hold_unknown)
-        reason[hold] = REASON_HOLD
-        fall = ~known & ~hold
-        keep_fb = fall & (self.fallback_for > 0) & (self.fallback_for < cfg.fallback_hold)
-        fresh = fall & ~keep_fb
-        if fresh.any():
-            actions[fresh] = fallback_actions(
-                vectors[fresh],
-                np.asarray(ball_side)[fresh],
-                np.asarray(goal_side)[fresh],
-                cfg.fallback,
-            )
-        actions[keep_fb] = self.action[keep_fb]
-        reason[fall] = REASON_FALLBACK
-        self.fallback_for = np.where(fall, self.fallback_for + 1, 0)
-        self.fallback_for[fresh] = 1
-        self.state = np.where(known, state, np.where(hold, self.state, UNKNOWN))
-        self.action = actions.astype(np.int64)
-        return self.action.copy(), {"state": np.where(known, state, UNKNOWN), "reason": reason}
+            state = np.where(still & ~lower, cur, state)
+        return state, ks.action[np.maximum(state, 0)]
 
 
 class KdController(VectorController):

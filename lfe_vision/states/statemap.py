@@ -36,6 +36,23 @@ UNKNOWN = -1
 _CHUNK = 1 << 16
 
 
+def check_header(d: Any, source: str, *, fmt: str, version: int, what: str) -> None:
+    """Raise StateMapError unless ``d`` is a ``fmt`` dict of ``version`` in our transform.
+
+    The shared head of every saved state partition (state maps, kd states).
+    """
+    if not isinstance(d, dict) or d.get("format") != fmt:
+        raise StateMapError(f"{source} is not a {what} (expected format {fmt!r})")
+    if d.get("version") != version:
+        raise StateMapError(
+            f"{source} has {fmt} format version {d.get('version')!r}; this version reads {version}"
+        )
+    if d.get("transform") != TRANSFORM:
+        raise StateMapError(
+            f"{source} uses feature transform {d.get('transform')!r}; expected {TRANSFORM!r}"
+        )
+
+
 @dataclass(frozen=True)
 class State:
     """One state: an ellipsoid in the transformed space, its action and its level (S1, S2, ...)."""
@@ -192,17 +209,7 @@ class StateMap:
     @classmethod
     def from_dict(cls, d: Any, source: str = "<dict>") -> StateMap:
         """Build a map from ``to_dict`` output, raising StateMapError naming what is wrong."""
-        if not isinstance(d, dict) or d.get("format") != FORMAT:
-            raise StateMapError(f"{source} is not a state map (expected format {FORMAT!r})")
-        if d.get("version") != FORMAT_VERSION:
-            raise StateMapError(
-                f"{source} has state-map format version {d.get('version')!r}; "
-                f"this version reads {FORMAT_VERSION}"
-            )
-        if d.get("transform") != TRANSFORM:
-            raise StateMapError(
-                f"{source} uses feature transform {d.get('transform')!r}; expected {TRANSFORM!r}"
-            )
+        check_header(d, source, fmt=FORMAT, version=FORMAT_VERSION, what="state map")
         try:
             states = [State.from_dict(s) for s in d["states"]]
         except (KeyError, TypeError, ValueError) as exc:

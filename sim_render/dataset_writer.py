@@ -13,6 +13,10 @@ spawned into five children: placement, execution noise, policy, appearance, pixe
 (zlib) and Parquet encoding are deterministic, and the metadata holds no times or paths, so the
 same recipe gives the same bytes whatever the number of workers or interruptions.
 
+Float columns are stored rounded to ``STORED_DECIMALS`` (1e-6 m, rad, px): the ground truth
+comes from NumPy's trigonometry, whose last bits differ between CPUs (SIMD code paths, seen:
+8e-13 px), and rounding keeps the bytes the same on every machine.
+
 Frames and ground truth are of the same instant (the world state after ``step`` periods); the
 scene's ``sensor_delay`` matters only to a controller in closed loop, not to stored data.
 """
@@ -79,6 +83,16 @@ from sim_render.sim import Outcome, SoccerSim
 
 #: Order of the child seed sequences of one episode.
 SEED_STREAMS = ("placement", "execution", "policy", "appearance", "pixel_noise")
+#: Decimals kept in the float columns of ``steps.parquet`` (module docstring).
+STORED_DECIMALS = 6
+
+
+def _stored(values: list[Any], dtype: pa.DataType) -> Any:
+    """A column as stored: floats rounded to ``STORED_DECIMALS``, other types unchanged."""
+    if pa.types.is_floating(dtype):
+        return np.round(np.asarray(values, dtype=np.float64), STORED_DECIMALS)
+    return values
+
 
 Policy = Callable[[int, np.ndarray], int]  # (frame index, frame the robot sees) -> action
 
@@ -251,7 +265,7 @@ class EpisodeRenderer:
             outcome = sim.step(action).outcome
             k += 1
         table = pa.table(
-            {f.name: pa.array(columns[f.name], type=f.type) for f in STEP_SCHEMA},
+            {f.name: pa.array(_stored(columns[f.name], f.type), type=f.type) for f in STEP_SCHEMA},
             schema=STEP_SCHEMA,
         )
         pq.write_table(table, folder / STEPS_FILE, compression=PARQUET_COMPRESSION)

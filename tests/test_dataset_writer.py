@@ -17,7 +17,12 @@ from lfe_vision.dataset import OUTCOME_NAMES, SEGMENTATION_LABELS, Dataset, veri
 from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
 from lfe_vision.errors import DatasetError
 from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
-from sim_render.dataset_writer import EpisodeRenderer, episode_seeds, make_dataset
+from sim_render.dataset_writer import (
+    STORED_DECIMALS,
+    EpisodeRenderer,
+    episode_seeds,
+    make_dataset,
+)
 from sim_render.gl import mujoco
 from sim_render.recipe import Recipe
 from sim_render.render import SEG_NAMES
@@ -106,9 +111,12 @@ def test_frames_are_the_rendered_pixels_exactly(made: Path) -> None:
             frame = add_pixel_noise(with_noise.renderer.render(view), look.noise_sigma, noise)
             assert np.array_equal(ep.frames[k], frame), k
             assert np.array_equal(ep.segmentation[k], with_noise.renderer.segmentation(view)), k
-            assert (
-                steps["robot_x"][k] == sim.robot[0] and steps["ball_vy"][k] == sim.ball_velocity[1]
-            )
+            # Float columns are stored rounded to STORED_DECIMALS (machine-independent bytes).
+            assert steps["robot_x"][k] == round(float(sim.robot[0]), STORED_DECIMALS)
+            assert steps["ball_vy"][k] == round(float(sim.ball_velocity[1]), STORED_DECIMALS)
+            truth = sim.camera.compute(sim.robot, sim.ball).features(0)
+            if truth.ball_visible:
+                assert abs(steps["ball_pos"][k] - truth.ball_pos) <= 0.5e-6
             if k + 1 < len(ep):
                 sim.step(int(steps["action"][k]))
     finally:

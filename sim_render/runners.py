@@ -91,9 +91,32 @@ class FastTrialRunner:
         ball = np.array([[p.ball_x, p.ball_y, self.config.ball_radius] for p in starts])
         return self.sim.camera.compute(robot, ball).vectors
 
-    def feasible_vectors(self, n: int, *, seed: int) -> np.ndarray:
-        """Ground-truth vectors of ``n`` seeded visible placements over all difficulties."""
-        return self.start_vectors(self.starts(n, seed=seed))
+    def closed_loop(
+        self, starts: list[Placement], target: StateMap, *, seed: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Episodes of ``MapPolicy(target)`` from every start, observed as in ``run``.
+
+        Returns ``(scored, steps)``: which episodes scored within the scene's ``max_steps``
+        and how many periods each took.
+        """
+        n = len(starts)
+        if not n:
+            return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64)
+        rng = np.random.default_rng(seed)
+        sim = self.sim
+        sim.reset(starts, seeds=rng.integers(0, 2**31, n))
+        policy = MapPolicy(target, self.policy_config)
+        policy.reset(n)
+        sides = SideMemory(n)
+        vec = self.observe(rng, np.arange(n))
+        sides.update(vec, np.arange(n))
+        while sim.active.any():
+            actions, _ = policy.act(vec, sides.ball, sides.goal)
+            sim.step(actions)
+            idx = np.flatnonzero(sim.active)
+            vec = self.observe(rng, idx)
+            sides.update(vec[idx], idx)
+        return sim.outcome == int(Outcome.SCORED), sim.steps.copy()
 
     def observe(self, rng: np.random.Generator, rows: np.ndarray) -> np.ndarray:
         """Current (noisy) features of the worlds ``rows``; NaN for the others."""

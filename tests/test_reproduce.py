@@ -42,9 +42,10 @@ def test_table_has_every_row(tiny_run):
             assert 0.0 <= lo <= r[k]["success_rate"] <= hi <= 1.0
     rows = {r["method"]: r for r in on_disk["rows"]}
     assert rows["previous"]["n_states"] == 319
-    # kd partitions the paper-mode build's trials: same search steps, more states.
+    # kd partitions the paper-mode build's trials: same search steps, at least as many states
+    # (at the tiny scale the build stops after S1, whose few positives make one leaf or more).
     assert rows["kd"]["search_steps"] == rows["paper"]["search_steps"]
-    assert rows["kd"]["n_states"] > rows["paper"]["n_states"]
+    assert rows["kd"]["n_states"] >= rows["paper"]["n_states"]
     assert on_disk["paper"][0] == {
         "method": "previous",
         "n_states": 243,

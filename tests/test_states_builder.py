@@ -7,7 +7,10 @@ from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError
 from lfe_vision.states.builder import StateSpaceBuilder, bounded_boundary
 from lfe_vision.states.statemap import StateMap
+from sim_render import PlacementSampler, SceneConfig
+from sim_render.closed_loop import run_map_fast
 from sim_render.runners import FastTrialRunner
+from sim_render.sim import Outcome
 
 
 @pytest.fixture(scope="module")
@@ -17,9 +20,49 @@ def runner():
     r.close()
 
 
+#: Two levels whatever the coverage (target 1.0), so that S2 and its verification are built.
+SMALL = {"starts_per_level": 80, "max_levels": 2, "seed": 3, "coverage_target": 1.0}
+SMALL["coverage_samples"] = 100
+
+
 @pytest.fixture(scope="module")
 def small_build(runner):
-    return StateSpaceBuilder(starts_per_level=80, max_levels=2, seed=3).fit(runner)
+    return StateSpaceBuilder(**SMALL).fit(runner)
+
+
+@pytest.fixture(scope="module")
+def default_build(runner):
+    return StateSpaceBuilder().fit(runner)
+
+
+def test_default_build_reaches_its_coverage(runner, default_build):
+    """The issue's claims on the default scene: S1 forward, at most 40 states, coverage reached."""
+    smap = default_build.state_map_
+    assert Action(smap.states[0].action) is Action.FF and smap.states[0].level == 1
+    assert len(smap) <= 40
+    assert default_build.stopped_because_ == "coverage reached"
+    assert default_build.coverage_ >= default_build.coverage_target == 0.95
+    assert smap.metadata["stopped_because"] == "coverage reached"
+
+
+def test_closed_loop_coverage_predicts_held_out_success(default_build):
+    """Independent truth: the plain evaluation loop on 300 other placements."""
+    cfg = SceneConfig()
+    held_out = PlacementSampler(cfg, "visible").sample(300, seed=20240601)
+    rate = run_map_fast(default_build.state_map_, held_out, config=cfg)["success_rate"]
+    assert abs(rate - default_build.coverage_) <= 0.05  # about 3 standard errors
+    # Geometric coverage is far lower: most starts are handled by the fallback at first.
+    assert default_build.state_coverage_ < default_build.coverage_
+
+
+def test_closed_loop_equals_the_evaluation_loop(runner, small_build):
+    """``runner.closed_loop`` is the same episode as ``run_map_fast`` with the same seed."""
+    cfg = SceneConfig()
+    starts = PlacementSampler(cfg, "visible").sample(60, seed=11)
+    scored, steps = runner.closed_loop(starts, small_build.state_map_, seed=4)
+    ref = run_map_fast(small_build.state_map_, starts, config=cfg, seed=4)
+    np.testing.assert_array_equal(steps, ref["steps"])
+    np.testing.assert_array_equal(scored, ref["outcome"] == int(Outcome.SCORED))
 
 
 def test_first_level_is_a_forward_state(small_build):
@@ -40,6 +83,9 @@ def test_search_steps_and_report(small_build):
     assert [r.level for r in rep] == list(range(1, len(rep) + 1))
     assert small_build.search_steps_ == sum(r.search_steps for r in rep) > 0
     assert 0.0 < small_build.coverage_ <= 1.0
+    assert 0.0 < small_build.state_coverage_ <= 1.0
+    assert [r.coverage_steps > 0 for r in rep] == [bool(r.states) for r in rep]
+    assert small_build.stopped_because_ in ("max_levels", "a level added nothing")
     assert small_build.state_map_.metadata["search_steps"] == small_build.search_steps_
 
 
@@ -92,6 +138,8 @@ def test_bounded_boundary_by_hand():
         ({"mode": "kd"}, "mode must be one of"),
         ({"precision_target": 1.5}, "precision_target must be in"),
         ({"starts_per_level": 0}, "starts_per_level must be a positive"),
+        ({"coverage": "volume"}, "coverage must be one of"),
+        ({"coverage_samples": 0}, "coverage_samples must be a positive"),
     ],
 )
 def test_bad_hyperparameters(runner, kwargs, match):
@@ -119,12 +167,10 @@ def test_interrupted_build_resumes_to_the_same_map(runner, small_build, tmp_path
             raise _Interrupt
 
     with pytest.raises(_Interrupt):
-        StateSpaceBuilder(
-            starts_per_level=80, max_levels=2, seed=3, progress=stop_after_level_1
-        ).fit(runner, checkpoint=ckpt)
+        StateSpaceBuilder(**SMALL, progress=stop_after_level_1).fit(runner, checkpoint=ckpt)
     assert ckpt.exists() and ckpt.with_suffix(".npz").exists()
     lines = []
-    resumed = StateSpaceBuilder(starts_per_level=80, max_levels=2, seed=3, progress=lines.append)
+    resumed = StateSpaceBuilder(**SMALL, progress=lines.append)
     resumed.fit(runner, checkpoint=ckpt)
     assert lines[0].startswith("resumed from") and not any(x.startswith("level 1") for x in lines)
     assert _content(resumed.state_map_) == _content(small_build.state_map_)

@@ -17,11 +17,26 @@ Level ``L`` (the paper's ``S_L``):
    cluster that one ellipsoid covers badly is split by k-means into up to ``max_split``
    ellipsoids. Each ellipsoid is then *bounded*: its boundary is lowered from ``m + 2`` until
    the share of positives among the vectors inside (precision) reaches ``precision_target``.
-5. Add the level's states to the map (the new target zone). Coverage = share of feasible
-   vectors (initial views of seeded visible placements) inside some state. Stop when coverage
-   reaches ``coverage_target``, a level adds nothing, or after ``max_levels``.
+5. Add the level's states to the map (the new target zone) and measure coverage on
+   ``coverage_samples`` seeded feasible starts (visible placements over all difficulties,
+   seeded apart from the trials). Stop when coverage reaches ``coverage_target``, a level adds
+   nothing, or after ``max_levels``.
 
-Search time is counted in control periods over all trials, verification included.
+Coverage (``coverage`` setting), the paper's "the state space is almost covered":
+
+- ``"closed_loop"`` (default): the share of the feasible starts from which the map shoots -
+  the controller (``control.MapPolicy``: states, hold and fallback) follows the map from rest
+  until it scores, fails or reaches the episode's step limit. This is what the map is for
+  ("a map that shoots from everywhere") and what verification already asks of each trial.
+- ``"states"``: the share of the starts' first views inside some state (geometric). Reported
+  at every level whatever the setting (``state_coverage``). The feasibility study reached 99 %
+  of it with 1.7 % success; precision-bounded states reach 22-36 % and, pushed further (lower
+  precision, more levels), lower the success rate (README), so it is not the stop measure.
+
+Search time is counted in control periods over all trials, verification included. The
+closed-loop coverage check is a measuring instrument like the greedy evaluations of
+Q-learning (``baselines/qlearning.py``): its periods are reported (``coverage_steps_``) but not
+counted as search time.
 
 Interrupt and resume: with ``fit(runner, checkpoint=PATH)`` the builder writes its progress
 after every finished level (the map so far, the reports, the search steps and the kept
@@ -52,6 +67,7 @@ from lfe_vision.states.statemap import UNKNOWN, State, StateMap
 from lfe_vision.states.transform import SCALE, transform
 
 MODES = ("paper", "split")
+COVERAGES = ("closed_loop", "states")
 
 
 @dataclass(frozen=True)
@@ -69,6 +85,8 @@ class LevelReport:
     coverage: float = 0.0
     search_steps: int = 0
     seconds: float = 0.0
+    state_coverage: float = 0.0
+    coverage_steps: int = 0
 
 
 @dataclass(frozen=True)
@@ -125,8 +143,12 @@ class StateSpaceBuilder:
     """Builds a ``StateMap`` by the paper's algorithm; scikit-learn estimator shape.
 
     Hyperparameters are only stored by ``__init__``; ``fit(runner)`` sets ``state_map_``,
-    ``report_`` (one ``LevelReport`` per level), ``search_steps_``, ``coverage_`` and
-    ``positives_`` (the kept vectors with their winning actions, for other discretisations).
+    ``report_`` (one ``LevelReport`` per level), ``search_steps_``, ``stopped_because_``,
+    ``coverage_`` (the ``coverage`` measure of the final map), ``state_coverage_``,
+    ``coverage_steps_`` (periods of the closed-loop coverage checks) and ``positives_`` (the
+    kept vectors with their winning actions, for other discretisations).
+
+    ``coverage`` (module docstring): ``"closed_loop"`` (default) or ``"states"``.
 
     ``boundary`` (``states/boundary.py``): ``"concentration"`` bounds each state by the paper's
     ``m + 2``; ``"gaussian"`` by the ``gaussian_quantile`` of ``chi2(m)`` (the discussion's
@@ -143,6 +165,7 @@ class StateSpaceBuilder:
         max_levels: int = 8,
         max_trial_steps: int = 150,
         verify: bool = True,
+        coverage: str = "closed_loop",
         coverage_target: float = 0.95,
         precision_target: float = 0.9,
         min_points: int = 40,
@@ -150,7 +173,7 @@ class StateSpaceBuilder:
         max_split: int = 3,
         reg: float = 1.0,
         difficulty_schedule: tuple[tuple[float, float], ...] = ((0.0, 0.4), (0.0, 0.7), (0.0, 1.0)),
-        coverage_samples: int = 1000,
+        coverage_samples: int = 500,
         seed: int = 0,
         progress: Callable[[str], None] | None = None,
     ) -> None:
@@ -161,6 +184,7 @@ class StateSpaceBuilder:
         self.max_levels = max_levels
         self.max_trial_steps = max_trial_steps
         self.verify = verify
+        self.coverage = coverage
         self.coverage_target = coverage_target
         self.precision_target = precision_target
         self.min_points = min_points
@@ -175,6 +199,8 @@ class StateSpaceBuilder:
     def _validate(self) -> None:
         if self.mode not in MODES:
             raise ConfigError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.coverage not in COVERAGES:
+            raise ConfigError(f"coverage must be one of {COVERAGES}, got {self.coverage!r}")
         if self.boundary not in BOUNDARIES:
             raise ConfigError(f"boundary must be one of {BOUNDARIES}, got {self.boundary!r}")
         full_boundary(self.boundary, N_FEATURES, self.gaussian_quantile)  # validates the quantile
@@ -185,6 +211,7 @@ class StateSpaceBuilder:
             "min_points",
             "min_trials",
             "max_split",
+            "coverage_samples",
         ):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
@@ -200,7 +227,7 @@ class StateSpaceBuilder:
         """The hyperparameters (stored in the map's metadata)."""
         names = (
             "mode boundary gaussian_quantile "
-            "starts_per_level max_levels max_trial_steps verify coverage_target "
+            "starts_per_level max_levels max_trial_steps verify coverage coverage_target "
             "precision_target "
             "min_points min_trials max_split reg difficulty_schedule coverage_samples seed"
         ).split()
@@ -221,7 +248,10 @@ class StateSpaceBuilder:
         """
         self._validate()
         smap = StateMap(metadata={"builder": self.params()})
-        feasible = runner.feasible_vectors(self.coverage_samples, seed=self.seed + 99_991)
+        feasible_starts = runner.starts(
+            self.coverage_samples, seed=self.seed + 99_991, difficulty=(0.0, 1.0)
+        )
+        feasible = runner.start_vectors(feasible_starts)
         feasible = feasible[np.isfinite(feasible).all(axis=1)]
         reports: list[LevelReport] = []
         self._kept: list[tuple[np.ndarray, np.ndarray, int]] = []
@@ -253,11 +283,20 @@ class StateSpaceBuilder:
             states, counts, rejected = self._fit_level(res, smap, level, len(starts))
             if states:
                 smap.add(states)
-            coverage = (
+            state_cov = (
                 float((smap.classify(feasible) != UNKNOWN).mean())
                 if len(feasible) and len(smap)
                 else 0.0
             )
+            coverage, cov_steps = state_cov, 0
+            if self.coverage == "closed_loop" and states:
+                self._say(f"level {level}: coverage check, {len(feasible_starts)} episodes")
+                scored, periods = runner.closed_loop(
+                    feasible_starts, smap, seed=self.seed * 104_729 + 50_000 + level
+                )
+                coverage, cov_steps = float(np.mean(scored)), int(np.sum(periods))
+            elif self.coverage == "closed_loop":
+                coverage = reports[-1].coverage if reports else 0.0  # same map as before
             rep = LevelReport(
                 level=level,
                 starts=len(starts),
@@ -270,12 +309,14 @@ class StateSpaceBuilder:
                 coverage=coverage,
                 search_steps=res.search_steps,
                 seconds=time.perf_counter() - t0,
+                state_coverage=state_cov,
+                coverage_steps=cov_steps,
             )
             reports.append(rep)
             self._say(
                 f"level {level}: {rep.successes}/{rep.trials} trials succeeded, "
                 f"{len(states)} states ({', '.join(s['action'] for s in rep.states) or 'none'}), "
-                f"coverage {coverage:.1%}, "
+                f"coverage {coverage:.1%} ({self.coverage}; states {state_cov:.1%}), "
                 f"{rep.search_steps:,} steps, {rep.seconds:.1f} s"
             )
             for r in rejected:
@@ -285,12 +326,18 @@ class StateSpaceBuilder:
                 self._save_checkpoint(Path(checkpoint), smap, reports, total_steps, coverage, done)
             if done:
                 break
+        stopped = self._stop_reason(reports)
+        self._say(f"stopped: {stopped}")
         smap.metadata.update(
             json.loads(
                 json.dumps(
                     {
                         "search_steps": int(total_steps),
+                        "stopped_because": stopped,
                         "coverage": coverage,
+                        "coverage_measure": self.coverage,
+                        "state_coverage": reports[-1].state_coverage if reports else 0.0,
+                        "coverage_steps": sum(r.coverage_steps for r in reports),
                         "levels": [asdict(r) for r in reports],
                     }
                 )
@@ -300,11 +347,22 @@ class StateSpaceBuilder:
         self.report_ = reports
         self.search_steps_ = int(total_steps)
         self.coverage_ = coverage
+        self.stopped_because_ = stopped
+        self.state_coverage_ = reports[-1].state_coverage if reports else 0.0
+        self.coverage_steps_ = sum(r.coverage_steps for r in reports)
         self.positives_ = Positives.concat(self._kept)
         if checkpoint is not None:
             for path in (Path(checkpoint), Path(checkpoint).with_suffix(".npz")):
                 path.unlink(missing_ok=True)
         return self
+
+    def _stop_reason(self, reports: list[LevelReport]) -> str:
+        """Why the build ended: coverage reached, a level added nothing, or max_levels."""
+        if reports and reports[-1].coverage >= self.coverage_target:
+            return "coverage reached"
+        if not reports or not reports[-1].states:
+            return "a level added nothing"
+        return "max_levels"
 
     # -- checkpoints ------------------------------------------------------------------------
     def _save_checkpoint(

@@ -79,5 +79,11 @@ class TrialRunner(Protocol):
     def start_vectors(self, starts: list[Any]) -> np.ndarray:
         """The feature vector (n, 5) seen at each start, before any action."""
 
-    def feasible_vectors(self, n: int, *, seed: int) -> np.ndarray:
-        """Feature vectors of ``n`` situations with both objects in view (for coverage)."""
+    def closed_loop(
+        self, starts: list[Any], target: StateMap, *, seed: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Episodes of the map's controller from every start, from rest (coverage check).
+
+        Each runs until it scores, fails or reaches the episode's step limit; returns
+        ``(scored mask, periods)``, (n,) each. See ``builder.py`` (closed-loop coverage).
+        """

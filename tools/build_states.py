@@ -1,6 +1,9 @@
 """``lfe build-states``: build a state map by the paper's algorithm and save it.
 
 Prints the per-level report as it goes (trials, successes, states, coverage, search steps).
+The build stops when its coverage reaches ``--coverage-target`` (default: the map shoots from
+95 % of 500 seeded feasible starts, ``--coverage closed_loop``), a level adds nothing, or after
+``--max-levels``.
 Progress is saved after every level to ``OUT.partial.json``; after an interruption,
 ``--resume`` continues from there (same settings, same map as an uninterrupted build).
 
@@ -58,6 +61,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="LEM schedule: start difficulty range per level, e.g. 0-0.4,0-0.7,0-1 "
         "(the last range holds for every later level)",
     )
+    p.add_argument(
+        "--coverage",
+        choices=("closed_loop", "states"),
+        default="closed_loop",
+        help="stop measure: closed_loop = share of feasible starts from which the map shoots; "
+        "states = share of their first views inside a state (the paper's, geometric)",
+    )
+    p.add_argument("--coverage-target", type=float, default=0.95, help="stop at this coverage")
+    p.add_argument(
+        "--coverage-samples",
+        type=int,
+        default=500,
+        help="feasible starts the coverage is measured on (fewer for the rendered runner)",
+    )
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")
     p.add_argument(
         "--noise-from",
@@ -106,6 +123,9 @@ def build(
     precision: float = 0.9,
     max_split: int = 3,
     difficulty: tuple[tuple[float, float], ...] = DEFAULT_DIFFICULTY,
+    coverage: str = "closed_loop",
+    coverage_target: float = 0.95,
+    coverage_samples: int = 500,
     perception: Path | None = None,
     noise_from: Path | None = None,
     progress=None,
@@ -144,6 +164,9 @@ def build(
             precision_target=precision,
             max_split=max_split,
             difficulty_schedule=tuple(difficulty),
+            coverage=coverage,
+            coverage_target=coverage_target,
+            coverage_samples=coverage_samples,
             seed=seed,
             progress=progress,
         ).fit(trial_runner, checkpoint=checkpoint)
@@ -159,6 +182,10 @@ def build(
         "n_states": len(smap),
         "search_steps": builder.search_steps_,
         "coverage": builder.coverage_,
+        "coverage_measure": coverage,
+        "state_coverage": builder.state_coverage_,
+        "coverage_steps": builder.coverage_steps_,
+        "stopped_because": builder.stopped_because_,
         "wall_seconds": smap.metadata["wall_seconds"],
         "levels": smap.metadata["levels"],
     }
@@ -182,6 +209,9 @@ def main(args: argparse.Namespace) -> int:
         precision=args.precision,
         max_split=args.max_split,
         difficulty=args.difficulty,
+        coverage=args.coverage,
+        coverage_target=args.coverage_target,
+        coverage_samples=args.coverage_samples,
         perception=args.perception,
         noise_from=args.noise_from,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
@@ -189,7 +219,9 @@ def main(args: argparse.Namespace) -> int:
     )
     print(
         f"{summary['n_states']} states, {summary['search_steps']:,} search steps, "
-        f"coverage {summary['coverage']:.1%}, {summary['wall_seconds']:.0f} s -> {summary['path']}"
+        f"coverage {summary['coverage']:.1%} ({summary['coverage_measure']}; states "
+        f"{summary['state_coverage']:.1%}), stopped: {summary['stopped_because']}, "
+        f"{summary['wall_seconds']:.0f} s -> {summary['path']}"
     )
     for lv in summary["levels"]:
         acts = ", ".join(
@@ -198,7 +230,7 @@ def main(args: argparse.Namespace) -> int:
         )
         print(
             f"  S{lv['level']}: {len(lv['states'])} states [{acts or '-'}] "
-            f"coverage {lv['coverage']:.1%}, "
+            f"coverage {lv['coverage']:.1%} (states {lv.get('state_coverage', 0.0):.1%}), "
             f"{lv['successes']}/{lv['trials']} trials ok, {lv['search_steps']:,} steps"
         )
     if args.json:

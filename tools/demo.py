@@ -72,7 +72,8 @@ def run_demo(
     )
     say(
         f"    {built['n_states']} states, {built['search_steps']:,} search steps, "
-        f"coverage {built['coverage']:.1%}"
+        f"coverage {built['coverage']:.1%} (states {built['state_coverage']:.1%}), "
+        f"stopped: {built['stopped_because']}"
     )
     say(f"2/4 replaying {episodes} episodes with vision in the loop")
     summary = replay(

@@ -6,12 +6,15 @@ placements (``replay.HELD_OUT_SEED``): ``visible`` ones and ``anywhere`` ones. M
 
 - ``previous``: the previous work, Q-learning on the 319 hand-made states (``lfe qlearn``);
   its search steps are the steps to its plateau (``qlearning.search_time``);
-- ``paper`` / ``split``: the proposed builder, one ellipsoid per action / split clusters;
-- ``gaussian``: the builder with the Gaussian boundary (``states/boundary.py``);
+- ``paper`` / ``split``: the proposed builder, one ellipsoid per action / split clusters,
+  with the paper's stop ("the state space is almost covered": geometric coverage,
+  ``StateSpaceBuilder(coverage="states")``), so they grow several levels;
+- ``gaussian``: the same with the Gaussian boundary (``states/boundary.py``);
 - ``kd``: a kd-tree partition of the paper-mode build's kept vectors (``baselines/kdtree.py``;
   the same trials, so the same search steps);
-- ``lean``: paper mode with ``Scale.lean_starts`` start placements per level, the cheapest
-  build that still scores (40 at full scale, chosen on development placements; README);
+- ``default``: the builder's defaults: paper mode, stopped by closed-loop coverage (the map
+  shoots from 95 % of the feasible starts of its coverage check);
+- ``lean``: the same with ``Scale.lean_starts`` start placements per level (40 at full scale);
 - ``fallback``: a reference, not a method: an empty state map, so the controller's documented
   fallback rule (``lfe_vision.control``) drives alone, with no search at all. What a learned
   policy adds is its distance above this row.
@@ -45,14 +48,15 @@ from typing import Any
 from lfe_vision.tools.replay import HELD_OUT_SEED
 
 #: Method keys in table order, and their row labels.
-METHODS = ("previous", "paper", "split", "gaussian", "kd", "lean", "fallback")
+METHODS = ("previous", "paper", "split", "gaussian", "kd", "default", "lean", "fallback")
 LABELS = {
     "previous": "Previous work: Q-learning, 319 hand-made states",
-    "paper": "Proposed, paper mode (one ellipsoid per action)",
-    "split": "Proposed, split mode",
-    "gaussian": "Variant: Gaussian boundary (chi2(5) 0.9 quantile)",
+    "paper": "Proposed, paper mode (one ellipsoid per action), the paper's stop",
+    "split": "Proposed, split mode, the paper's stop",
+    "gaussian": "Variant: Gaussian boundary (chi2(5) 0.9 quantile), the paper's stop",
     "kd": "Variant: kd-tree leaves (same trials as paper mode)",
-    "lean": "Proposed, paper mode, lean (fewer starts per level)",
+    "default": "Proposed, paper mode, closed-loop coverage stop (the default)",
+    "lean": "Proposed, the default with fewer starts per level (lean)",
     "fallback": "Reference: the fallback rule alone (empty map, no search)",
 }
 #: The paper's Table 1 (states, search steps, success rate %).
@@ -81,6 +85,7 @@ class Scale:
     episode_limit: int | None = None  # step limit of evaluation episodes (None: the scene's)
     workers: int | None = None  # rendering processes (None: all cores)
     lean_starts: int = 40  # start placements per level of the ``lean`` row
+    coverage_samples: int = 500  # feasible starts of the builder's closed-loop coverage check
     figure_grid: int = 36  # Figure 5 grid points per axis
 
 
@@ -89,12 +94,13 @@ SCALES = {
         "tiny", starts=16, split_starts=16, max_levels=2, min_points=10, min_trials=2,
         max_trial_steps=150, q_steps=4_096, q_grid=False, q_batch=32, q_eval_episodes=4,
         q_evals=2, episodes=1, episodes_anywhere=1, fast_episodes=4, episode_limit=30,
-        workers=1, figure_grid=12, lean_starts=12,
+        workers=1, figure_grid=12, lean_starts=12, coverage_samples=60,
     ),
     "small": Scale(
         "small", starts=60, split_starts=60, max_levels=3, min_points=40, min_trials=5,
         max_trial_steps=150, q_steps=150_000, q_grid=False, q_batch=128, q_eval_episodes=40,
         q_evals=6, episodes=10, episodes_anywhere=5, fast_episodes=100, lean_starts=20,
+        coverage_samples=200,
     ),
     "full": Scale(
         "full", starts=300, split_starts=600, max_levels=8, min_points=40, min_trials=5,
@@ -175,7 +181,13 @@ def _json_default(x: Any) -> Any:
 
 # -- building / learning -------------------------------------------------------------------------
 def _build(
-    runner: Any, scale: Scale, mode: str, boundary: str, policy_path: Path, say
+    runner: Any,
+    scale: Scale,
+    mode: str,
+    boundary: str,
+    policy_path: Path,
+    say,
+    coverage: str = "states",
 ) -> tuple[dict, Any]:
     """Run the ellipsoid builder on ``runner``, save its map; return (row info, builder)."""
     from lfe_vision.states.builder import StateSpaceBuilder
@@ -189,6 +201,8 @@ def _build(
         min_points=scale.min_points,
         min_trials=scale.min_trials,
         max_trial_steps=scale.max_trial_steps,
+        coverage=coverage,
+        coverage_samples=scale.coverage_samples,
         seed=0,
         progress=lambda s: say("    " + s),
     ).fit(runner)
@@ -199,6 +213,9 @@ def _build(
         "n_states": len(builder.state_map_),
         "search_steps": builder.search_steps_,
         "coverage": builder.coverage_,
+        "state_coverage": builder.state_coverage_,
+        "coverage_steps": builder.coverage_steps_,
+        "stopped_because": builder.stopped_because_,
         "levels": len(builder.report_),
         "wall_seconds": wall,
     }
@@ -442,11 +459,10 @@ def reproduce(
             return _build_kd(scale, out, built["paper"], say)
         if key == "fallback":
             return _empty_map(out)
-        if key == "lean":
-            lean = replace(scale, starts=scale.lean_starts)
-            return _build(
-                runner(), lean, "paper", "concentration", out / "policies" / "lean.json", say
-            )[0]
+        if key in ("default", "lean"):
+            sc = replace(scale, starts=scale.lean_starts) if key == "lean" else scale
+            path = out / "policies" / f"{key}.json"
+            return _build(runner(), sc, "paper", "concentration", path, say, "closed_loop")[0]
         mode, boundary = ("split", "concentration") if key == "split" else ("paper", "gaussian")
         return _build(runner(), scale, mode, boundary, out / "policies" / f"{key}.json", say)[0]
 

@@ -42,6 +42,20 @@ def test_table_has_every_row(tiny_run):
             assert 0.0 <= lo <= r[k]["success_rate"] <= hi <= 1.0
     rows = {r["method"]: r for r in on_disk["rows"]}
     assert rows["previous"]["n_states"] == 319
+    # Builder rows say how their build ended: the paper's stop for paper/split/gaussian,
+    # closed-loop coverage for the default and lean builds; the others have no build.
+    for key in ("paper", "split", "gaussian", "default", "lean"):
+        stop = rows[key]["stop"]
+        assert stop["coverage_measure"] == (
+            "closed_loop" if key in ("default", "lean") else "states"
+        )
+        assert stop["stopped_because"] in (
+            "coverage reached",
+            "a level added nothing",
+            "max_levels",
+        )
+        assert 1 <= stop["levels"] <= tiny.max_levels
+    assert all(rows[k]["stop"] is None for k in ("previous", "kd", "fallback"))
     # kd partitions the paper-mode build's trials: same search steps, at least as many states
     # (at the tiny scale the build stops after S1, whose few positives make one leaf or more).
     assert rows["kd"]["search_steps"] == rows["paper"]["search_steps"]

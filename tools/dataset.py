@@ -136,9 +136,8 @@ def load_perception(config: Path | None) -> Any:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """Run perception over the stored frames and print the per-feature error table."""
-    from lfe_vision.dataset.replay import format_replay, replay_dataset
-
     from lfe_vision.dataset import Dataset
+    from lfe_vision.dataset.replay import format_replay, replay_dataset
 
     result = replay_dataset(Dataset.open(args.dir), load_perception(args.config))
     if args.json:

@@ -213,6 +213,7 @@ def _build(
         "n_states": len(builder.state_map_),
         "search_steps": builder.search_steps_,
         "coverage": builder.coverage_,
+        "coverage_measure": coverage,
         "state_coverage": builder.state_coverage_,
         "coverage_steps": builder.coverage_steps_,
         "stopped_because": builder.stopped_because_,
@@ -535,11 +536,38 @@ def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
         "n_states": int(b["n_states"]),
         "search_steps": int(b["search_steps"]),
         "wall_seconds": float(b["wall_seconds"]),
+        "stop": _stop(b),
         "vision_visible": rate(vis),
         "vision_anywhere": rate(anyw),
         "exact_visible": rate(fast),
         "policy": b["policy"],
     }
+
+
+def _stop(b: dict) -> dict | None:
+    """How a builder row's build ended (levels, reason, both coverages); None for the others."""
+    if "stopped_because" not in b:
+        return None
+    return {
+        k: b[k]
+        for k in (
+            "levels",
+            "stopped_because",
+            "coverage_measure",
+            "coverage",
+            "state_coverage",
+            "coverage_steps",
+        )
+    }
+
+
+def _stop_text(stop: dict | None) -> str:
+    if stop is None:
+        return "-"
+    text = f"S{stop['levels']}, {stop['stopped_because']}; "
+    if stop["coverage_measure"] == "states":
+        return text + f"states {stop['state_coverage']:.0%}"
+    return text + f"closed loop {stop['coverage']:.0%}, states {stop['state_coverage']:.0%}"
 
 
 def _pct(r: dict | None) -> str:
@@ -558,8 +586,8 @@ def table_markdown(table: dict) -> str:
     lines = [
         "| method | states | search steps | success, vision, visible (95 % CI) | "
         "success, vision, anywhere (95 % CI) | exact features, visible | wall time | "
-        "paper: states / search / success |",
-        "|---|---:|---:|---:|---:|---:|---:|---|",
+        "build stopped (coverage) | paper: states / search / success |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---|",
     ]
     for r in table["rows"]:
         paper = PAPER.get(r["method"])
@@ -567,7 +595,8 @@ def table_markdown(table: dict) -> str:
         lines.append(
             f"| {r['label']} | {r['n_states']} | {_steps(r['search_steps'])} | "
             f"{_pct(r['vision_visible'])} | {_pct(r['vision_anywhere'])} | "
-            f"{_pct(r['exact_visible'])} | {r['wall_seconds']:.0f} s | {ref} |"
+            f"{_pct(r['exact_visible'])} | {r['wall_seconds']:.0f} s | "
+            f"{_stop_text(r.get('stop'))} | {ref} |"
         )
     s = table["scale"]
     lines += [

@@ -30,8 +30,8 @@ Coverage (``coverage`` setting), the paper's "the state space is almost covered"
   ("a map that shoots from everywhere") and what verification already asks of each trial.
 - ``"states"``: the share of the starts' first views inside some state (geometric). Reported
   at every level whatever the setting (``state_coverage``). The feasibility study reached 99 %
-  of it with 1.7 % success; precision-bounded states reach 22-36 % and, pushed further (lower
-  precision, more levels), lower the success rate (README), so it is not the stop measure.
+  of it with 1.7 % success; precision-bounded builds reach 10-88 % of it, and those that reach
+  most score lowest (README, "Why closed-loop coverage"), so it is not the default stop.
 
 Search time is counted in control periods over all trials, verification included. The
 closed-loop coverage check is a measuring instrument like the greedy evaluations of

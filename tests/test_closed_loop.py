@@ -86,6 +86,26 @@ def test_rendered_runner_agrees_with_fast_runner():
         rendered.close()
 
 
+def test_rendered_runner_coverage_check_sees_frames(small_map):
+    """The builder's closed-loop coverage check on the rendered runner perceives frames.
+
+    Its episodes follow the map as the fast runner's do; perception errors may flip a
+    borderline episode, so most (not all) outcomes agree.
+    """
+    fast, rendered = FastTrialRunner(), RenderedTrialRunner()
+    try:
+        starts = fast.starts(8, seed=21, difficulty=(0.0, 0.3))
+        a_scored, a_steps = fast.closed_loop(starts, small_map, seed=5)
+        b_scored, b_steps = rendered.closed_loop(starts, small_map, seed=5)
+        assert a_scored.shape == b_scored.shape == (8,)
+        assert (a_scored == b_scored).mean() >= 0.75
+        assert b_scored.mean() >= 0.5
+        assert not np.array_equal(a_steps, b_steps)  # the frames, not exact features, drove it
+    finally:
+        fast.close()
+        rendered.close()
+
+
 def run_lfe(*args, timeout=600):
     res = subprocess.run(
         [sys.executable, "-m", "lfe_vision.tools.cli", *args],

@@ -89,6 +89,34 @@ def test_search_steps_and_report(small_build):
     assert small_build.state_map_.metadata["search_steps"] == small_build.search_steps_
 
 
+class _NoClosedLoop:
+    """A runner wrapper that fails if the builder asks for a closed-loop coverage check."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def closed_loop(self, *args, **kwargs):
+        raise AssertionError("coverage='states' must not run closed-loop episodes")
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def test_geometric_coverage_stop_is_the_share_of_views_in_states(runner, small_build):
+    """coverage='states' (the paper's stop) measures first views inside a state, no episodes."""
+    b = StateSpaceBuilder(coverage="states", **SMALL).fit(_NoClosedLoop(runner))
+    assert b.coverage_ == b.state_coverage_ == b.report_[-1].state_coverage
+    assert b.coverage_steps_ == 0 and b.state_map_.metadata["coverage_measure"] == "states"
+    # Independent recount: the final map classifies the same seeded feasible starts.
+    starts = runner.starts(
+        SMALL["coverage_samples"], seed=SMALL["seed"] + 99_991, difficulty=(0, 1)
+    )
+    inside = b.state_map_.classify(runner.start_vectors(starts)) >= 0
+    assert b.coverage_ == pytest.approx(inside.mean())
+    # The same trials as the closed-loop build: the stop measure does not change the search.
+    assert b.report_[0].search_steps == small_build.report_[0].search_steps
+
+
 def test_map_round_trips(small_build, tmp_path):
     path = small_build.state_map_.save(tmp_path / "m.json")
     assert StateMap.load(path).to_dict() == small_build.state_map_.to_dict()

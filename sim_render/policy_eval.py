@@ -13,6 +13,7 @@ variants are compared on the same worlds, sensor delay and noise. Vision in the 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -45,8 +46,13 @@ def run_policy_fast(
     noise: FeatureNoise | None = None,
     seed: int = 0,
     sim: BatchSim | None = None,
+    observe: Callable[[np.random.Generator], np.ndarray] | None = None,
 ) -> dict:
     """Run ``policy`` from every placement until each episode ends; summarise.
+
+    ``observe(rng)`` gives each period's features of all worlds, (n, 5), NaN where unseen;
+    by default the exact ones with ``noise``. A trial runner passes its own (the rendered one
+    perceives frames) for the builder's closed-loop coverage check.
 
     Returns ``summarize_episodes`` plus ``outcome`` and ``steps`` arrays, ``unknown_share``
     (share of periods with ``info["state"] == -1``) and ``mean_states_visited`` (distinct known
@@ -68,7 +74,9 @@ def run_policy_fast(
         unknown = periods = 0
         while sim.active.any():
             active = sim.active.copy()
-            history.append(noise.apply(sim.ground_truth().vectors, rng))
+            history.append(
+                observe(rng) if observe else noise.apply(sim.ground_truth().vectors, rng)
+            )
             seen = history[0]  # sensor_delay periods old once the stream is that long
             sides.update(seen, rows)
             actions, info = policy.act(seen, sides.ball, sides.goal)

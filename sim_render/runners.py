@@ -96,27 +96,23 @@ class FastTrialRunner:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Episodes of ``MapPolicy(target)`` from every start, observed as in ``run``.
 
+        The evaluation loop ``policy_eval.run_policy_fast`` with this runner's ``observe``.
         Returns ``(scored, steps)``: which episodes scored within the scene's ``max_steps``
         and how many periods each took.
         """
-        n = len(starts)
-        if not n:
+        from sim_render.policy_eval import run_policy_fast  # it imports this module
+
+        if not starts:
             return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64)
-        rng = np.random.default_rng(seed)
-        sim = self.sim
-        sim.reset(starts, seeds=rng.integers(0, 2**31, n))
-        policy = MapPolicy(target, self.policy_config)
-        policy.reset(n)
-        sides = SideMemory(n)
-        vec = self.observe(rng, np.arange(n))
-        sides.update(vec, np.arange(n))
-        while sim.active.any():
-            actions, _ = policy.act(vec, sides.ball, sides.goal)
-            sim.step(actions)
-            idx = np.flatnonzero(sim.active)
-            vec = self.observe(rng, idx)
-            sides.update(vec[idx], idx)
-        return sim.outcome == int(Outcome.SCORED), sim.steps.copy()
+        res = run_policy_fast(
+            MapPolicy(target, self.policy_config),
+            starts,
+            config=self.config,
+            seed=seed,
+            sim=self.sim,
+            observe=lambda rng: self.observe(rng, np.flatnonzero(self.sim.active)),
+        )
+        return res["outcome"] == int(Outcome.SCORED), res["steps"]
 
     def observe(self, rng: np.random.Generator, rows: np.ndarray) -> np.ndarray:
         """Current (noisy) features of the worlds ``rows``; NaN for the others."""

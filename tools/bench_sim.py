@@ -7,7 +7,12 @@ Reports the median over ``--repeats`` runs of
   (``run_repeated_trials``, all cores, ground-truth features included);
 - ``closed_loop_steps_per_s``: the same for ``BatchSim`` stepped one control period at a time;
 - ``single_steps_per_s``: the plain ``SoccerSim.step`` loop (ground truth included), measured in
-  the same run, and ``batch_vs_single`` = batch / single.
+  the same run, and ``batch_vs_single`` = batch / single;
+- ``vector_env_steps_per_s``: environment steps per second (one per world and period) of the
+  native Gymnasium vector environment ``ShootVectorEnv`` over ``VECTOR_ENVS`` worlds,
+  ``sync_vector_env_steps_per_s``: the same for ``gymnasium.vector.SyncVectorEnv`` over as many
+  ``ShootEnv`` (same seeds, same random actions, autoresets included), and ``vector_vs_sync``
+  = vector / sync.
 """
 
 from __future__ import annotations
@@ -19,6 +24,9 @@ import time
 
 import numpy as np
 
+#: Worlds of the vector-environment comparison.
+VECTOR_ENVS = 16
+
 
 def _median_rate(fn, repeats: int) -> float:
     rates = []
@@ -27,6 +35,17 @@ def _median_rate(fn, repeats: int) -> float:
         work = fn()
         rates.append(work / (time.perf_counter() - t0))
     return statistics.median(rates)
+
+
+def _median_rates(fns: list, repeats: int) -> list[float]:
+    """Median rate of each of ``fns``, run in turn within every repeat (a load drift hits all)."""
+    rates: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, out in zip(fns, rates, strict=True):
+            t0 = time.perf_counter()
+            work = fn()
+            out.append(work / (time.perf_counter() - t0))
+    return [statistics.median(r) for r in rates]
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -88,11 +107,33 @@ def run(args: argparse.Namespace) -> dict:
                 sim.reset(places[k % len(places)])
         return n_single * cfg.physics_substeps
 
+    import gymnasium as gym
+
+    from sim_render.gym_env import ShootEnv
+    from sim_render.gym_vector import ShootVectorEnv
+
+    vec_steps = 100 if quick else 400
+    plan = np.random.default_rng(0).integers(0, 9, (vec_steps, VECTOR_ENVS))
+    vector = ShootVectorEnv(VECTOR_ENVS, cfg)
+    sync = gym.vector.SyncVectorEnv([lambda: ShootEnv(cfg) for _ in range(VECTOR_ENVS)])
+
+    def env_steps(envs) -> int:
+        envs.reset(seed=0)
+        for actions in plan:
+            envs.step(actions)
+        return vec_steps * VECTOR_ENVS
+
+    vector_rate, sync_rate = _median_rates(
+        [lambda: env_steps(vector), lambda: env_steps(sync)], repeats
+    )
     result = {
         "render_fps": _median_rate(render, repeats),
         "batch_steps_per_s": _median_rate(batch, repeats),
         "closed_loop_steps_per_s": _median_rate(closed_loop, repeats),
         "single_steps_per_s": _median_rate(single, repeats),
+        "vector_env_steps_per_s": vector_rate,
+        "sync_vector_env_steps_per_s": sync_rate,
+        "vector_envs": VECTOR_ENVS,
         "threads": default_threads(),
         "physics_substeps": cfg.physics_substeps,
         "repeats": repeats,
@@ -102,10 +143,16 @@ def run(args: argparse.Namespace) -> dict:
     }
     closed.close()
     renderer.close()
+    vector.close()
+    sync.close()
     result["batch_vs_single"] = result["batch_steps_per_s"] / result["single_steps_per_s"]
+    result["vector_vs_sync"] = (
+        result["vector_env_steps_per_s"] / result["sync_vector_env_steps_per_s"]
+    )
     result["targets"] = {
         "render_fps>=250": result["render_fps"] >= 250,
         "batch_steps_per_s>=100000": result["batch_steps_per_s"] >= 100_000,
         "batch_vs_single>=1.5": result["batch_vs_single"] >= 1.5,
+        "vector_vs_sync>=5": result["vector_vs_sync"] >= 5,
     }
     return result

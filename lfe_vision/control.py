@@ -3,34 +3,38 @@
 ``MapPolicy`` is the decision rule, vectorised over many robots so that fast evaluation on
 ground-truth features and the single-robot ``Controller`` on frames share one implementation:
 
-1. Classify the vector into a state (smallest ``Delta`` among containing ellipsoids).
+1. Classify the vector into a state: the smallest ``Delta`` among the ellipsoids of its view
+   key that contain it (``states/views.py``: both objects in view, only the ball, only the
+   goal, or neither, with the last-seen sides of what is out of view).
 2. Hysteresis: the robot stays in its current state while the vector is still inside that
    state's ellipsoid, unless the vector lies in any state of a *lower* level (closer to the
    goal; the target zone the state was built to reach): progress towards the goal is always
    taken, sideways switches (e.g. between turning left and turning right under the motor lag)
-   are not. An action is the same command held while the
-   state stays the same, as in the paper.
-3. Unknown (in no state, or ball or goal not visible): for up to ``hold_unknown`` frames the
-   robot keeps the action of the state it was in (short spells, e.g. a dropped frame). After
-   that the fallback: ball not visible -> spin towards the side it was last seen on; ball
-   visible but goal not -> spin towards the goal's last-seen side; both visible but in no
-   state -> ``PolicyConfig.fallback``:
+   are not. An action is the same command held while the state stays the same, as in the
+   paper.
+3. In no state (``PolicyConfig.fallback``):
 
-   - ``"line_up"`` (default): arc away from the goal's side of the ball - forward-right
-     (``FS``) when the goal appears left of the ball in the image, forward-left (``SF``) when
-     right of it. It needs only the sign of ``goal_pos - ball_pos``. Best of eight rules on
-     1,000 development placements (README), e.g. 92.2 % against 88.7 % for ``arc_to_ball``
-     with the same map, and 88.0 % against 79.9 % with no states at all.
-   - ``"arc_to_ball"``: arc towards the side the ball is on (the rule before; acting as the
-     nearest state instead was measured worse still).
+   - ``"map"`` (the default, the learned method with no rule of ours): for up to
+     ``hold_unknown`` periods the robot keeps the action it has (the paper's action: a command
+     held until the state changes); after that, and in the first period of an episode, it
+     takes the action of the *nearest* state of the same view key (smallest
+     ``Delta / boundary``), or with no state of that key, of the nearest state of the same view
+     kind whatever its sides. With no state of that view kind it keeps its action, or at the
+     start of an episode takes the action of the map's first state. Everything it does comes
+     from the map: these periods count as ``hold`` (map-derived), never as ``fallback``.
+   - ``"line_up"`` and ``"arc_to_ball"``: *ablations*, hand-written rules about where ball and
+     goal are. After the hold: ball not visible -> spin towards the side it was last seen on;
+     ball visible but goal not -> spin towards the goal's last-seen side; both visible ->
+     ``line_up`` arcs away from the goal's side of the ball (``FS`` when the goal appears left
+     of the ball, ``SF`` when right), ``arc_to_ball`` arcs towards the side the ball is on. A
+     rule's action is held for ``fallback_hold`` periods; these periods count as ``fallback``.
 
-   A fallback action is held for ``fallback_hold`` frames (no chattering between looking for
-   the ball and looking for the goal).
+``info["reason"]`` says, per robot and period, which of ``REASONS`` chose the action.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -40,8 +44,10 @@ from lfe_vision.errors import ConfigError
 from lfe_vision.features import Features, Side
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 
-#: The rules for "both visible but in no state" (module docstring, rule 3).
-FALLBACKS = ("line_up", "arc_to_ball")
+#: What acts in no state (module docstring, rule 3): the map itself, or a named rule (ablation).
+FALLBACKS = ("map", "line_up", "arc_to_ball")
+#: The hand-written rules among ``FALLBACKS`` (ablations only).
+RULES = ("line_up", "arc_to_ball")
 
 #: Why an action was chosen (``info["reason"]``).
 REASON_STATE, REASON_HOLD, REASON_FALLBACK = 0, 1, 2
@@ -55,25 +61,68 @@ class PolicyConfig:
     hysteresis: bool = True
     hold_unknown: int = 4
     fallback_hold: int = 8
-    fallback: str = "line_up"
+    fallback: str = "map"
 
     def __post_init__(self) -> None:
         if self.fallback not in FALLBACKS:
             raise ConfigError(f"fallback must be one of {FALLBACKS}, got {self.fallback!r}")
+        if not isinstance(self.hysteresis, bool):
+            raise ConfigError(f"hysteresis must be true or false, got {self.hysteresis!r}")
         for name in ("hold_unknown", "fallback_hold"):
             v = getattr(self, name)
-            if not isinstance(v, int) or v < 0:
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ConfigError(f"{name} must be an int >= 0, got {v!r}")
+
+    @property
+    def uses_rule(self) -> bool:
+        """True when a hand-written rule acts in no state (an ablation, not the method)."""
+        return self.fallback in RULES
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a JSON-friendly dict (what a map file records)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Any, source: str = "policy config") -> PolicyConfig:
+        """Fields from a dict, with a ConfigError naming unknown or bad ones."""
+        if not isinstance(d, dict):
+            raise ConfigError(f"{source} must be a JSON object of PolicyConfig fields, got {d!r}")
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"{source} has unknown fields {unknown}; known: {sorted(known)}")
+        return cls(**d)
+
+
+def map_policy_config(
+    metadata: dict[str, Any], override: dict[str, Any] | PolicyConfig | None = None
+) -> tuple[PolicyConfig, str]:
+    """The ``PolicyConfig`` a saved map drives with, and where it came from.
+
+    ``override`` (the caller's fields) wins and says so (``"override"``); else the config the
+    map was built and verified with (``metadata["policy_config"]``, ``"map"``); else the
+    defaults (``"default"``, e.g. an empty map or one written before maps recorded it).
+    """
+    if isinstance(override, PolicyConfig):
+        return override, "override"
+    if override:
+        return PolicyConfig.from_dict(override, "policy override"), "override"
+    recorded = metadata.get("policy_config") if isinstance(metadata, dict) else None
+    if recorded:
+        return PolicyConfig.from_dict(recorded, "the map's policy_config"), "map"
+    return PolicyConfig(), "default"
 
 
 class StatePolicy:
     """What every state-based decision rule shares, for ``n`` robots at once.
 
-    Per-robot memory, holding an action through short unknown spells, and the fallback
-    (module docstring, rule 3).
+    Per-robot memory, holding an action through short unknown spells, and what acts in no
+    state (module docstring, rule 3).
 
     Subclasses say which state each vector is in (hysteresis included) and its action:
-    ``_choose(vectors) -> (state, state_action)``, both (n,), state -1 when unknown.
+    ``_choose(vectors, ball_side, goal_side) -> (state, state_action)``, both (n,), state -1
+    when unknown; and, for ``fallback="map"``, ``_nearest(rows) -> (state, action)`` of the
+    nearest state for the rows of the last ``_choose`` (state -1 where there is none).
     """
 
     def __init__(self, config: PolicyConfig | None = None) -> None:
@@ -84,11 +133,21 @@ class StatePolicy:
         """Forget everything (new episodes for ``n`` robots)."""
         self.state = np.full(n, UNKNOWN, dtype=np.int64)
         self.action = np.full(n, int(Action.SS), dtype=np.int64)
+        self.started = np.zeros(n, dtype=bool)  # has acted since the episode began
         self.unknown_for = np.zeros(n, dtype=np.int64)
         self.fallback_for = np.zeros(n, dtype=np.int64)
 
-    def _choose(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _choose(
+        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
+
+    def _nearest(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.full(len(rows), UNKNOWN), np.zeros(len(rows), dtype=np.int64)
+
+    def _default_action(self) -> int:
+        """The map's own action when nothing else applies (the first state's)."""
+        return int(Action.SS)
 
     def act(
         self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
@@ -96,30 +155,41 @@ class StatePolicy:
         """Actions (n,) for feature vectors (n, 5) and last-seen sides (n,) of ball and goal."""
         cfg = self.config
         vectors = np.atleast_2d(vectors)
-        state, state_action = self._choose(vectors)
+        ball_side, goal_side = np.asarray(ball_side), np.asarray(goal_side)
+        state, state_action = self._choose(vectors, ball_side, goal_side)
         known = state >= 0
         actions = np.where(known, state_action, self.action)
         reason = np.full(len(vectors), REASON_STATE)
-        # Unknown: hold the last state's action for a short spell, then fall back.
         self.unknown_for = np.where(known, 0, self.unknown_for + 1)
-        hold = ~known & (self.state >= 0) & (self.unknown_for <= cfg.hold_unknown)
-        reason[hold] = REASON_HOLD
-        fall = ~known & ~hold
-        keep_fb = fall & (self.fallback_for > 0) & (self.fallback_for < cfg.fallback_hold)
-        fresh = fall & ~keep_fb
-        if fresh.any():
-            actions[fresh] = fallback_actions(
-                vectors[fresh],
-                np.asarray(ball_side)[fresh],
-                np.asarray(goal_side)[fresh],
-                cfg.fallback,
-            )
-        actions[keep_fb] = self.action[keep_fb]
-        reason[fall] = REASON_FALLBACK
-        self.fallback_for = np.where(fall, self.fallback_for + 1, 0)
-        self.fallback_for[fresh] = 1
-        # Remember the state only while it is known or held.
-        self.state = np.where(known, state, np.where(hold, self.state, UNKNOWN))
+        if cfg.fallback == "map":
+            # Keep the action held for a short spell; then the nearest state of the same key.
+            hold = ~known & self.started & (self.unknown_for <= cfg.hold_unknown)
+            near = np.flatnonzero(~known & ~hold)
+            if len(near):
+                nstate, naction = self._nearest(near)
+                has = nstate >= 0
+                actions[near[has]] = naction[has]
+                fresh = near[~has & ~self.started[near]]
+                actions[fresh] = self._default_action()
+            reason[~known] = REASON_HOLD
+            self.state = np.where(known, state, np.where(hold, self.state, UNKNOWN))
+        else:
+            hold = ~known & (self.state >= 0) & (self.unknown_for <= cfg.hold_unknown)
+            reason[hold] = REASON_HOLD
+            fall = ~known & ~hold
+            keep_fb = fall & (self.fallback_for > 0) & (self.fallback_for < cfg.fallback_hold)
+            fresh = fall & ~keep_fb
+            if fresh.any():
+                actions[fresh] = fallback_actions(
+                    vectors[fresh], ball_side[fresh], goal_side[fresh], cfg.fallback
+                )
+            actions[keep_fb] = self.action[keep_fb]
+            reason[fall] = REASON_FALLBACK
+            self.fallback_for = np.where(fall, self.fallback_for + 1, 0)
+            self.fallback_for[fresh] = 1
+            # Remember the state only while it is known or held.
+            self.state = np.where(known, state, np.where(hold, self.state, UNKNOWN))
+        self.started[:] = True
         self.action = actions.astype(np.int64)
         return self.action.copy(), {"state": np.where(known, state, UNKNOWN), "reason": reason}
 
@@ -128,15 +198,38 @@ class MapPolicy(StatePolicy):
     """The decision rule of a state map for ``n`` robots at once (module docstring, rules 1-2)."""
 
     def __init__(self, state_map: StateMap, config: PolicyConfig | None = None) -> None:
+        """``config`` None: the config the map records (``map_policy_config``)."""
         self.state_map = state_map
+        self._deltas = np.empty((0, len(state_map)))
+        if config is None:
+            config, _ = map_policy_config(state_map.metadata)
         super().__init__(config)
 
-    def _choose(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _default_action(self) -> int:
+        sm = self.state_map
+        return int(sm.actions[np.argmin(sm.levels)]) if len(sm) else int(Action.SS)
+
+    def _nearest(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        sm = self.state_map
+        if not len(sm):
+            return super()._nearest(rows)
+        state = sm.nearest_deltas(self._deltas[rows])
+        none = np.flatnonzero(state < 0)
+        if len(none):  # no state of that key: the same view kind, whatever its sides
+            r = rows[none]
+            d = sm.deltas(self._vectors[r], match_sides=False)
+            state[none] = sm.nearest_deltas(d)
+        return state, sm.actions[np.maximum(state, 0)]
+
+    def _choose(
+        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         sm = self.state_map
         n = len(vectors)
         if not len(sm):
             return np.full(n, UNKNOWN, dtype=np.int64), np.zeros(n, dtype=np.int64)
-        deltas = sm.deltas(vectors)
+        deltas = sm.deltas(vectors, ball_side, goal_side)
+        self._deltas, self._vectors = deltas, vectors
         state = sm.classify_deltas(deltas).copy()
         if self.config.hysteresis:
             cur = self.state
@@ -161,9 +254,12 @@ class MapPolicy(StatePolicy):
 def fallback_actions(
     vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray, rule: str = "line_up"
 ) -> np.ndarray:
-    """The documented fallback for unknown views (module docstring, rule 3), vectorised."""
-    if rule not in FALLBACKS:
-        raise ConfigError(f"fallback must be one of {FALLBACKS}, got {rule!r}")
+    """A hand-written rule's actions for unknown views (module docstring, rule 3), vectorised.
+
+    An ablation only: the learned method (``fallback="map"``) never calls it.
+    """
+    if rule not in RULES:
+        raise ConfigError(f"rule must be one of {RULES}, got {rule!r}")
     ball_vis = np.isfinite(vectors[:, 1])
     goal_vis = np.isfinite(vectors[:, 3])
     left_spin, right_spin = int(Action.BF), int(Action.FB)

@@ -7,6 +7,14 @@ from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
+#: Seed of the held-out evaluation placements (``visible`` and ``anywhere``): used only for
+#: final measurements, never to choose a design. Chosen fresh when the learned method stopped
+#: using a hand-written rule; no builder, rule or setting was compared on it.
+HELD_OUT_SEED = 20_261_215
+#: Development placement seeds, where designs are compared. The first is the former held-out
+#: seed (the ``line_up`` rule was chosen on it, so it no longer measures anything unseen).
+DEVELOPMENT_SEEDS = (20_240_601, 1, 2)
+
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     """95 % Wilson score interval of a binomial proportion (good also near 0 and 1).
@@ -37,4 +45,23 @@ def summarize_episodes(
         "ci95": list(wilson_interval(k, n)),
         "mean_steps": sum(scored_steps) / len(scored_steps) if scored_steps else float("nan"),
         "failure_causes": dict(Counter(o for o in outcomes if o != success)),
+    }
+
+
+def reason_shares(counts: Sequence[int]) -> dict[str, float]:
+    """Shares of control periods by what chose the action, from counts per reason.
+
+    ``counts`` are ordered as ``lfe_vision.control.REASONS`` (state, hold, fallback). The
+    three shares sum to 1; ``unknown_share`` (periods in no state) is ``1 - state_share``.
+    """
+    total = float(sum(counts))
+    if not total:
+        nan = float("nan")
+        return {"state_share": nan, "hold_share": nan, "fallback_share": nan, "unknown_share": nan}
+    state, hold, fallback = (float(c) / total for c in counts)
+    return {
+        "state_share": state,
+        "hold_share": hold,
+        "fallback_share": fallback,
+        "unknown_share": hold + fallback,
     }

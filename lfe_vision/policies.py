@@ -27,11 +27,12 @@ def register_format(name: str, factory: Callable[[dict, Any, dict | None], Any])
 
 
 def _state_map_controller(d: dict, perception: Any, policy: dict | None) -> Any:
-    from lfe_vision.control import Controller, PolicyConfig
+    from lfe_vision.control import Controller, map_policy_config
     from lfe_vision.states.statemap import StateMap
 
-    cfg = PolicyConfig(**policy) if policy else None
-    return Controller(StateMap.from_dict(d), perception, config=cfg)
+    smap = StateMap.from_dict(d)
+    cfg, _ = map_policy_config(smap.metadata, policy)
+    return Controller(smap, perception, config=cfg)
 
 
 register_format("lfe-state-map", _state_map_controller)

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from lfe_vision.evaluation import summarize_episodes
+from lfe_vision.evaluation import reason_shares, summarize_episodes
 from sim_render.config import SceneConfig
 from sim_render.placement import Placement
 
@@ -51,6 +51,7 @@ class EpisodeResult:
     steps: int
     states_visited: int
     unknown_share: float
+    reasons: tuple[int, int, int] = (0, 0, 0)  # periods per control.REASONS (state, hold, fallback)
 
 
 def _controller(spec: EpisodeSpec):
@@ -113,6 +114,16 @@ def episode_steps(
             return
 
 
+def _reason_index(info: dict[str, Any]) -> int:
+    """Index into ``control.REASONS`` of a controller's ``info`` (state when it does not say)."""
+    from lfe_vision.control import REASONS
+
+    reason = info.get("reason")
+    if reason is None:
+        return 0 if info["state"] >= 0 else 1
+    return REASONS.index(reason)
+
+
 def _run_chunk(spec: EpisodeSpec, jobs: list[tuple[int, Placement, int]]) -> list[EpisodeResult]:
     from sim_render.render import Renderer
     from sim_render.sim import SoccerSim
@@ -123,16 +134,25 @@ def _run_chunk(spec: EpisodeSpec, jobs: list[tuple[int, Placement, int]]) -> lis
     with Renderer(sim.model, spec.config) as renderer:
         for index, placement, seed in jobs:
             states, unknown, last = set(), 0, None
+            reasons = [0, 0, 0]
             for rec in episode_steps(spec, placement, seed, sim, renderer, controller):
                 s = rec["info"]["state"]
                 if s >= 0:
                     states.add(s)
                 else:
                     unknown += 1
+                reasons[_reason_index(rec["info"])] += 1
                 last = rec
             steps = int(last["step"]) + 1
             out.append(
-                EpisodeResult(index, last["outcome"].name, steps, len(states), unknown / steps)
+                EpisodeResult(
+                    index,
+                    last["outcome"].name,
+                    steps,
+                    len(states),
+                    unknown / steps,
+                    tuple(reasons),
+                )
             )
     return out
 
@@ -175,6 +195,7 @@ def run_episodes(
     summary["mean_unknown_share"] = (
         float(np.mean([r.unknown_share for r in results])) if results else float("nan")
     )
+    summary.update(reason_shares(np.sum([r.reasons for r in results], axis=0) if results else [0]))
     summary["episodes_detail"] = [r.__dict__ for r in results]
     return summary
 

@@ -1,7 +1,11 @@
-"""Initial placements of robot and ball: ``visible`` and ``anywhere`` samplers.
+"""Initial placements of robot and ball: ``visible``, ``turned``, ``orbit``, ``anywhere``.
 
-``visible`` placements have ball and goal both in view and take a difficulty knob; ``anywhere``
-placements (for evaluating search behaviour) put both anywhere on the field.
+``visible`` placements have ball and goal both in view and take a difficulty knob. The easy
+starts of the builder's partial-view levels are made from them: ``turned`` placements turn the
+robot away on the spot (the goal, the ball or both leave the view), ``orbit`` placements move
+the robot around the ball, still facing it (the goal leaves the view; far round, the robot
+stands between ball and goal). ``anywhere`` placements (for evaluating search behaviour) put
+both anywhere on the field.
 
 A placement is a robot pose on the field and a ball position on the floor. Samplers are seeded
 and deterministic: the same seed gives the same placements in the same order.
@@ -10,7 +14,13 @@ Difficulty ``d`` in [0, 1] (the LEM knob): ``d = 0`` puts the ball close to the 
 front of it, with the robot behind the ball looking at the goal; growing ``d`` moves the ball
 further out and wider, the robot further from the ball and at a larger angle off the
 ball-to-goal line. ``visible`` placements keep ball and goal both in view (checked on the exact
-ground truth).
+ground truth). ``turned`` placements turn the robot of a ``visible`` placement of the same
+difficulty by ``+-(TURN_MIN + d * (TURN_MAX - TURN_MIN))`` times a uniform draw in [0.5, 1]
+(random sign): about 20-40 degrees at ``d = 0``, up to 180 degrees at ``d = 1``. ``orbit``
+placements rotate the robot's position about the ball by an angle drawn the same way and turn it
+by the same angle, so the ball stays where it was in the image. Both remember where ball and
+goal went out of view (``Placement.seen_sides``): the side each lies on after the move (left
+when its bearing from the robot's heading is positive, counter-clockwise).
 """
 
 from __future__ import annotations
@@ -31,6 +41,9 @@ class Placement:
 
     ``motor_action``: the action whose steady wheel speeds the motors already have at the start
     (None = standing still), so a trial can start with the motor state the robot would really have.
+    ``seen_sides``: the sides (``Side`` values) ball and goal were last seen on before the start,
+    for starts the robot reached by turning away from a view of both (``turned``, ``orbit``);
+    None = nothing seen yet.
     """
 
     robot_x: float
@@ -39,6 +52,7 @@ class Placement:
     ball_x: float
     ball_y: float
     motor_action: int | None = None
+    seen_sides: tuple[int, int] | None = None
 
     @property
     def robot(self) -> np.ndarray:
@@ -51,8 +65,8 @@ class Placement:
         return np.array([self.ball_x, self.ball_y])
 
     def to_dict(self) -> dict:
-        """JSON-friendly dict."""
-        return {
+        """JSON-friendly dict (``seen_sides`` only when set, so older records stay the same)."""
+        d = {
             "robot_x": self.robot_x,
             "robot_y": self.robot_y,
             "robot_yaw": self.robot_yaw,
@@ -60,11 +74,16 @@ class Placement:
             "ball_y": self.ball_y,
             "motor_action": self.motor_action,
         }
+        if self.seen_sides is not None:
+            d["seen_sides"] = list(self.seen_sides)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> Placement:
         """Inverse of ``to_dict``."""
-        return cls(**d)
+        d = dict(d)
+        sides = d.pop("seen_sides", None)
+        return cls(**d, seen_sides=None if sides is None else (int(sides[0]), int(sides[1])))
 
     def with_motor(self, action: int | Action | None) -> Placement:
         """The same placement with motors already running ``action``."""
@@ -75,7 +94,12 @@ class Placement:
             self.ball_x,
             self.ball_y,
             None if action is None else int(action),
+            self.seen_sides,
         )
+
+
+#: Turn of ``turned`` placements at difficulty 0 and 1 (radians, before the [0.5, 1] draw).
+TURN_MIN, TURN_MAX = np.radians(40.0), np.pi
 
 
 def _wrap(a: np.ndarray | float) -> np.ndarray | float:
@@ -85,7 +109,7 @@ def _wrap(a: np.ndarray | float) -> np.ndarray | float:
 class PlacementSampler:
     """Seeded sampler of ``visible`` or ``anywhere`` placements for one scene."""
 
-    KINDS = ("visible", "anywhere")
+    KINDS = ("visible", "turned", "orbit", "anywhere")
 
     def __init__(
         self,
@@ -163,13 +187,39 @@ class PlacementSampler:
             & (np.abs(ry) < fw - 0.2)
         )
         ok &= inside
-        if self.kind == "visible":
+        if self.kind != "anywhere":
             gt = self._ground_truth().compute(
                 np.stack([rx, ry, yaw], axis=1), np.stack([bx, by, np.full(m, r)], axis=1)
             )
             ok &= gt.ball_visible & gt.goal_visible
+        if self.kind in ("turned", "orbit"):
+            turn = (TURN_MIN + d * (TURN_MAX - TURN_MIN)) * rng.uniform(0.5, 1.0, m)
+            turn *= np.where(rng.random(m) < 0.5, -1.0, 1.0)
+            if self.kind == "orbit":  # rotate the robot's pose about the ball
+                cos, sin = np.cos(turn), np.sin(turn)
+                dx, dy = rx - bx, ry - by
+                rx, ry = bx + cos * dx - sin * dy, by + sin * dx + cos * dy
+                ok &= (np.abs(rx) < fl - 0.2) & (np.abs(ry) < fw - 0.2)
+            yaw = _wrap(yaw + turn)
         idx = np.flatnonzero(ok)
+        sides = [None] * m
+        if self.kind in ("turned", "orbit"):
+            ball_b = _wrap(np.arctan2(by - ry, bx - rx) - yaw)
+            goal_b = _wrap(np.arctan2(-ry, c.goal_line_x - rx) - yaw)
+            sides = [(_side(ball_b[i]), _side(goal_b[i])) for i in range(m)]
         return [
-            Placement(float(rx[i]), float(ry[i]), float(yaw[i]), float(bx[i]), float(by[i]))
+            Placement(
+                float(rx[i]),
+                float(ry[i]),
+                float(yaw[i]),
+                float(bx[i]),
+                float(by[i]),
+                seen_sides=sides[i],
+            )
             for i in idx
         ]
+
+
+def _side(bearing: float) -> int:
+    """``Side`` of an object at ``bearing`` (rad, counter-clockwise from the heading)."""
+    return -1 if bearing > 0 else 1  # Side.LEFT, Side.RIGHT

@@ -18,7 +18,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from lfe_vision.evaluation import summarize_episodes
+from lfe_vision.control import REASON_HOLD, REASONS
+from lfe_vision.evaluation import reason_shares, summarize_episodes
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
 from sim_render.placement import Placement
@@ -38,6 +39,17 @@ class VectorPolicy(Protocol):
         """Actions (n,) for feature vectors (n, 5) and last-seen sides (n,)."""
 
 
+def reason_codes(info: dict[str, Any], n: int) -> np.ndarray:
+    """``info["reason"]`` of a decision rule, (n,).
+
+    Rules that give none act from a state where they know it (``info["state"] >= 0``) and
+    hold otherwise.
+    """
+    if "reason" in info:
+        return np.asarray(info["reason"], dtype=np.int64)
+    return np.where(np.asarray(info["state"]) >= 0, 0, REASON_HOLD).astype(np.int64)
+
+
 def run_policy_fast(
     policy: VectorPolicy,
     placements: list[Placement],
@@ -54,9 +66,10 @@ def run_policy_fast(
     by default the exact ones with ``noise``. A trial runner passes its own (the rendered one
     perceives frames) for the builder's closed-loop coverage check.
 
-    Returns ``summarize_episodes`` plus ``outcome`` and ``steps`` arrays, ``unknown_share``
-    (share of periods with ``info["state"] == -1``) and ``mean_states_visited`` (distinct known
-    states per episode).
+    Returns ``summarize_episodes`` plus ``outcome`` and ``steps`` arrays, the shares of
+    control periods by what chose the action (``reason_shares``: ``state_share``,
+    ``hold_share``, ``fallback_share``, pooled over every period; ``unknown_share`` is
+    ``1 - state_share``) and ``mean_states_visited`` (distinct known states per episode).
     """
     cfg = config or SceneConfig()
     own = sim is None
@@ -67,11 +80,11 @@ def run_policy_fast(
         n = len(placements)
         sim.reset(placements, seeds=rng.integers(0, 2**31, n))
         policy.reset(n)
-        sides = SideMemory(n)
+        sides = SideMemory(n, placements)
         rows = np.arange(n)
         history: deque[np.ndarray] = deque(maxlen=cfg.sensor_delay + 1)
         visits: list[np.ndarray] = []  # (world, state) pairs of known states
-        unknown = periods = 0
+        by_reason = np.zeros(len(REASONS), dtype=np.int64)
         while sim.active.any():
             active = sim.active.copy()
             history.append(
@@ -81,8 +94,7 @@ def run_policy_fast(
             sides.update(seen, rows)
             actions, info = policy.act(seen, sides.ball, sides.goal)
             state = np.asarray(info["state"])
-            unknown += int((state[active] < 0).sum())
-            periods += int(active.sum())
+            by_reason += np.bincount(reason_codes(info, len(state))[active], minlength=len(REASONS))
             known = active & (state >= 0)
             visits.append(np.c_[rows[known], state[known]])
             sim.step(actions)
@@ -90,7 +102,7 @@ def run_policy_fast(
         summary = summarize_episodes(names, sim.steps.tolist())
         summary["outcome"] = sim.outcome.copy()
         summary["steps"] = sim.steps.copy()
-        summary["unknown_share"] = unknown / periods if periods else float("nan")
+        summary.update(reason_shares(by_reason))
         pairs = np.unique(np.concatenate(visits), axis=0) if visits else np.empty((0, 2))
         summary["mean_states_visited"] = (
             float(np.bincount(pairs[:, 0].astype(np.int64), minlength=n).mean())

@@ -186,7 +186,10 @@ def run_q_fast(
 
 
 class QEvaluator:
-    """``evaluate(q, persist) -> success rate``: greedy episodes from fixed placements."""
+    """``evaluate(q, persist) -> (success rate, periods)``: greedy episodes from fixed placements.
+
+    ``periods``: the control periods the episodes took (counted as the learner's search).
+    """
 
     def __init__(
         self,
@@ -203,11 +206,11 @@ class QEvaluator:
         self.seed = seed
         self.sim = BatchSim(self.config, threads=threads)
 
-    def __call__(self, q: np.ndarray, persist: int) -> float:
-        """Success rate of the greedy policy of table ``q``."""
+    def __call__(self, q: np.ndarray, persist: int) -> tuple[float, int]:
+        """Success rate of the greedy policy of table ``q``, and the periods it took."""
         pol = QTablePolicy(q=q, thresholds=self.thresholds, persist=persist)
         out = run_q_fast(pol, self.placements, config=self.config, seed=self.seed, sim=self.sim)
-        return float(out["success_rate"])
+        return float(out["success_rate"]), int(np.sum(out["steps"]))
 
     def close(self) -> None:
         """Release the thread pool."""

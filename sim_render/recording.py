@@ -32,8 +32,12 @@ def record_episodes(
     seed: int = 0,
     perception: Path | None = None,
     config: SceneConfig | None = None,
+    policy: dict | None = None,
 ) -> Path:
-    """Run ``episodes`` rendered episodes in this process and record them to ``path``."""
+    """Run ``episodes`` rendered episodes in this process and record them to ``path``.
+
+    ``policy``: PolicyConfig fields overriding the map's own.
+    """
     from lfe_vision.perception import PerceptionConfig
     from sim_render.render import Renderer
     from sim_render.sim import SoccerSim
@@ -42,7 +46,7 @@ def record_episodes(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     pcfg = PerceptionConfig.load(perception).to_dict() if perception else None
-    spec = EpisodeSpec(cfg, state_map.to_dict(), pcfg)
+    spec = EpisodeSpec(cfg, state_map.to_dict(), pcfg, policy=policy)
     rec = rr.RecordingStream("lfe_replay", recording_id=f"replay-{seed}")
     rec.save(path)
     slices = state_slices(state_map)

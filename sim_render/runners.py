@@ -8,13 +8,16 @@ e.g. the errors ``lfe tune`` measured). It implements the trial protocol:
   (or scoring, without a target), a failure (ball or robot out), a stall (nothing moved for
   ``stall_steps`` periods), a full circle (the robot turned by more than 2 pi in total: a
   repeated turn that only comes back to where it was), ball or goal out of view for
-  ``lost_steps`` periods in a row (no state can hold such views), or ``max_steps``;
+  ``lost_steps`` periods in a row (only in both-in-view levels, ``partial=False``: there a
+  trial that loses sight of an object is not reaching the target), or ``max_steps``;
 - verification: worlds that entered the target follow ``MapPolicy(target)`` until they score,
   fail or run out of the episode's remaining periods.
 
-Starts are ``Placement`` objects from the ``visible`` sampler; each trial's motors start in the
-steady state of a random action (seeded), so a state is only credited with its action where
-that works whatever the robot did before (the ~100 ms motor lag).
+Entry into the target is judged on the observed vector and the last-seen sides (the keys of
+partial-view states). Starts are ``Placement`` objects from the ``visible``, ``turned`` or
+``anywhere`` sampler; each trial's motors start in the steady state of a random action (seeded),
+so a state is only credited with its action where that works whatever the robot did before
+(the ~100 ms motor lag).
 """
 
 from __future__ import annotations
@@ -38,9 +41,12 @@ from sim_render.sim import Outcome, wrap_angle
 class SideMemory:
     """Vectorised last-seen sides of ball and goal for many worlds."""
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, placements: list[Placement] | None = None) -> None:
         self.ball = np.full(n, int(Side.UNKNOWN))
         self.goal = np.full(n, int(Side.UNKNOWN))
+        for i, p in enumerate(placements or []):  # what the robot saw before its start
+            if p.seen_sides is not None:
+                self.ball[i], self.goal[i] = p.seen_sides
 
     def update(self, vectors: np.ndarray, rows: np.ndarray) -> None:
         """Remember the sides of the visible objects in ``vectors`` (rows of the batch)."""
@@ -78,18 +84,28 @@ class FastTrialRunner:
 
     # -- protocol ---------------------------------------------------------------------------
     def starts(
-        self, n: int, *, seed: int, difficulty: tuple[float, float] = (0.0, 1.0)
+        self,
+        n: int,
+        *,
+        seed: int,
+        difficulty: tuple[float, float] = (0.0, 1.0),
+        kind: str = "visible",
     ) -> list[Placement]:
-        """``n`` seeded ``visible`` placements in the difficulty range."""
-        return PlacementSampler(self.config, "visible", difficulty=difficulty).sample(n, seed=seed)
+        """``n`` seeded placements of ``kind`` in the difficulty range."""
+        return PlacementSampler(self.config, kind, difficulty=difficulty).sample(n, seed=seed)
 
     def start_vectors(self, starts: list[Placement]) -> np.ndarray:
-        """Ground-truth vectors seen at each placement."""
+        """Ground-truth vectors seen at each placement (their sides: ``start_sides``)."""
         if not starts:
             return np.empty((0, N_FEATURES))
         robot = np.array([p.robot for p in starts])
         ball = np.array([[p.ball_x, p.ball_y, self.config.ball_radius] for p in starts])
         return self.sim.camera.compute(robot, ball).vectors
+
+    def start_sides(self, starts: list[Placement]) -> tuple[np.ndarray, np.ndarray]:
+        """Last-seen sides of ball and goal at each start (``Placement.seen_sides``)."""
+        mem = SideMemory(len(starts), starts)
+        return mem.ball, mem.goal
 
     def closed_loop(
         self, starts: list[Placement], target: StateMap, *, seed: int = 0
@@ -130,6 +146,7 @@ class FastTrialRunner:
         verify: bool = True,
         max_steps: int = 150,
         seed: int = 0,
+        partial: bool = False,
     ) -> proto.TrialResults:
         """Run one trial per (start, action); see the module docstring."""
         actions = validate_actions(actions)
@@ -140,11 +157,11 @@ class FastTrialRunner:
             starts = [p.with_motor(int(m)) for p, m in zip(starts, motors, strict=True)]
         sim = self.sim
         sim.reset(starts, seeds=rng.integers(0, 2**31, n))
-        sides = SideMemory(n)
+        sides = SideMemory(n, starts)
         outcome = np.full(n, -1)
         steps = np.zeros(n, dtype=np.int64)
         vsteps = np.zeros(n, dtype=np.int64)
-        rows: list[list[np.ndarray]] = [[] for _ in range(n)]
+        rows: list[list[np.ndarray]] = [[] for _ in range(n)]  # vector + sides per period
         phase_a = np.ones(n, dtype=bool)  # repeated-action phase
         turned = np.zeros(n)
         unseen = np.zeros(n, dtype=np.int64)  # periods in a row without both objects in view
@@ -157,7 +174,7 @@ class FastTrialRunner:
         if policy is not None:
             policy.reset(n)
         entered = np.zeros(n, dtype=bool)
-        self._record(vec, np.arange(n), rows, target, phase_a, entered)
+        self._record(vec, sides, np.arange(n), rows, target, phase_a, entered)
         if verify:  # starts already inside the target go straight to verification
             phase_a[entered] = False
         else:
@@ -192,7 +209,9 @@ class FastTrialRunner:
                 outcome[a_run & scored] = proto.OK
             else:
                 outcome[a_run & scored] = proto.OK  # scored on its own before entering
-                self._record(vec, np.flatnonzero(a_run & ~done), rows, target, phase_a, entered)
+                self._record(
+                    vec, sides, np.flatnonzero(a_run & ~done), rows, target, phase_a, entered
+                )
                 newly = a_run & entered & ~done
                 if verify:
                     phase_a[newly] = False
@@ -201,7 +220,9 @@ class FastTrialRunner:
                 else:
                     outcome[newly] = proto.OK
             if target is None:
-                self._record(vec, np.flatnonzero(a_run & ~done), rows, None, phase_a, entered)
+                self._record(
+                    vec, sides, np.flatnonzero(a_run & ~done), rows, None, phase_a, entered
+                )
             fail = a_run & done & ~scored
             outcome[fail & (res.outcome == int(Outcome.TIMEOUT))] = proto.TIMEOUT
             outcome[fail & (res.outcome != int(Outcome.TIMEOUT))] = proto.FAILED
@@ -209,7 +230,7 @@ class FastTrialRunner:
             outcome[open_a & (steps >= max_steps)] = proto.TIMEOUT
             outcome[open_a & (turned > 2 * np.pi)] = proto.CIRCLED
             unseen = np.where(np.isfinite(vec).all(axis=1), 0, unseen + 1)
-            if self.lost_steps:
+            if self.lost_steps and not partial:
                 outcome[open_a & (unseen >= self.lost_steps) & (outcome < 0)] = proto.LOST
             if self.stall_steps and len(hist) > self.stall_steps:
                 past = hist[0]
@@ -229,25 +250,37 @@ class FastTrialRunner:
         lengths = np.array([len(r) for r in rows])
         offsets = np.zeros(n + 1, dtype=np.int64)
         offsets[1:] = np.cumsum(lengths)
-        vectors = (
-            np.concatenate([np.array(r).reshape(-1, N_FEATURES) for r in rows])
+        table = (
+            np.concatenate([np.array(r).reshape(-1, N_FEATURES + 2) for r in rows])
             if n
-            else np.empty((0, N_FEATURES))
+            else np.empty((0, N_FEATURES + 2))
         )
-        return proto.TrialResults(actions, outcome, steps, vsteps, offsets, vectors)
+        return proto.TrialResults(
+            actions,
+            outcome,
+            steps,
+            vsteps,
+            offsets,
+            table[:, :N_FEATURES].copy(),
+            table[:, N_FEATURES].astype(np.int64),
+            table[:, N_FEATURES + 1].astype(np.int64),
+        )
 
     @staticmethod
-    def _record(vec, idx, rows, target, phase_a, entered) -> None:
+    def _record(vec, sides, idx, rows, target, phase_a, entered) -> None:
         """Append observations of the repeated-action phase; mark entries into the target."""
         if not len(idx):
             return
         idx = idx[phase_a[idx]]
         if target is not None and len(target) and len(idx):
-            inside = target.classify(vec[idx]) != UNKNOWN
+            inside = (
+                target.classify(vec[idx], ball_side=sides.ball[idx], goal_side=sides.goal[idx])
+                != UNKNOWN
+            )
             entered[idx[inside]] = True
             idx = idx[~inside]
         for i in idx:
-            rows[i].append(vec[i])
+            rows[i].append(np.r_[vec[i], sides.ball[i], sides.goal[i]])
 
 
 class RenderedTrialRunner(FastTrialRunner):

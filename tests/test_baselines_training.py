@@ -84,9 +84,9 @@ def test_training_is_deterministic_and_beats_a_random_policy(tiny):
         # measures what was learned, untrained entries break ties at random here (1e-9 noise,
         # far below any learned value), and the yardstick is a random table.
         rng = np.random.default_rng(0)
-        random_rate = np.mean([evaluate(rng.random(a.q.shape), cfg.persist) for _ in range(2)])
+        random_rate = np.mean([evaluate(rng.random(a.q.shape), cfg.persist)[0] for _ in range(2)])
         trained_rate = np.mean(
-            [evaluate(a.q + 1e-9 * rng.random(a.q.shape), cfg.persist) for _ in range(2)]
+            [evaluate(a.q + 1e-9 * rng.random(a.q.shape), cfg.persist)[0] for _ in range(2)]
         )
         assert trained_rate >= random_rate + 0.4, (trained_rate, random_rate)
     finally:

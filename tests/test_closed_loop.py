@@ -95,12 +95,23 @@ def test_rendered_runner_coverage_check_sees_frames(small_map):
     fast, rendered = FastTrialRunner(), RenderedTrialRunner()
     try:
         starts = fast.starts(8, seed=21, difficulty=(0.0, 0.3))
+        seen: list[np.ndarray] = []
+        perceive = rendered.observe
+
+        def recording(rng, rows):
+            out = perceive(rng, rows)
+            seen.append(np.abs(out[rows] - rendered.sim.ground_truth(rows).vectors))
+            return out
+
+        rendered.observe = recording
         a_scored, a_steps = fast.closed_loop(starts, small_map, seed=5)
         b_scored, b_steps = rendered.closed_loop(starts, small_map, seed=5)
         assert a_scored.shape == b_scored.shape == (8,)
         assert (a_scored == b_scored).mean() >= 0.75
         assert b_scored.mean() >= 0.5
-        assert not np.array_equal(a_steps, b_steps)  # the frames, not exact features, drove it
+        # The frames, not exact features, drove it: perceived vectors differ from the truth.
+        errors = np.concatenate(seen)
+        assert len(errors) >= b_steps.sum() and np.nanmax(errors) > 0.01
     finally:
         fast.close()
         rendered.close()

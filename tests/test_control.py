@@ -1,4 +1,5 @@
-"""The decision rule: hysteresis, progress to lower levels, holding, and fallback."""
+"""The decision rule: hysteresis, progress to lower levels, holding, the map's own defaults in
+no state, and the hand-written rules (ablations)."""
 
 import numpy as np
 
@@ -47,9 +48,9 @@ def test_progress_to_a_lower_level_is_always_taken():
     assert out[1][1] == 2 and out[1][0] == int(Action.FF)
 
 
-def test_unknown_holds_then_falls_back_towards_the_ball():
+def test_unknown_holds_then_the_rule_ablation_spins_towards_the_ball():
     smap = two_turns()
-    pol = MapPolicy(smap, PolicyConfig(hold_unknown=2, fallback_hold=3))
+    pol = MapPolicy(smap, PolicyConfig(hold_unknown=2, fallback_hold=3, fallback="line_up"))
     lost = np.full((1, 5), np.nan)
     out = run(pol, [z(0, -0.3, 0, 0, 0), lost, lost, lost, lost], ball_side=Side.RIGHT)
     assert [r for _, _, r in out[1:3]] == [REASON_HOLD, REASON_HOLD]
@@ -115,3 +116,43 @@ def test_unknown_fallback_rule_is_named():
 
     with pytest.raises(ConfigError, match="fallback must be one of"):
         PolicyConfig(fallback="nearest")
+
+
+def test_the_default_in_no_state_comes_from_the_map_and_never_from_a_rule():
+    """No rule: hold the action, then the nearest state of the same key; never 'fallback'."""
+    smap = two_turns()
+    pol = MapPolicy(smap, PolicyConfig(hold_unknown=2))
+    assert not pol.config.uses_rule
+    far_left = z(0, -1.5, 0, 0, 0)  # outside every ellipsoid, nearest to the left turn
+    out = run(pol, [z(0.6, 0, 0, 0, 0), far_left, far_left, far_left, far_left])
+    assert out[0][:2] == (int(Action.FF), 2)
+    assert [r for _, _, r in out[1:]] == [REASON_HOLD] * 4
+    assert [a for a, _, _ in out[1:3]] == [int(Action.FF)] * 2  # the held action
+    assert [a for a, _, _ in out[3:]] == [int(Action.SF)] * 2  # then the nearest state's
+    # The first period of an episode in no state: the nearest state at once.
+    pol.reset(1)
+    ((a, s, r),) = run(pol, [z(0, 1.5, 0, 0, 0)])
+    assert (a, s, r) == (int(Action.FS), -1, REASON_HOLD)
+    # A view whose key has no state at all: the action stays; at a start, the first state's.
+    lost = np.full((1, 5), np.nan)
+    pol.reset(1)
+    ((a, s, r),) = run(pol, [lost])
+    assert (a, s, r) == (int(Action.FF), -1, REASON_HOLD)  # level 1's action
+
+
+def test_partial_view_states_match_only_their_own_key():
+    """A ball-only state with 'goal last seen left' acts on such views and no others."""
+    from lfe_vision.states.views import parse_key
+
+    key = parse_key("ball/goal=left")
+    ball_only = State(
+        np.array([np.log(40.0), 0.0]), np.eye(2) * 0.05, int(Action.BF), 3, 4.0, key=key
+    )
+    smap = StateMap([*two_turns().states, ball_only])
+    view = np.array([[40.0, 0.0, np.nan, np.nan, np.nan]])
+    pol = MapPolicy(smap, PolicyConfig(hold_unknown=0))
+    ((a, s, r),) = run(pol, [view], goal_side=Side.LEFT)
+    assert (a, s) == (int(Action.BF), 3)
+    pol.reset(1)
+    ((a, s, r),) = run(pol, [view], goal_side=Side.RIGHT)  # another key: in no state
+    assert s == -1 and r == REASON_HOLD

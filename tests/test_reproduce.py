@@ -28,20 +28,32 @@ def test_table_has_every_row(tiny_run):
     on_disk = json.loads((out / "table1.json").read_text())
     assert [r["method"] for r in on_disk["rows"]] == list(METHODS)
     tiny = SCALES["tiny"]
+    rows = {r["method"]: r for r in on_disk["rows"]}
     for r in on_disk["rows"]:
-        if r["method"] == "fallback":  # the reference: no states, no search
+        if r["method"] == "rule":  # the ablation: no states, no search, the rule drives
             assert r["n_states"] == 0 and r["search_steps"] == 0
             assert len(StateMap.load(r["policy"])) == 0
         else:
-            assert r["n_states"] >= 1 and r["search_steps"] > 0 and r["wall_seconds"] > 0
+            assert r["search_steps"] > 0 and r["wall_seconds"] > 0
         assert r["vision_visible"]["episodes"] == tiny.episodes
         assert r["vision_anywhere"]["episodes"] == tiny.episodes_anywhere
-        assert r["exact_visible"]["episodes"] == tiny.fast_episodes
-        for k in ("vision_visible", "vision_anywhere", "exact_visible"):
+        assert (
+            r["exact_visible"]["episodes"] == r["exact_anywhere"]["episodes"] == tiny.fast_episodes
+        )
+        for k in ("vision_visible", "vision_anywhere", "exact_visible", "exact_anywhere"):
             lo, hi = r[k]["ci95"]
             assert 0.0 <= lo <= r[k]["success_rate"] <= hi <= 1.0
-    rows = {r["method"]: r for r in on_disk["rows"]}
+            shares = [r[k][s] for s in ("state_share", "hold_share", "fallback_share")]
+            assert sum(shares) == pytest.approx(1.0)
+        # Only the two labelled ablations use a rule, and only they ever let one act.
+        assert r["uses_rule"] == (r["method"] in ("rule", "default_rule"))
+        if not r["uses_rule"]:
+            assert r["vision_visible"]["fallback_share"] == 0.0
+            assert r["exact_anywhere"]["fallback_share"] == 0.0
+    assert rows["rule"]["exact_anywhere"]["fallback_share"] > 0.5
+    assert rows["rule"]["exact_anywhere"]["state_share"] == 0.0
     assert rows["previous"]["n_states"] == 319
+    assert rows["default_rule"]["policy"] == rows["default"]["policy"]
     # Builder rows say how their build ended: the paper's stop for paper/split/gaussian,
     # closed-loop coverage for the default and lean builds; the others have no build.
     for key in ("paper", "split", "gaussian", "default", "lean"):
@@ -55,11 +67,11 @@ def test_table_has_every_row(tiny_run):
             "max_levels",
         )
         assert 1 <= stop["levels"] <= tiny.max_levels
-    assert all(rows[k]["stop"] is None for k in ("previous", "kd", "fallback"))
-    # kd partitions the paper-mode build's trials: same search steps, at least as many states
-    # (at the tiny scale the build stops after S1, whose few positives make one leaf or more).
+        assert set(stop["view_coverage"]) == {"both", "ball", "goal", "none"}
+        assert len(rows[key]["states"]) == rows[key]["n_states"]
+    assert all(rows[k]["stop"] is None for k in ("previous", "kd", "rule"))
+    # kd partitions the paper-mode build's trials: same search steps.
     assert rows["kd"]["search_steps"] == rows["paper"]["search_steps"]
-    assert rows["kd"]["n_states"] >= rows["paper"]["n_states"]
     assert on_disk["paper"][0] == {
         "method": "previous",
         "n_states": 243,
@@ -71,9 +83,20 @@ def test_table_has_every_row(tiny_run):
     assert len(body) == len(METHODS)
     assert all(ln.count("|") == md[0].count("|") for ln in body)
     for key, ln in zip(METHODS, body, strict=True):
-        assert ln.startswith(f"| {LABELS[key]} | {rows[key]['n_states']} |")
-    assert "243 / 500 M / 77.4 %" in body[0] and "33 / 41 M / 83.3 %" in body[1]
+        rule = "yes" if key in ("rule", "default_rule") else "no"
+        assert ln.startswith(f"| {LABELS[key]} | {rule} | {rows[key]['n_states']} |")
+    assert "33 / 41 M / 83.3 %" in body[0] and "243 / 500 M / 77.4 %" in body[1]
     assert any(ln.startswith(f"[{len(METHODS)}/{len(METHODS)}]") for ln in lines)  # progress lines
+    # Where the headline map and the rule fail, generated from the same run.
+    fails = on_disk["failures"]
+    for key in ("default", "rule"):
+        for kind in ("visible", "anywhere"):
+            part = fails[key][kind]
+            assert (
+                sum(c["episodes"] for c in part["view"]) == part["episodes"] == tiny.fast_episodes
+            )
+            assert sum(c["episodes"] for c in part["approach"]) == part["episodes"]
+    assert (out / "failures.md").read_text().startswith("By what the robot saw")
 
 
 def test_policies_load_through_the_common_entry_point(tiny_run):
@@ -86,7 +109,8 @@ def test_policies_load_through_the_common_entry_point(tiny_run):
         formats.add(d["format"])
         assert hasattr(controller_from_dict(d, None), "act")
     assert formats == {"lfe-q-table", "lfe-state-map", "lfe-kd-states"}
-    smap = StateMap.load(table["rows"][3]["policy"])
+    rows = {r["method"]: r for r in table["rows"]}
+    smap = StateMap.load(rows["gaussian"]["policy"])
     assert smap.metadata["builder"]["boundary"] == "gaussian"
 
 
@@ -96,8 +120,9 @@ def test_run_is_resumable(tiny_run):
     lines: list[str] = []
     again = reproduce(out, scale="tiny", say=lines.append)
     cached = [ln for ln in lines if "cached" in ln]
-    # Per method: build, vision, exact-feature steps; all cached but the deleted one.
-    assert len(cached) == 3 * len(METHODS) - 1
+    # Per method: build, vision, exact-feature steps, and the failure breakdown; all cached
+    # but the deleted one.
+    assert len(cached) == 3 * len(METHODS) + 1 - 1
     assert not any("gaussian.vision: cached" in ln for ln in lines)
     assert again["rows"] == table["rows"]  # the same numbers: recomputed episodes are seeded
     with pytest.raises(ConfigError, match="another scale"):

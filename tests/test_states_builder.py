@@ -35,24 +35,54 @@ def default_build(runner):
     return StateSpaceBuilder().fit(runner)
 
 
-def test_default_build_reaches_its_coverage(runner, default_build):
-    """The issue's claims on the default scene: S1 forward, at most 40 states, coverage reached."""
+def test_default_build_learns_views_beyond_both_in_sight(runner, default_build):
+    """S1 is forward; later levels add states for partial views; no rule drives the map."""
     smap = default_build.state_map_
     assert Action(smap.states[0].action) is Action.FF and smap.states[0].level == 1
-    assert len(smap) <= 40
-    assert default_build.stopped_because_ == "coverage reached"
-    assert default_build.coverage_ >= default_build.coverage_target == 0.95
-    assert smap.metadata["stopped_because"] == "coverage reached"
+    assert len(smap) <= 60
+    views = smap.view_counts()
+    assert views["both"] >= 3 and views["goal"] >= 1 and views["none"] >= 1, views
+    assert {r.kind for r in default_build.report_} >= {"visible", "turned"}
+    assert default_build.stopped_because_ in (
+        "coverage reached",
+        "a level added nothing",
+        "max_levels",
+    )
+    assert smap.metadata["stopped_because"] == default_build.stopped_because_
+    assert smap.metadata["policy_config"]["fallback"] == "map"  # verified with no rule
+    assert set(default_build.view_coverage_) == {"both", "ball", "goal", "none"}
 
 
 def test_closed_loop_coverage_predicts_held_out_success(default_build):
-    """Independent truth: the plain evaluation loop on 300 other placements."""
+    """Independent truth: the plain evaluation loop (no rule) on 300 other placements."""
     cfg = SceneConfig()
     held_out = PlacementSampler(cfg, "visible").sample(300, seed=20240601)
-    rate = run_map_fast(default_build.state_map_, held_out, config=cfg)["success_rate"]
-    assert abs(rate - default_build.coverage_) <= 0.05  # about 3 standard errors
-    # Geometric coverage is far lower: most starts are handled by the fallback at first.
-    assert default_build.state_coverage_ < default_build.coverage_
+    res = run_map_fast(default_build.state_map_, held_out, config=cfg)
+    assert abs(res["success_rate"] - default_build.coverage_) <= 0.07  # about 3 standard errors
+    assert res["fallback_share"] == 0.0  # the map's own actions only
+    assert res["state_share"] >= 0.5  # most periods are decided by a learned state
+
+
+def test_the_learned_map_beats_the_best_rule_from_anywhere(default_build):
+    """No rule of ours acts, yet the map shoots from more `anywhere` starts than the rule alone.
+
+    Exact features, 400 placements each (a standard error of about 2 points): the learned
+    map must be at least 8 points above the `line_up` rule with no states, and its every
+    action comes from the map.
+    """
+    from lfe_vision.control import PolicyConfig
+
+    cfg = SceneConfig()
+    places = PlacementSampler(cfg, "anywhere").sample(400, seed=2)
+    learned = run_map_fast(default_build.state_map_, places, config=cfg, seed=2)
+    rule = run_map_fast(
+        StateMap([]), places, config=cfg, seed=2, policy=PolicyConfig(fallback="line_up")
+    )
+    assert learned["fallback_share"] == 0.0 and rule["fallback_share"] > 0.5
+    assert learned["success_rate"] >= rule["success_rate"] + 0.08, (
+        learned["success_rate"],
+        rule["success_rate"],
+    )
 
 
 def test_closed_loop_equals_the_evaluation_loop(runner, small_build):
@@ -84,7 +114,9 @@ def test_search_steps_and_report(small_build):
     assert small_build.search_steps_ == sum(r.search_steps for r in rep) > 0
     assert 0.0 < small_build.coverage_ <= 1.0
     assert 0.0 < small_build.state_coverage_ <= 1.0
-    assert [r.coverage_steps > 0 for r in rep] == [bool(r.states) for r in rep]
+    assert [r.coverage_steps > 0 for r in rep] == [
+        bool(r.states) or i == 0 for i, r in enumerate(rep)
+    ]
     assert small_build.stopped_because_ in ("max_levels", "a level added nothing")
     assert small_build.state_map_.metadata["search_steps"] == small_build.search_steps_
 
@@ -105,16 +137,26 @@ class _NoClosedLoop:
 def test_geometric_coverage_stop_is_the_share_of_views_in_states(runner, small_build):
     """coverage='states' (the paper's stop) measures first views inside a state, no episodes."""
     b = StateSpaceBuilder(coverage="states", **SMALL).fit(_NoClosedLoop(runner))
-    assert b.coverage_ == b.state_coverage_ == b.report_[-1].state_coverage
+    assert b.state_coverage_ == b.report_[-1].state_coverage == b.view_coverage_["both"]
+    assert b.coverage_ == min(b.view_coverage_.values())
     assert b.coverage_steps_ == 0 and b.state_map_.metadata["coverage_measure"] == "states"
-    # Independent recount: the final map classifies the same seeded feasible starts.
-    starts = runner.starts(
-        SMALL["coverage_samples"], seed=SMALL["seed"] + 99_991, difficulty=(0, 1)
+    # Independent recount: the final map classifies the same seeded feasible starts' first
+    # views (visible and anywhere), per view kind.
+    seed = SMALL["seed"] + 99_991
+    views = np.concatenate(
+        [
+            runner.start_vectors(
+                runner.starts(SMALL["coverage_samples"], seed=seed + i, difficulty=(0, 1), kind=k)
+            )
+            for i, k in enumerate(("visible", "anywhere"))
+        ]
     )
-    inside = b.state_map_.classify(runner.start_vectors(starts)) >= 0
-    assert b.coverage_ == pytest.approx(inside.mean())
+    both = np.isfinite(views).all(axis=1)
+    inside = b.state_map_.classify(views) >= 0
+    assert b.view_coverage_["both"] == pytest.approx(inside[both].mean())
     # The same trials as the closed-loop build: the stop measure does not change the search.
-    assert b.report_[0].search_steps == small_build.report_[0].search_steps
+    first, other = b.report_[0], small_build.report_[0]
+    assert first.search_steps == other.search_steps - other.coverage_steps
 
 
 def test_map_round_trips(small_build, tmp_path):

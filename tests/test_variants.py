@@ -8,6 +8,7 @@ from scipy.stats import chi2
 
 from lfe_vision.actions import Action
 from lfe_vision.baselines.kdtree import FORMAT, KdConfig, KdController, KdPolicy, KdStates
+from lfe_vision.control import PolicyConfig
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import Features
 from lfe_vision.policies import controller_from_dict
@@ -69,7 +70,12 @@ def test_builder_gaussian_option(tmp_path):
         with pytest.raises(ConfigError, match="boundary must be one of"):
             StateSpaceBuilder(boundary="uniform").fit(runner)
         b = StateSpaceBuilder(
-            boundary="gaussian", starts_per_level=40, max_levels=1, min_points=10, seed=5
+            boundary="gaussian",
+            starts_per_level=40,
+            max_levels=1,
+            min_points=10,
+            seed=5,
+            coverage_samples=20,
         ).fit(runner)
     finally:
         runner.close()
@@ -81,7 +87,12 @@ def test_builder_gaussian_option(tmp_path):
     assert b.state_map_.metadata["builder"]["boundary"] == "gaussian"
     pos = b.positives_
     assert len(pos.vectors) == len(pos.actions) == len(pos.levels) > 0
-    assert np.isfinite(pos.vectors).all() and (pos.levels == 1).all()
+    assert (pos.levels == 1).all() and len(pos.keys) == len(pos.actions)
+    # Each kept vector shows exactly the components its view key says (NaN elsewhere).
+    from lfe_vision.states.views import keys_of
+
+    np.testing.assert_array_equal(keys_of(pos.vectors)[pos.keys == 0], 0)
+    assert np.isfinite(pos.vectors[pos.keys == 0]).all()
 
 
 # -- kd-tree discretisation -------------------------------------------------------------------
@@ -174,10 +185,10 @@ def test_kd_round_trip_and_controller(tmp_path):
     assert info["reason"] == "state" and info["level"] == 1
 
 
-def test_kd_policy_hysteresis_and_fallback():
+def test_kd_policy_hysteresis_and_the_rule_ablation():
     x, a, _ = _blobs()
     ks = KdStates.fit(x, a, config=KdConfig(min_leaf=20))
-    pol = KdPolicy(ks)
+    pol = KdPolicy(ks, PolicyConfig(fallback="line_up"))
     pol.reset(2)
     right = np.array([1, 1])
     acts, info = pol.act(x[[0, 250]], right, right)
@@ -191,6 +202,14 @@ def test_kd_policy_hysteresis_and_fallback():
         assert (info["reason"] == 1).all()
     fb, info = pol.act(lost, right, right)
     assert (fb == int(Action.FB)).all() and (info["reason"] == 2).all()
+    # With no rule (the default) the leaves' actions are held instead: never 'fallback'.
+    pol = KdPolicy(ks)
+    pol.reset(2)
+    acts, _ = pol.act(x[[0, 250]], right, right)
+    for _ in range(pol.config.hold_unknown + 3):
+        held, info = pol.act(lost, right, right)
+        np.testing.assert_array_equal(held, acts)
+        assert (info["reason"] == 1).all()
 
 
 @pytest.mark.parametrize(

@@ -1,8 +1,10 @@
 """``lfe demo``: the whole pipeline at a small scale on the default scene (``make demo``).
 
-1. Build a state map with the paper's algorithm on the fast runner (a few levels, small).
+1. Build a state map with the paper's algorithm on the fast runner (the builder's defaults:
+   both-in-view levels, then partial-view levels; the map drives with no rule of ours).
 2. Replay it in closed loop with vision in the loop (rendered frames -> perception -> map)
-   from seeded held-out ``visible`` placements and print the success rate.
+   from seeded held-out ``visible`` and ``anywhere`` placements and print the success rates
+   and what chose the actions (shares of periods: state, map-derived hold, rule).
 3. Record the first episodes to a Rerun file and write the first one's onboard frames as
    lossless PNGs.
 4. Table 1 at the small scale (``lfe reproduce --scale small --out OUT/reproduce``: every
@@ -11,7 +13,7 @@
 Examples::
 
     lfe demo --out out/demo
-    lfe demo --out out/demo --starts 200 --episodes 60
+    lfe demo --out out/demo --starts 100 --episodes 60
     rerun out/demo/replay.rrd      # view the recording
 """
 
@@ -32,8 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="builder seed")
-    p.add_argument("--starts", type=int, default=120, help="start placements per level")
-    p.add_argument("--levels", type=int, default=4, help="levels at most")
+    p.add_argument("--starts", type=int, help="start placements per level (builder default)")
+    p.add_argument("--levels", type=int, help="levels at most (builder default)")
     p.add_argument("--episodes", type=int, default=40, help="closed-loop episodes with vision")
     p.add_argument("--record", type=int, default=2, help="episodes to record")
     p.add_argument("--no-table", action="store_true", help="skip step 4 (Table 1, small)")
@@ -44,8 +46,8 @@ def run_demo(
     out: Path,
     *,
     seed: int = 0,
-    starts: int = 120,
-    levels: int = 4,
+    starts: int | None = None,
+    levels: int | None = None,
     episodes: int = 40,
     record: int = 2,
     table: bool = True,
@@ -53,8 +55,9 @@ def run_demo(
 ) -> dict:
     """Run the small pipeline into ``out`` and return what it measured and wrote."""
     from lfe_vision.tools.build_states import build
-    from lfe_vision.tools.replay import HELD_OUT_SEED, replay
+    from lfe_vision.tools.replay import replay
 
+    from lfe_vision.evaluation import HELD_OUT_SEED
     from lfe_vision.states.statemap import StateMap
     from sim_render import PlacementSampler, SceneConfig
     from sim_render.episodes import EpisodeSpec, episode_steps
@@ -62,7 +65,7 @@ def run_demo(
 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    say(f"1/4 building a state map ({starts} starts per level, up to {levels} levels)")
+    say("1/4 building a state map (the builder's defaults where not given)")
     built = build(
         out / "state_map.json",
         starts=starts,
@@ -71,17 +74,19 @@ def run_demo(
         progress=lambda s: say("    " + s),
     )
     say(
-        f"    {built['n_states']} states, {built['search_steps']:,} search steps, "
-        f"coverage {built['coverage']:.1%} (states {built['state_coverage']:.1%}), "
-        f"stopped: {built['stopped_because']}"
+        f"    {built['n_states']} states {built['views']}, {built['search_steps']:,} search "
+        f"steps, coverage {built['coverage']:.1%}, stopped: {built['stopped_because']}"
     )
-    say(f"2/4 replaying {episodes} episodes with vision in the loop")
-    summary = replay(
-        out / "state_map.json",
-        episodes=episodes,
-        progress=lambda d, n: say(f"    {d}/{n} episodes"),
-    )
-    summary.pop("episodes_detail")
+    summaries = {}
+    for kind in ("visible", "anywhere"):
+        say(f"2/4 replaying {episodes} {kind} episodes with vision in the loop")
+        summaries[kind] = replay(
+            out / "state_map.json",
+            episodes=episodes,
+            placements=kind,
+            progress=lambda d, n: say(f"    {d}/{n} episodes"),
+        )
+        summaries[kind].pop("episodes_detail")
     say(f"3/4 recording {record} episodes")
     smap = StateMap.load(out / "state_map.json")
     rrd = record_episodes(smap, out / "replay.rrd", episodes=record, seed=HELD_OUT_SEED)
@@ -111,7 +116,8 @@ def run_demo(
         "state_map": str(out / "state_map.json"),
         "n_states": built["n_states"],
         "search_steps": built["search_steps"],
-        "replay": summary,
+        "views": built["views"],
+        "replay": summaries,
         "rrd": str(rrd),
         "frames": n_frames,
         "frames_dir": str(frames),
@@ -131,17 +137,18 @@ def main(args: argparse.Namespace) -> int:
         table=not args.no_table,
         say=lambda s: print(s, file=sys.stderr, flush=True),
     )
-    r = res["replay"]
-    lo, hi = r["ci95"]
     print(
-        f"state map: {res['n_states']} states, {res['search_steps']:,} search steps "
-        f"-> {res['state_map']}"
+        f"state map: {res['n_states']} states {res['views']}, {res['search_steps']:,} search "
+        f"steps -> {res['state_map']}"
     )
-    print(
-        f"vision in the loop: {r['successes']}/{r['episodes']} scored = {r['success_rate']:.1%} "
-        f"(95% CI {lo:.1%}-{hi:.1%}), mean {r['mean_steps']:.0f} steps; "
-        f"failures {r['failure_causes'] or 'none'}"
-    )
+    for kind, r in res["replay"].items():
+        lo, hi = r["ci95"]
+        print(
+            f"vision in the loop, {kind}: {r['successes']}/{r['episodes']} scored = "
+            f"{r['success_rate']:.1%} (95% CI {lo:.1%}-{hi:.1%}); periods: state "
+            f"{r['state_share']:.1%}, hold {r['hold_share']:.1%}, rule {r['fallback_share']:.1%}; "
+            f"failures {r['failure_causes'] or 'none'}"
+        )
     print(
         f"recording: {res['rrd']} (view with: rerun {res['rrd']}); "
         f"{res['frames']} PNG frames in {res['frames_dir']}"

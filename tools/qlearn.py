@@ -25,7 +25,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from lfe_vision.tools.replay import HELD_OUT_SEED
+from lfe_vision.evaluation import HELD_OUT_SEED
 
 #: Search steps of ``--full`` (the paper's previous work needed about 500M).
 FULL_STEPS = 300_000_000

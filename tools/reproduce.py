@@ -2,35 +2,42 @@
 
 Every method builds or learns its policy, then runs with vision in the loop (rendered frames ->
 perception -> controller, ``sim_render.episodes.run_episodes``) from the same seeded held-out
-placements (``replay.HELD_OUT_SEED``): ``visible`` ones and ``anywhere`` ones. Methods:
+placements (``lfe_vision.evaluation.HELD_OUT_SEED``): ``visible`` ones and ``anywhere`` ones.
+Rows (``METHODS``):
 
+- ``default``: **the headline**, the proposed builder with its defaults: both-in-view levels,
+  then partial-view levels, closed-loop coverage stop, and a controller on which no rule of
+  ours acts (``PolicyConfig(fallback="map")``);
 - ``previous``: the previous work, Q-learning on the 319 hand-made states (``lfe qlearn``);
-  its search steps are the steps to its plateau (``qlearning.search_time``);
-- ``paper`` / ``split``: the proposed builder, one ellipsoid per action / split clusters,
-  with the paper's stop ("the state space is almost covered": geometric coverage,
-  ``StateSpaceBuilder(coverage="states")``), so they grow several levels;
-- ``gaussian``: the same with the Gaussian boundary (``states/boundary.py``);
-- ``kd``: a kd-tree partition of the paper-mode build's kept vectors (``baselines/kdtree.py``;
-  the same trials, so the same search steps);
-- ``default``: the builder's defaults: paper mode, stopped by closed-loop coverage (the map
-  shoots from 95 % of the feasible starts of its coverage check);
-- ``lean``: the same with ``Scale.lean_starts`` start placements per level (40 at full scale);
-- ``fallback``: a reference, not a method: an empty state map, so the controller's documented
-  fallback rule (``lfe_vision.control``) drives alone, with no search at all. What a learned
-  policy adds is its distance above this row.
+  its search steps are the steps to its plateau, validation episodes up to it included;
+- ``paper`` / ``split``: the builder in paper mode / with split clusters, with the paper's
+  stop (geometric coverage per view kind, ``coverage="states"``);
+- ``gaussian``: paper mode with the Gaussian boundary (``states/boundary.py``);
+- ``kd``: a kd-tree partition of the paper-mode build's kept both-in-view vectors
+  (``baselines/kdtree.py``; the same trials, so the same search steps);
+- ``lean``: the default with ``Scale.lean_starts`` start placements per level;
+- ``rule`` (ablation): an empty map with the hand-written ``line_up`` rule, which drives alone,
+  with no search at all: the best rule that needs no learning;
+- ``default_rule`` (ablation): the default map with the ``line_up`` rule acting in no state.
+
+Only the two ablation rows use a rule (the ``rule`` column says so); every other row drives on
+what it learned. Each row reports which share of control periods a state, a map-derived hold
+or a rule chose the action (``state_share``, ``hold_share``, ``fallback_share``), per kind of
+placement, and the builder rows their per-state precision (``states`` in the JSON).
 
 Writes under DIR: ``table1.md``, ``table1.json``, ``figure5_level1.png``,
-``figure5_level2.png``, ``figure5.json``, ``figure5.rrd`` (Figure 5 of the paper-mode map), the
-policies (``policies/``) and one cache file per finished step (``rows/``): an interrupted run
-continues where it stopped when started again with the same DIR and scale.
+``figure5_level2.png``, ``figure5.json``, ``figure5.rrd`` (Figure 5 of the paper-mode map, with
+what level 2's backward trials did), the policies (``policies/``) and one cache file per
+finished step (``rows/``): an interrupted run continues where it stopped when started again
+with the same DIR and scale.
 
-Scales: ``tiny`` (seconds: tests), ``small`` (minutes: ``make demo``), ``full`` (hours: the
-builder's defaults, Q-learning over its grid; see the README for the time it took).
+Scales: ``tiny`` (seconds: tests), ``small`` (minutes: ``make demo``), ``full`` (the builder's
+defaults, Q-learning over its grid; see the docs for the time it took).
 
 Examples::
 
     lfe reproduce --out out/reproduce                    # small scale
-    lfe reproduce --full --out out/reproduce_full         # the complete run (hours)
+    lfe reproduce --full --out out/reproduce_full         # the complete run
     lfe reproduce --full --q-table out/q.json --out out/reproduce_full   # reuse a trained Q table
 """
 
@@ -45,22 +52,40 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from lfe_vision.tools.replay import HELD_OUT_SEED
+from lfe_vision.evaluation import HELD_OUT_SEED
+from lfe_vision.states.builder import builder_defaults
 
 #: Method keys in table order, and their row labels.
-METHODS = ("previous", "paper", "split", "gaussian", "kd", "default", "lean", "fallback")
+METHODS = (
+    "default",
+    "previous",
+    "paper",
+    "split",
+    "gaussian",
+    "kd",
+    "lean",
+    "rule",
+    "default_rule",
+)
 LABELS = {
+    "default": "Proposed: the builder's defaults, no rule (headline)",
     "previous": "Previous work: Q-learning, 319 hand-made states",
-    "paper": "Proposed, paper mode (one ellipsoid per action), the paper's stop",
+    "paper": "Proposed, paper mode, the paper's stop",
     "split": "Proposed, split mode, the paper's stop",
-    "gaussian": "Variant: Gaussian boundary (chi2(5) 0.9 quantile), the paper's stop",
+    "gaussian": "Variant: Gaussian boundary (chi2 0.9 quantile), the paper's stop",
     "kd": "Variant: kd-tree leaves (same trials as paper mode)",
-    "default": "Proposed, paper mode, closed-loop coverage stop (the default)",
     "lean": "Proposed, the default with fewer starts per level (lean)",
-    "fallback": "Reference: the fallback rule alone (empty map, no search)",
+    "rule": "Ablation: the line_up rule alone (empty map, no search)",
+    "default_rule": "Ablation: default map + line_up rule",
 }
+#: Rows whose controller a hand-written rule helps (PolicyConfig fields they run with).
+RULE_ROWS = {"rule": {"fallback": "line_up"}, "default_rule": {"fallback": "line_up"}}
 #: The paper's Table 1 (states, search steps, success rate %).
-PAPER = {"previous": (243, 500e6, 77.4), "paper": (33, 41e6, 83.3)}
+PAPER = {"previous": (243, 500e6, 77.4), "default": (33, 41e6, 83.3)}
+
+
+#: The builder's own defaults (the full scale takes them, never re-declares them).
+BUILDER_DEFAULTS = builder_defaults()
 
 
 @dataclass(frozen=True)
@@ -81,11 +106,11 @@ class Scale:
     q_evals: int  # evaluations over the run (the learning curve's points)
     episodes: int  # rendered held-out episodes per method from visible placements
     episodes_anywhere: int  # ... and from anywhere placements
-    fast_episodes: int  # exact-feature episodes (visible) per method, 0 = skip
+    fast_episodes: int  # exact-feature episodes (visible and anywhere) per method, 0 = skip
     episode_limit: int | None = None  # step limit of evaluation episodes (None: the scene's)
     workers: int | None = None  # rendering processes (None: all cores)
-    lean_starts: int = 40  # start placements per level of the ``lean`` row
-    coverage_samples: int = 500  # feasible starts of the builder's closed-loop coverage check
+    lean_starts: int = 30  # start placements per level of the ``lean`` row
+    coverage_samples: int = 200  # feasible starts of the builder's coverage checks
     figure_grid: int = 36  # Figure 5 grid points per axis
 
 
@@ -94,18 +119,22 @@ SCALES = {
         "tiny", starts=16, split_starts=16, max_levels=2, min_points=10, min_trials=2,
         max_trial_steps=150, q_steps=4_096, q_grid=False, q_batch=32, q_eval_episodes=4,
         q_evals=2, episodes=1, episodes_anywhere=1, fast_episodes=4, episode_limit=30,
-        workers=1, figure_grid=12, lean_starts=12, coverage_samples=60,
+        workers=1, figure_grid=12, lean_starts=12, coverage_samples=30,
     ),
     "small": Scale(
-        "small", starts=60, split_starts=60, max_levels=3, min_points=40, min_trials=5,
+        "small", starts=40, split_starts=40, max_levels=4, min_points=20, min_trials=5,
         max_trial_steps=150, q_steps=150_000, q_grid=False, q_batch=128, q_eval_episodes=40,
-        q_evals=6, episodes=10, episodes_anywhere=5, fast_episodes=100, lean_starts=20,
-        coverage_samples=200,
+        q_evals=6, episodes=10, episodes_anywhere=10, fast_episodes=100, lean_starts=20,
+        coverage_samples=100,
     ),
     "full": Scale(
-        "full", starts=300, split_starts=600, max_levels=8, min_points=40, min_trials=5,
-        max_trial_steps=150, q_steps=5_000_000, q_grid=True, q_batch=128, q_eval_episodes=100,
-        q_evals=20, episodes=300, episodes_anywhere=100, fast_episodes=300,
+        "full", starts=BUILDER_DEFAULTS["starts_per_level"],
+        split_starts=2 * BUILDER_DEFAULTS["starts_per_level"],
+        max_levels=BUILDER_DEFAULTS["max_levels"], min_points=BUILDER_DEFAULTS["min_points"],
+        min_trials=BUILDER_DEFAULTS["min_trials"],
+        max_trial_steps=BUILDER_DEFAULTS["max_trial_steps"], q_steps=5_000_000, q_grid=True,
+        q_batch=128, q_eval_episodes=100, q_evals=20, episodes=300, episodes_anywhere=300,
+        fast_episodes=300, coverage_samples=BUILDER_DEFAULTS["coverage_samples"],
     ),
 }  # fmt: skip
 
@@ -208,19 +237,33 @@ def _build(
     ).fit(runner)
     wall = time.perf_counter() - t0
     builder.state_map_.save(policy_path)
+    smap = builder.state_map_
     info = {
         "policy": str(policy_path),
-        "n_states": len(builder.state_map_),
+        "n_states": len(smap),
+        "views": smap.view_counts(),
         "search_steps": builder.search_steps_,
         "coverage": builder.coverage_,
         "coverage_measure": coverage,
         "state_coverage": builder.state_coverage_,
+        "view_coverage": builder.view_coverage_,
         "coverage_steps": builder.coverage_steps_,
         "stopped_because": builder.stopped_because_,
         "levels": len(builder.report_),
+        "level_reports": [asdict(r) for r in builder.report_],
+        "states": [
+            {"key": k, "action": st["action"], "level": st["level"], **st["stats"]}
+            for k, st in zip(_key_names(smap), smap.to_dict()["states"], strict=True)
+        ],
         "wall_seconds": wall,
     }
     return info, builder
+
+
+def _key_names(smap: Any) -> list[str]:
+    from lfe_vision.states.views import KEY_NAMES
+
+    return [KEY_NAMES[s.key] for s in smap.states]
 
 
 def _build_paper(runner: Any, scale: Scale, out: Path, say) -> dict:
@@ -241,8 +284,12 @@ def _build_kd(scale: Scale, out: Path, paper: dict, say) -> dict:
 
     t0 = time.perf_counter()
     with np.load(out / "policies" / "paper.positives.npz") as pos:
+        both = pos["keys"] == 0  # kd leaves partition the both-in-view vectors
         kd = KdStates.fit(
-            pos["vectors"], pos["actions"], pos["levels"], KdConfig(min_leaf=scale.min_points)
+            pos["vectors"][both],
+            pos["actions"][both],
+            pos["levels"][both],
+            KdConfig(min_leaf=scale.min_points),
         )
     fit = time.perf_counter() - t0
     kd.metadata.update({"search_steps": paper["search_steps"], "source": paper["policy"]})
@@ -258,12 +305,12 @@ def _build_kd(scale: Scale, out: Path, paper: dict, say) -> dict:
     }
 
 
-def _empty_map(out: Path) -> dict:
-    """The ``fallback`` reference row's policy: a state map with no states."""
+def _rule_alone(out: Path) -> dict:
+    """The ``rule`` ablation's policy: a state map with no states, so the rule drives alone."""
     from lfe_vision.states.statemap import StateMap
 
-    path = StateMap([], {"note": "empty map: the fallback rule alone"}).save(
-        out / "policies" / "fallback.json"
+    path = StateMap([], {"note": "empty map: the line_up rule alone (ablation)"}).save(
+        out / "policies" / "rule.json"
     )
     return {"policy": str(path), "n_states": 0, "search_steps": 0, "wall_seconds": 0.0}
 
@@ -330,15 +377,16 @@ def _scene(scale: Scale):
     return replace(cfg, max_steps=scale.episode_limit) if scale.episode_limit else cfg
 
 
-def _evaluate_rendered(policy_path: str, scale: Scale, say) -> dict:
+def _evaluate_rendered(policy_path: str, scale: Scale, say, policy: dict | None = None) -> dict:
     """Rendered episodes from the held-out visible and anywhere placements (one worker pool).
 
     Returns ``{"visible": summary, "anywhere": summary, "wall_seconds": ...}``; the episodes
     are seeded by their index in the joined list (visible first), as ``run_episodes`` does.
+    ``policy``: PolicyConfig fields overriding the map's own (the rule ablations).
     """
     import numpy as np
 
-    from lfe_vision.evaluation import summarize_episodes
+    from lfe_vision.evaluation import reason_shares, summarize_episodes
     from lfe_vision.policies import load_policy_dict
     from sim_render import PlacementSampler
     from sim_render.episodes import EpisodeSpec, run_episodes
@@ -351,7 +399,7 @@ def _evaluate_rendered(policy_path: str, scale: Scale, say) -> dict:
         ),
     }
     places = sets["visible"] + sets["anywhere"]
-    spec = EpisodeSpec(cfg, load_policy_dict(policy_path))
+    spec = EpisodeSpec(cfg, load_policy_dict(policy_path), policy=policy)
     t0 = time.perf_counter()
     res = run_episodes(
         spec,
@@ -370,14 +418,19 @@ def _evaluate_rendered(policy_path: str, scale: Scale, say) -> dict:
         summary["mean_unknown_share"] = (
             float(np.mean([d["unknown_share"] for d in part])) if part else float("nan")
         )
+        summary.update(reason_shares(np.sum([d["reasons"] for d in part], axis=0)))
         summary["placements"] = kind
         out[kind] = summary
     out["episodes_detail"] = detail
     return out
 
 
-def vector_policy(d: dict) -> Any:
-    """The vectorised decision rule (``reset(n)``, ``act(vectors, sides)``) of a saved policy."""
+def vector_policy(d: dict, policy: dict | None = None) -> Any:
+    """The vectorised decision rule (``reset(n)``, ``act(vectors, sides)``) of a saved policy.
+
+    ``policy``: PolicyConfig fields overriding the map's own.
+    """
+    from lfe_vision.control import PolicyConfig, map_policy_config
     from lfe_vision.errors import StateMapError
 
     fmt = d.get("format")
@@ -385,11 +438,12 @@ def vector_policy(d: dict) -> Any:
         from lfe_vision.control import MapPolicy
         from lfe_vision.states.statemap import StateMap
 
-        return MapPolicy(StateMap.from_dict(d))
+        smap = StateMap.from_dict(d)
+        return MapPolicy(smap, map_policy_config(smap.metadata, policy)[0])
     if fmt == "lfe-kd-states":
         from lfe_vision.baselines.kdtree import KdPolicy, KdStates
 
-        return KdPolicy(KdStates.from_dict(d))
+        return KdPolicy(KdStates.from_dict(d), PolicyConfig(**policy) if policy else None)
     if fmt == "lfe-q-table":
         from lfe_vision.baselines.qpolicy import QPolicy, QTablePolicy
 
@@ -397,19 +451,26 @@ def vector_policy(d: dict) -> Any:
     raise StateMapError(f"no vectorised rule for policy format {fmt!r}")
 
 
-def _evaluate_fast(policy_path: str, n: int, scale: Scale) -> dict:
+def _evaluate_fast(policy_path: str, n: int, scale: Scale, policy: dict | None = None) -> dict:
+    """Exact-feature episodes from ``n`` held-out visible and ``n`` anywhere placements."""
     from lfe_vision.policies import load_policy_dict
     from sim_render import PlacementSampler
     from sim_render.policy_eval import run_policy_fast
 
     cfg = _scene(scale)
-    places = PlacementSampler(cfg, "visible").sample(n, seed=HELD_OUT_SEED)
+    out: dict[str, Any] = {}
     t0 = time.perf_counter()
-    res = run_policy_fast(
-        vector_policy(load_policy_dict(policy_path)), places, config=cfg, seed=HELD_OUT_SEED
-    )
-    res["wall_seconds"] = time.perf_counter() - t0
-    return res
+    for kind in ("visible", "anywhere"):
+        places = PlacementSampler(cfg, kind).sample(n, seed=HELD_OUT_SEED)
+        res = run_policy_fast(
+            vector_policy(load_policy_dict(policy_path), policy),
+            places,
+            config=cfg,
+            seed=HELD_OUT_SEED,
+        )
+        out[kind] = {k: v for k, v in res.items() if k not in ("outcome", "steps")}
+    out["wall_seconds"] = time.perf_counter() - t0
+    return out
 
 
 # -- the run -------------------------------------------------------------------------------------
@@ -458,8 +519,10 @@ def reproduce(
             return _build_paper(runner(), scale, out, say)
         if key == "kd":
             return _build_kd(scale, out, built["paper"], say)
-        if key == "fallback":
-            return _empty_map(out)
+        if key == "rule":
+            return _rule_alone(out)
+        if key == "default_rule":
+            return {**built["default"], "wall_seconds": built["default"]["wall_seconds"]}
         if key in ("default", "lean"):
             sc = replace(scale, starts=scale.lean_starts) if key == "lean" else scale
             path = out / "policies" / f"{key}.json"
@@ -484,23 +547,33 @@ def reproduce(
     for i, key in enumerate(METHODS, 1):
         b = built[key]
         say(f"[{i}/{len(METHODS)}] {LABELS[key]}: evaluating")
-        seen = cache.get(f"{key}.vision", lambda b=b: _evaluate_rendered(b["policy"], scale, say))
+        pol = RULE_ROWS.get(key)
+        seen = cache.get(
+            f"{key}.vision", lambda b=b, pol=pol: _evaluate_rendered(b["policy"], scale, say, pol)
+        )
         vis, anyw = seen["visible"], seen["anywhere"]
         fast = None
         if scale.fast_episodes:
             fast = cache.get(
-                f"{key}.fast", lambda b=b: _evaluate_fast(b["policy"], scale.fast_episodes, scale)
+                f"{key}.fast",
+                lambda b=b, pol=pol: _evaluate_fast(b["policy"], scale.fast_episodes, scale, pol),
             )
         say(
             f"  {key}: vision, visible {vis['successes']}/{vis['episodes']}, anywhere "
             f"{anyw['successes']}/{anyw['episodes']}"
-            + (f"; exact features {fast['successes']}/{fast['episodes']}" if fast else "")
+            + (
+                f"; exact features {fast['visible']['successes']}/{fast['visible']['episodes']}"
+                if fast
+                else ""
+            )
         )
         rows.append(_row(key, b, vis, anyw, fast))
+    failures = cache.get("failures", lambda: _failures(built, scale))
     say("Figure 5 (paper-mode map, levels 1 and 2)")
     smap = StateMap.load(built["paper"]["policy"])
     fig = write_figure5(smap, out, grid=SliceGrid(n=scale.figure_grid))
     fig["rrd"] = str(log_figure5(smap, out / "figure5.rrd"))
+    fig["level2_trials"] = _level2_trials(built["paper"])
     table = {
         "format": "lfe-table1",
         "version": 1,
@@ -513,33 +586,104 @@ def reproduce(
             for k, (s, st, r) in PAPER.items()
         ],
         "figure5": fig,
+        "failures": failures,
         "wall_seconds": time.perf_counter() - t_run,
     }
     (out / "table1.json").write_text(json.dumps(table, indent=1, default=_json_default))
     md = table_markdown(table)
     (out / "table1.md").write_text(md)
+    (out / "failures.md").write_text(failures_markdown(failures))
     table["markdown"] = md
     return table
+
+
+def _failures(built: dict, scale: Scale) -> dict:
+    """Where the headline map and the rule alone fail (exact features, held-out placements)."""
+    from lfe_vision.policies import load_policy_dict
+    from sim_render import PlacementSampler
+    from sim_render.failures import failure_breakdown
+
+    cfg = _scene(scale)
+    n = max(scale.fast_episodes, 1)
+    out: dict[str, Any] = {}
+    for key in ("default", "rule"):
+        d = load_policy_dict(built[key]["policy"])
+        out[key] = {
+            kind: failure_breakdown(
+                vector_policy(d, RULE_ROWS.get(key)),
+                PlacementSampler(cfg, kind).sample(n, seed=HELD_OUT_SEED),
+                config=cfg,
+                seed=HELD_OUT_SEED,
+            )
+            for kind in ("visible", "anywhere")
+        }
+    return out
+
+
+def failures_markdown(failures: dict) -> str:
+    """The breakdown of ``_failures`` as Markdown: success by start view, distance and angle."""
+    lines = []
+    for part, title in (
+        ("view", "what the robot saw at its start"),
+        ("ball_distance", "robot-to-ball distance"),
+        ("approach", "angle at the ball between robot and goal (180: behind the ball)"),
+    ):
+        lines += [f"By {title}:", "", "| placements | bin | " + " | ".join(failures) + " |"]
+        lines.append("|---|---|" + "---:|" * len(failures))
+        first = next(iter(failures.values()))
+        for kind in first:
+            for i, cell in enumerate(first[kind][part]):
+                vals = []
+                for key in failures:
+                    c = failures[key][kind][part][i]
+                    rate = "-" if c["success_rate"] is None else f"{c['success_rate']:.0%}"
+                    vals.append(f"{rate} (n={c['episodes']})")
+                lines.append(f"| {kind} | {cell['bin']} | " + " | ".join(vals) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _level2_trials(paper: dict) -> dict | None:
+    """What level 2 of the paper-mode build did per action (why Figure 5(b) looks as it does).
+
+    Trials per action from level 2's starts, how many reached level 1's states and scored from
+    there, and which actions became states.
+    """
+    reps = paper.get("level_reports") or []
+    if len(reps) < 2:
+        return None
+    rep = reps[1]
+    return {
+        "trials": rep["trials_by_action"],
+        "successes": rep["successes_by_action"],
+        "states": [s["action"] for s in rep["states"]],
+        "rejected": {r["action"]: r["why"] for r in rep["rejected"] if r["key"] == "both"},
+    }
 
 
 def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
     def rate(r: dict | None) -> dict | None:
         if r is None:
             return None
-        return {k: r[k] for k in ("episodes", "successes", "success_rate", "ci95")} | {
-            "failure_causes": r["failure_causes"]
-        }
+        keys = ("episodes", "successes", "success_rate", "ci95", "failure_causes")
+        shares = ("state_share", "hold_share", "fallback_share")
+        return {k: r[k] for k in keys} | {k: r.get(k) for k in shares}
 
     return {
         "method": key,
         "label": LABELS[key],
+        "uses_rule": key in RULE_ROWS,
+        "policy_config": RULE_ROWS.get(key),
         "n_states": int(b["n_states"]),
+        "views": b.get("views"),
         "search_steps": int(b["search_steps"]),
         "wall_seconds": float(b["wall_seconds"]),
         "stop": _stop(b),
+        "states": b.get("states"),
         "vision_visible": rate(vis),
         "vision_anywhere": rate(anyw),
-        "exact_visible": rate(fast),
+        "exact_visible": rate(fast["visible"]) if fast else None,
+        "exact_anywhere": rate(fast["anywhere"]) if fast else None,
         "policy": b["policy"],
     }
 
@@ -556,6 +700,7 @@ def _stop(b: dict) -> dict | None:
             "coverage_measure",
             "coverage",
             "state_coverage",
+            "view_coverage",
             "coverage_steps",
         )
     }
@@ -565,9 +710,17 @@ def _stop_text(stop: dict | None) -> str:
     if stop is None:
         return "-"
     text = f"S{stop['levels']}, {stop['stopped_because']}; "
+    views = stop.get("view_coverage") or {"both": stop["state_coverage"]}
+    geo = "views " + "/".join(f"{v:.0%}" for v in views.values())
     if stop["coverage_measure"] == "states":
-        return text + f"states {stop['state_coverage']:.0%}"
-    return text + f"closed loop {stop['coverage']:.0%}, states {stop['state_coverage']:.0%}"
+        return text + geo
+    return text + f"closed loop {stop['coverage']:.0%}, {geo}"
+
+
+def _shares(r: dict | None) -> str:
+    if r is None or r.get("state_share") is None:
+        return "-"
+    return f"{r['state_share']:.2f} / {r['hold_share']:.2f} / {r['fallback_share']:.2f}"
 
 
 def _pct(r: dict | None) -> str:
@@ -584,28 +737,39 @@ def _steps(n: float) -> str:
 def table_markdown(table: dict) -> str:
     """Table 1 as a markdown table with the paper's numbers beside it."""
     lines = [
-        "| method | states | search steps | success, vision, visible (95 % CI) | "
-        "success, vision, anywhere (95 % CI) | exact features, visible | wall time | "
-        "build stopped (coverage) | paper: states / search / success |",
-        "|---|---:|---:|---:|---:|---:|---:|---|---|",
+        "| method | rule | states | search steps | success, vision, visible (95 % CI) | "
+        "success, vision, anywhere (95 % CI) | exact, visible / anywhere | "
+        "periods state / hold / rule, visible | periods state / hold / rule, anywhere | "
+        "wall time | build stopped (coverage) | paper: states / search / success |",
+        "|---|---|---:|---:|---:|---:|---:|---|---|---:|---|---|",
     ]
     for r in table["rows"]:
         paper = PAPER.get(r["method"])
         ref = f"{paper[0]} / {paper[1] / 1e6:.0f} M / {paper[2]:.1f} %" if paper else "-"
+        exact = (
+            f"{r['exact_visible']['success_rate']:.1%} / {r['exact_anywhere']['success_rate']:.1%}"
+            if r.get("exact_visible") and r.get("exact_anywhere")
+            else "-"
+        )
         lines.append(
-            f"| {r['label']} | {r['n_states']} | {_steps(r['search_steps'])} | "
-            f"{_pct(r['vision_visible'])} | {_pct(r['vision_anywhere'])} | "
-            f"{_pct(r['exact_visible'])} | {r['wall_seconds']:.0f} s | "
-            f"{_stop_text(r.get('stop'))} | {ref} |"
+            f"| {r['label']} | {'yes' if r.get('uses_rule') else 'no'} | {r['n_states']} | "
+            f"{_steps(r['search_steps'])} | "
+            f"{_pct(r['vision_visible'])} | {_pct(r['vision_anywhere'])} | {exact} | "
+            f"{_shares(r['vision_visible'])} | {_shares(r['vision_anywhere'])} | "
+            f"{r['wall_seconds']:.0f} s | {_stop_text(r.get('stop'))} | {ref} |"
         )
     s = table["scale"]
     lines += [
         "",
         f"Scale `{s['name']}`: held-out placements seed {table['held_out_seed']}, "
-        f"episode limit {table['episode_limit']} periods; search steps in control periods "
-        "(33 ms), the builder's verification included, Q-learning's to its plateau; the kd "
-        "variant partitions the paper-mode build's trials (same search steps, wall time "
-        "includes that build).",
+        f"episode limit {table['episode_limit']} periods. Search steps are control periods "
+        "(33 ms) of every robot motion while learning: the builder's trials, verification and "
+        "closed-loop coverage checks; Q-learning's training and validation episodes up to its "
+        "plateau. Rule = yes: a hand-written rule acts where the map has no state (ablation). "
+        "Periods: shares of control periods whose action a state, a map-derived hold or a "
+        "rule chose. Views: geometric coverage both / ball / goal / none. The kd variant "
+        "partitions the paper-mode build's trials (same search steps, wall time includes "
+        "that build).",
     ]
     return "\n".join(lines) + "\n"
 

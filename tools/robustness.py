@@ -98,7 +98,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-steps", type=int, help="step limit per episode (default: the scene's)")
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (smoothing is set here)")
     p.add_argument("--kalman", type=Path, help="JSON of SmoothingConfig fields for 'kalman'")
-    p.add_argument("--policy", type=Path, help="JSON of PolicyConfig fields (state maps)")
+    p.add_argument(
+        "--policy", type=Path, help="JSON of PolicyConfig fields overriding each map's own"
+    )
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
     p.add_argument(
         "--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS), help="smoothing off/on"
@@ -198,9 +200,8 @@ def robustness(
     progress: Callable[[str], None] | None = None,
 ) -> dict:
     """Run (or resume) the sweep, write the table, JSON and plots under ``out``; return the JSON."""
-    from lfe_vision.tools.replay import HELD_OUT_SEED
-
     from lfe_vision.errors import ConfigError
+    from lfe_vision.evaluation import HELD_OUT_SEED
     from lfe_vision.perception import PerceptionConfig
     from lfe_vision.policies import load_policy_dict
     from sim_render import PlacementSampler, SceneConfig
@@ -268,7 +269,7 @@ def robustness(
             "episodes": n,
             "seed": seed,
             "max_steps": max_steps,
-            "version": 2,
+            "version": 3,
         }
         path = cells_dir / f"{m.name}__{variant}__{_digest(ident)}.json"
         label = _label(d, base_d)
@@ -310,6 +311,7 @@ def robustness(
         quick,
     )
     report["wall_seconds"] = time.perf_counter() - t0  # this invocation
+    report["policy_config"] = pol  # None: each map drives with the config it records
     # Time the cells took when they ran (a resumed run's total, pool start-up included).
     timed = [r["seconds"] for r in results.values() if "seconds" in r]
     report["cell_seconds"] = sum(timed) if len(timed) == len(results) else None
@@ -331,6 +333,9 @@ def _cell(summary: dict) -> dict:
         k: summary[k]
         for k in ("episodes", "successes", "success_rate", "ci95", "mean_steps", "failure_causes")
     }
+    # What chose the actions (shares of control periods; cells from before had none).
+    for k in ("state_share", "hold_share", "fallback_share"):
+        cell[k] = summary.get(k)
     if not cell["successes"]:
         cell["mean_steps"] = None  # no goal scored (JSON has no NaN)
     return cell
@@ -388,6 +393,12 @@ def _pct(cell: dict) -> str:
     return f"{100 * cell['success_rate']:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})"
 
 
+def _shares(cell: dict) -> str:
+    if cell.get("state_share") is None:
+        return "-"
+    return f"{cell['state_share']:.2f} / {cell['hold_share']:.2f} / {cell['fallback_share']:.2f}"
+
+
 def markdown(report: dict) -> str:
     """The Markdown tables of a ``robustness`` report."""
     lines = report["lines"]
@@ -416,6 +427,13 @@ def markdown(report: dict) -> str:
         strengths = ", ".join(f"{s:g}" for s in sw["strengths"])
         out.append(f"| {sw['name']} | {strengths} | " + " | ".join(cells) + " |")
     out += ["", "Base level: " + "; ".join(f"{ln} {_pct(base[ln])}" for ln in lines), ""]
+    out += [
+        "Periods at the base level by what chose the action (state / map-derived hold / "
+        "hand-written rule): "
+        + "; ".join(f"{ln} {_shares(base[ln])}" for ln in lines)
+        + (f". Policy config: {report['policy_config']}." if report.get("policy_config") else "."),
+        "",
+    ]
     for sw in report["sweeps"]:
         out += [
             f"## {sw['name']}: {sw['label']}",

@@ -27,7 +27,8 @@ The partition lives in the builder's transformed space (``states/transform.py``)
 Decision rule (``KdPolicy``, vectorised over many robots like ``control.MapPolicy``, with the
 same ``PolicyConfig``): the leaf's action; hysteresis keeps the current leaf while the vector
 is still inside its box unless the new leaf has a lower level; short unknown spells hold the
-last action; then ``MapPolicy``'s documented fallback.
+last action; then what ``PolicyConfig.fallback`` says (with ``"map"``, the default, the action
+is held: boxes have no distance to pick a nearest leaf by).
 
 Saved as one JSON file, format ``lfe-kd-states`` version ``FORMAT_VERSION`` (floats with
 ``repr`` precision: a load gives back exactly the same numbers); registered with
@@ -357,7 +358,9 @@ class KdPolicy(StatePolicy):
         self.states = states
         super().__init__(config)
 
-    def _choose(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _choose(
+        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         ks = self.states
         z = transform(vectors)
         state = ks.classify_z(z)

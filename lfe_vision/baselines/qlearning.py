@@ -36,8 +36,11 @@ learned nothing in 30M steps in a feasibility study):
   than the scene's 600-period limit: a start that has not scored by then mostly wanders.
 - **Search time**: greedy evaluations every ``eval_interval`` steps give a learning curve; the
   plateau is the mean of the last ``plateau_window`` evaluations, and the search time is the
-  steps at the first evaluation within ``plateau_tolerance`` of it (evaluation episodes are a
-  measuring instrument and are not counted as search steps).
+  steps at the first evaluation within ``plateau_tolerance`` of it. The validation episodes
+  up to that evaluation decide when learning may stop, so their control periods count as
+  search too (the same rule as the builder's coverage checks): search steps = training steps
+  to the plateau point + the periods of the validation episodes run up to it. The curve's
+  points are ``(training steps, success, validation periods so far)``.
 
 The learner is written against the small ``QEnvironment`` protocol (batched worlds, exact or
 perceived features), which ``sim_render.qlearning_env.BatchQEnv`` implements, so this module
@@ -255,27 +258,29 @@ class QEnvironment(Protocol):
         """Restore a ``get_state`` snapshot."""
 
 
-#: evaluate(q table, persist) -> greedy success rate on fixed placements.
-Evaluator = Callable[[np.ndarray, int], float]
+#: evaluate(q table, persist) -> greedy success rate on fixed placements, or ``(success rate,
+#: control periods its episodes took)``, whose periods count as search.
+Evaluator = Callable[[np.ndarray, int], "float | tuple[float, int]"]
 
 
 # -- results ----------------------------------------------------------------------------------
-def search_time(
-    curve: list[tuple[int, float]], *, window: int, tolerance: float
-) -> tuple[float, int]:
-    """(plateau, steps to plateau) of a learning curve [(steps, success rate), ...].
+def search_time(curve: list[tuple], *, window: int, tolerance: float) -> tuple[float, int]:
+    """(plateau, search steps to plateau) of a learning curve.
 
-    Plateau = mean success of the last ``window`` evaluations; the search time is the steps of
-    the first evaluation whose success is within ``tolerance`` of the plateau (or above it).
+    ``curve``: ``[(training steps, success rate[, validation periods so far]), ...]``.
+    Plateau = mean success of the last ``window`` evaluations; the search time is the training
+    steps of the first evaluation whose success is within ``tolerance`` of the plateau (or
+    above it) plus the validation periods run up to and including it.
     """
     if not curve:
         return float("nan"), 0
-    tail = [s for _, s in curve[-window:]]
+    tail = [c[1] for c in curve[-window:]]
     plateau = float(np.mean(tail))
-    for steps, success in curve:
-        if success >= plateau - tolerance:
-            return plateau, int(steps)
-    return plateau, int(curve[-1][0])  # pragma: no cover - the last window always qualifies
+    for c in curve:
+        if c[1] >= plateau - tolerance:
+            return plateau, int(c[0]) + (int(c[2]) if len(c) > 2 else 0)
+    last = curve[-1]  # pragma: no cover - the last window always qualifies
+    return plateau, int(last[0]) + (int(last[2]) if len(last) > 2 else 0)
 
 
 @dataclass
@@ -287,7 +292,7 @@ class TrainingResult:
     steps: int
     episodes: int
     scored: int
-    curve: list[tuple[int, float]]
+    curve: list[tuple[int, float, int]]
     plateau: float
     search_steps: int
     wall_seconds: float
@@ -306,7 +311,7 @@ class TrainingResult:
             "episodes": self.episodes,
             "training_goals": self.scored,
             "states_visited": self.states_visited,
-            "curve": [[int(s), float(v)] for s, v in self.curve],
+            "curve": [[int(c[0]), float(c[1]), int(c[2])] for c in self.curve],
             "plateau": self.plateau,
             "search_steps": self.search_steps,
             "wall_seconds": self.wall_seconds,
@@ -351,7 +356,8 @@ class QLearner:
         self.episodes = 0
         self.scored = 0
         self.next_eval = min(cfg.eval_interval, cfg.total_steps)
-        self.curve: list[tuple[int, float]] = []
+        self.curve: list[tuple[int, float, int]] = []
+        self.eval_periods = 0
         self.wall = 0.0
 
     def _update(self, i: int, reward: float, next_state: int | None) -> None:
@@ -461,8 +467,11 @@ class QLearner:
         while self.steps < cfg.total_steps:
             self._period(env)
             if self.steps >= self.next_eval:
-                success = float(evaluate(self.q.copy(), cfg.persist))
-                self.curve.append((self.steps, success))
+                result = evaluate(self.q.copy(), cfg.persist)
+                success, periods = result if isinstance(result, tuple) else (result, 0)
+                success = float(success)
+                self.eval_periods += int(periods)
+                self.curve.append((self.steps, success, self.eval_periods))
                 self.next_eval = min(self.next_eval + cfg.eval_interval, cfg.total_steps)
                 self.wall = time.perf_counter() - t0
                 if self.progress:
@@ -514,7 +523,8 @@ class QLearner:
             "episodes": self.episodes,
             "scored": self.scored,
             "next_eval": self.next_eval,
-            "curve": [[int(s), float(v)] for s, v in self.curve],
+            "curve": [[int(c[0]), float(c[1]), int(c[2])] for c in self.curve],
+            "eval_periods": self.eval_periods,
             "wall": self.wall,
             "rng": self.rng.bit_generator.state,
             "env": env_meta,
@@ -554,7 +564,10 @@ class QLearner:
         env.set_state({k[4:]: v for k, v in arrays.items() if k.startswith("env.")}, meta["env"])
         self.steps, self.episodes, self.scored = meta["steps"], meta["episodes"], meta["scored"]
         self.next_eval = min(meta["next_eval"], self.config.total_steps)
-        self.curve = [(int(s), float(v)) for s, v in meta["curve"]]
+        self.curve = [
+            (int(c[0]), float(c[1]), int(c[2]) if len(c) > 2 else 0) for c in meta["curve"]
+        ]
+        self.eval_periods = int(meta.get("eval_periods", 0))
         self.wall = float(meta["wall"])
         self.rng.bit_generator.state = meta["rng"]
 

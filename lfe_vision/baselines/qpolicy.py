@@ -162,7 +162,14 @@ class QPolicy:
         )
         state, changed = self.tracker.update(raw)
         self.action = np.where(changed, self._greedy[state], self.action)
-        return self.action.copy(), {"state": state, "raw_state": raw, "new": changed}
+        # The hand-made states cover every view (lost ones included): a state always acts.
+        reason = np.zeros(len(state), dtype=np.int64)  # control.REASON_STATE
+        return self.action.copy(), {
+            "state": state,
+            "raw_state": raw,
+            "new": changed,
+            "reason": reason,
+        }
 
 
 class QController(VectorController):

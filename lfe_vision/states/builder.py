@@ -2,41 +2,59 @@
 
 Level ``L`` (the paper's ``S_L``):
 
-1. Ask the runner for starts with ball and goal in view, at the LEM difficulty of the level
-   (``difficulty_schedule``: easy starts near the goal first, harder later), outside every
-   state found so far.
+1. Ask the runner for starts of the level's kind and LEM difficulty (``difficulty_schedule``:
+   first ``visible`` starts, ball and goal in view, easy near the goal then harder; then
+   ``turned`` starts, a short turn away from such a view, so that ball, goal or both are out of
+   view; then ``anywhere``), outside every state found so far.
 2. From every start, run one trial per action: the action repeated until the target zone
    (level 1: the goal scored; level >= 2: any state found so far, *verified* by following the
-   map from there in closed loop until it scores), a failure, a stall, a full circle or the
-   trial step limit.
+   map in closed loop, with the no-rule controller, until it scores), a failure, a stall, a
+   full circle or the trial step limit. Trials of ``visible`` levels also end when ball or goal
+   stay out of view; those of partial-view levels go on.
 3. For every start, keep the successful trial with the fewest steps (the documented rule when
-   several actions succeed). Its vectors - both objects visible, not already in a state - are
-   *positives* of its action. Vectors of failed trials are *negatives* of theirs.
-4. Per action with at least ``min_points`` positives from ``min_trials`` trials, fit a
-   concentration ellipsoid in the transformed space (``transform.py``); in ``split`` mode, a
-   cluster that one ellipsoid covers badly is split by k-means into up to ``max_split``
-   ellipsoids. Each ellipsoid is then *bounded*: its boundary is lowered from ``m + 2`` until
-   the share of positives among the vectors inside (precision) reaches ``precision_target``.
-5. Add the level's states to the map (the new target zone) and measure coverage on
-   ``coverage_samples`` seeded feasible starts (visible placements over all difficulties,
-   seeded apart from the trials). Stop when coverage reaches ``coverage_target``, a level adds
-   nothing, or after ``max_levels``.
+   several actions succeed). Its vectors not already in a state are *positives* of its action,
+   filed under their view key (``views.py``: both in view; only the ball, with the goal's
+   last-seen side; only the goal, with the ball's; neither, with both sides). Vectors of
+   failed trials are *negatives* of theirs.
+4. Per (view key, action) with at least ``min_points`` positives from ``min_trials`` trials,
+   fit a concentration ellipsoid in the view's visible components of the transformed space
+   (``transform.py``; boundary ``m + 2`` for ``m`` components); in ``split`` mode, a cluster
+   that one ellipsoid covers badly is split by k-means into up to ``max_split`` ellipsoids.
+   Each ellipsoid is then *bounded*: its boundary is lowered from ``m + 2`` until the share of
+   successes among the vectors inside (precision) reaches ``precision_target``. The view with
+   nothing in sight has no components: its state per key is the action with the most
+   positives, kept if its precision reaches the target.
+5. Add the level's states to the map (the new target zone) and measure coverage. With
+   ``coverage="closed_loop"`` a level is *kept* only if the map with its states shoots from at
+   least as many of the coverage check's starts (``visible`` and ``anywhere``, the same seeded
+   episodes every level) as the map without them; otherwise its states are dropped (verification
+   in closed loop, level by level). Stop when coverage is reached, after ``max_levels``, or when
+   a level of the schedule's last kind adds nothing (a level of an earlier kind that adds
+   nothing moves the build on to the next kind).
 
-Coverage (``coverage`` setting), the paper's "the state space is almost covered":
+Coverage, the paper's "the state space is almost covered", reported after every level:
 
-- ``"closed_loop"`` (default): the share of the feasible starts from which the map shoots -
-  the controller (``control.MapPolicy``: states, hold and fallback) follows the map from rest
-  until it scores, fails or reaches the episode's step limit. This is what the map is for
-  ("a map that shoots from everywhere") and what verification already asks of each trial.
-- ``"states"``: the share of the starts' first views inside some state (geometric). Reported
-  at every level whatever the setting (``state_coverage``). The feasibility study reached 99 %
-  of it with 1.7 % success; precision-bounded builds reach 10-88 % of it, and those that reach
-  most score lowest (README, "Why closed-loop coverage"), so it is not the default stop.
+- geometric, per view kind (``view_coverage``): the share of the first views of
+  ``coverage_samples`` seeded ``visible`` and as many ``anywhere`` starts (seeded apart from
+  the trials) that lie in some state, for each of both / ball / goal / none. No robot moves
+  for it (the robot is placed and looks).
+- closed loop (``coverage``, with ``coverage="closed_loop"``, the default): the share of the
+  ``visible`` coverage starts from which the map's controller (``control.MapPolicy``, states
+  and map-derived holds, no rule) scores from rest within the episode's step limit; the same
+  from the ``anywhere`` coverage starts is ``coverage_anywhere``, and both together decide
+  whether a level is kept.
 
-Search time is counted in control periods over all trials, verification included. The
-closed-loop coverage check is a measuring instrument like the greedy evaluations of
-Q-learning (``baselines/qlearning.py``): its periods are reported (``coverage_steps_``) but not
-counted as search time.
+With ``coverage="closed_loop"`` the build stops on coverage when the closed-loop coverage and
+the geometric coverage of every view kind reach ``coverage_target``; with ``"states"`` (the
+paper's stop) when the geometric coverage of every view kind does, and no closed-loop check is
+run.
+
+Search time is counted in control periods of every robot motion the build asks for: all trials,
+verification included, *and* the closed-loop coverage checks that decide when it stops
+(``search_steps_``; the checks' share is ``coverage_steps_``).
+
+The map's metadata records the ``PolicyConfig`` the runner verified with (``policy_config``),
+so that it replays with the same controller.
 
 Interrupt and resume: with ``fit(runner, checkpoint=PATH)`` the builder writes its progress
 after every finished level (the map so far, the reports, the search steps and the kept
@@ -65,9 +83,57 @@ from lfe_vision.states.boundary import BOUNDARIES, full_boundary
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.statemap import UNKNOWN, State, StateMap
 from lfe_vision.states.transform import SCALE, transform
+from lfe_vision.states.views import (
+    KEY_NAMES,
+    N_KEYS,
+    VIEW_BOTH,
+    VIEW_NAMES,
+    dims_of_key,
+    keys_of,
+    views_of,
+)
 
 MODES = ("paper", "split")
 COVERAGES = ("closed_loop", "states")
+START_KINDS = ("visible", "turned", "orbit", "anywhere")
+#: The default start schedule: (kind, lo, hi) per level; the last entry repeats.
+DEFAULT_SCHEDULE: tuple[tuple[str, float, float], ...] = (
+    ("visible", 0.0, 0.4),
+    ("visible", 0.0, 0.7),
+    ("visible", 0.0, 1.0),
+    ("visible", 0.3, 1.0),
+    ("turned", 0.0, 0.5),
+    ("orbit", 0.0, 0.5),
+    ("turned", 0.0, 1.0),
+    ("orbit", 0.0, 1.0),
+    ("anywhere", 0.0, 1.0),
+)
+
+
+def builder_defaults() -> dict[str, Any]:
+    """``StateSpaceBuilder``'s hyperparameter defaults (tools take them from here)."""
+    import inspect
+
+    sig = inspect.signature(StateSpaceBuilder.__init__)
+    return {k: p.default for k, p in sig.parameters.items() if k not in ("self", "progress")}
+
+
+def schedule_entry(entry: Any) -> tuple[str, float, float]:
+    """A schedule entry as ``(kind, lo, hi)``; a bare ``(lo, hi)`` means ``visible``."""
+    if isinstance(entry, (list, tuple)) and len(entry) == 2:
+        entry = ("visible", *entry)
+    if (
+        not isinstance(entry, (list, tuple))
+        or len(entry) != 3
+        or entry[0] not in START_KINDS
+        or not all(isinstance(v, (int, float)) for v in entry[1:])
+        or not 0.0 <= entry[1] <= entry[2] <= 1.0
+    ):
+        raise ConfigError(
+            f"difficulty_schedule entries must be (lo, hi) or (kind, lo, hi) with kind in "
+            f"{START_KINDS} and 0 <= lo <= hi <= 1, got {entry!r}"
+        )
+    return str(entry[0]), float(entry[1]), float(entry[2])
 
 
 @dataclass(frozen=True)
@@ -87,25 +153,39 @@ class LevelReport:
     seconds: float = 0.0
     state_coverage: float = 0.0
     coverage_steps: int = 0
+    kind: str = "visible"
+    schedule_index: int = 0
+    view_coverage: dict[str, float] = field(default_factory=dict)
+    successes_by_action: dict[str, int] = field(default_factory=dict)
+    trials_by_action: dict[str, int] = field(default_factory=dict)
+    coverage_anywhere: float = 0.0
+    closed_loop_score: float | None = None
+    kept: bool = True
 
 
 @dataclass(frozen=True)
 class Positives:
-    """The vectors the builder kept (step 3): raw features (n, 5), winning action, level."""
+    """The vectors the builder kept (step 3): raw features (n, 5), winning action, level, key.
+
+    ``keys`` are the view keys (``views.py``); partial views have NaN columns.
+    """
 
     vectors: np.ndarray
     actions: np.ndarray
     levels: np.ndarray
+    keys: np.ndarray
 
     @classmethod
-    def concat(cls, parts: list[tuple[np.ndarray, np.ndarray, int]]) -> Positives:
-        """Join per-level ``(vectors, actions, level)`` parts."""
+    def concat(cls, parts: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]]) -> Positives:
+        """Join per-level ``(vectors, actions, level, keys)`` parts."""
         if not parts:
-            return cls(np.empty((0, N_FEATURES)), np.empty(0, np.int64), np.empty(0, np.int64))
+            e = np.empty(0, np.int64)
+            return cls(np.empty((0, N_FEATURES)), e, e.copy(), e.copy())
         return cls(
-            np.concatenate([v for v, _, _ in parts]).reshape(-1, N_FEATURES),
-            np.concatenate([a for _, a, _ in parts]).astype(np.int64),
-            np.concatenate([np.full(len(a), lv) for _, a, lv in parts]).astype(np.int64),
+            np.concatenate([p[0] for p in parts]).reshape(-1, N_FEATURES),
+            np.concatenate([p[1] for p in parts]).astype(np.int64),
+            np.concatenate([np.full(len(p[1]), p[2]) for p in parts]).astype(np.int64),
+            np.concatenate([p[3] for p in parts]).astype(np.int64),
         )
 
 
@@ -161,19 +241,20 @@ class StateSpaceBuilder:
         mode: str = "paper",
         boundary: str = "concentration",
         gaussian_quantile: float = 0.9,
-        starts_per_level: int = 300,
-        max_levels: int = 8,
+        starts_per_level: int = 100,
+        max_levels: int = 12,
         max_trial_steps: int = 150,
         verify: bool = True,
         coverage: str = "closed_loop",
         coverage_target: float = 0.95,
-        precision_target: float = 0.9,
-        min_points: int = 40,
+        precision_target: float = 0.7,
+        partial_precision: float = 0.4,
+        min_points: int = 20,
         min_trials: int = 5,
         max_split: int = 3,
         reg: float = 1.0,
-        difficulty_schedule: tuple[tuple[float, float], ...] = ((0.0, 0.4), (0.0, 0.7), (0.0, 1.0)),
-        coverage_samples: int = 500,
+        difficulty_schedule: tuple[tuple, ...] = DEFAULT_SCHEDULE,
+        coverage_samples: int = 100,
         seed: int = 0,
         progress: Callable[[str], None] | None = None,
     ) -> None:
@@ -187,6 +268,7 @@ class StateSpaceBuilder:
         self.coverage = coverage
         self.coverage_target = coverage_target
         self.precision_target = precision_target
+        self.partial_precision = partial_precision
         self.min_points = min_points
         self.min_trials = min_trials
         self.max_split = max_split
@@ -216,22 +298,26 @@ class StateSpaceBuilder:
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ConfigError(f"{name} must be a positive int, got {v!r}")
-        for name in ("coverage_target", "precision_target"):
+        for name in ("coverage_target", "precision_target", "partial_precision"):
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
                 raise ConfigError(f"{name} must be in (0, 1], got {v!r}")
         if not self.difficulty_schedule:
             raise ConfigError("difficulty_schedule must name at least one (lo, hi) range")
+        for entry in self.difficulty_schedule:
+            schedule_entry(entry)
 
     def params(self) -> dict[str, Any]:
         """The hyperparameters (stored in the map's metadata)."""
         names = (
             "mode boundary gaussian_quantile "
             "starts_per_level max_levels max_trial_steps verify coverage coverage_target "
-            "precision_target "
+            "precision_target partial_precision "
             "min_points min_trials max_split reg difficulty_schedule coverage_samples seed"
         ).split()
-        return json.loads(json.dumps({n: getattr(self, n) for n in names}))  # JSON types
+        d = {n: getattr(self, n) for n in names}
+        d["difficulty_schedule"] = [list(schedule_entry(e)) for e in self.difficulty_schedule]
+        return json.loads(json.dumps(d))  # JSON types
 
     def _say(self, text: str) -> None:
         if self.progress is not None:
@@ -247,29 +333,45 @@ class StateSpaceBuilder:
         it exists (see the module docstring); removed when the build is complete.
         """
         self._validate()
-        smap = StateMap(metadata={"builder": self.params()})
+        schedule = [schedule_entry(e) for e in self.difficulty_schedule]
+        policy_config = getattr(runner, "policy_config", None)
+        meta: dict[str, Any] = {"builder": self.params()}
+        if policy_config is not None:
+            meta["policy_config"] = asdict(policy_config)
+        smap = StateMap(metadata=meta)
+        cov_seed = self.seed + 99_991
         feasible_starts = runner.starts(
-            self.coverage_samples, seed=self.seed + 99_991, difficulty=(0.0, 1.0)
+            self.coverage_samples, seed=cov_seed, difficulty=(0.0, 1.0), kind="visible"
         )
-        feasible = runner.start_vectors(feasible_starts)
-        feasible = feasible[np.isfinite(feasible).all(axis=1)]
+        anywhere_starts = runner.starts(
+            self.coverage_samples, seed=cov_seed + 1, difficulty=(0.0, 1.0), kind="anywhere"
+        )
+        check_starts = feasible_starts + anywhere_starts
+        views = runner.start_vectors(check_starts)
         reports: list[LevelReport] = []
-        self._kept: list[tuple[np.ndarray, np.ndarray, int]] = []
+        self._kept: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []
         total_steps = 0
         coverage = 0.0
+        score = -1.0  # pooled closed-loop success of the map so far (visible + anywhere)
+        index = 0  # position in the schedule
         first, finished = 1, False
         if checkpoint is not None and Path(checkpoint).exists():
             smap, reports, total_steps, coverage, finished = self._resume(Path(checkpoint))
             first = len(reports) + 1
+            kept_reports = [r for r in reports if r.kept and r.closed_loop_score is not None]
+            score = kept_reports[-1].closed_loop_score if kept_reports else -1.0
+            index = self._next_index(reports[-1], schedule) if reports else 0
             self._say(f"resumed from {checkpoint} after level {len(reports)}")
         for level in range(first, 0 if finished else self.max_levels + 1):
             t0 = time.perf_counter()
-            lo_hi = self.difficulty_schedule[min(level - 1, len(self.difficulty_schedule) - 1)]
-            starts = self._starts(runner, smap, level, lo_hi)
+            kind, lo, hi = schedule[index]
+            partial = kind != "visible"
+            starts = self._starts(runner, smap, level, kind, (lo, hi))
             tiled = [s for s in starts for _ in range(N_ACTIONS)]
             actions = np.tile(np.arange(N_ACTIONS), len(starts))
             self._say(
-                f"level {level}: {len(tiled)} trials from {len(starts)} starts (difficulty {lo_hi})"
+                f"level {level}: {len(tiled)} trials from {len(starts)} {kind} starts "
+                f"(difficulty {lo}-{hi})"
             )
             res = runner.run(
                 tiled,
@@ -278,25 +380,55 @@ class StateSpaceBuilder:
                 verify=self.verify and level > 1,
                 max_steps=self.max_trial_steps,
                 seed=self.seed * 104_729 + level,
+                partial=partial,
             )
             total_steps += res.search_steps
             states, counts, rejected = self._fit_level(res, smap, level, len(starts))
+            before = list(smap.states)
             if states:
                 smap.add(states)
-            state_cov = (
-                float((smap.classify(feasible) != UNKNOWN).mean())
-                if len(feasible) and len(smap)
-                else 0.0
-            )
-            coverage, cov_steps = state_cov, 0
-            if self.coverage == "closed_loop" and states:
-                self._say(f"level {level}: coverage check, {len(feasible_starts)} episodes")
-                scored, periods = runner.closed_loop(
-                    feasible_starts, smap, seed=self.seed * 104_729 + 50_000 + level
-                )
-                coverage, cov_steps = float(np.mean(scored)), int(np.sum(periods))
-            elif self.coverage == "closed_loop":
-                coverage = reports[-1].coverage if reports else 0.0  # same map as before
+            cov_steps, kept = 0, True
+            cov_anywhere = reports[-1].coverage_anywhere if reports else 0.0
+            level_score = None
+            if self.coverage == "closed_loop":
+                if states or not reports:
+                    self._say(f"level {level}: coverage check, {len(check_starts)} episodes")
+                    scored, periods = runner.closed_loop(
+                        check_starts, smap, seed=self.seed * 104_729 + 50_000
+                    )
+                    cov_steps = int(np.sum(periods))
+                    n_vis = len(feasible_starts)
+                    level_score = float(np.mean(scored)) if len(scored) else 0.0
+                    if states and level_score < score:
+                        # The level's states make the map shoot from fewer starts: not kept.
+                        kept = False
+                        smap = StateMap(before, smap.metadata)
+                        self._say(
+                            f"level {level}: its {len(states)} states lower the closed-loop "
+                            f"success ({level_score:.1%} < {score:.1%}): not kept"
+                        )
+                    else:
+                        coverage = float(np.mean(scored[:n_vis])) if n_vis else 0.0
+                        cov_anywhere = (
+                            float(np.mean(scored[n_vis:])) if len(scored) > n_vis else 0.0
+                        )
+                        score = level_score
+            if not kept:
+                rejected = rejected + [
+                    {
+                        "key": KEY_NAMES[st.key],
+                        "action": Action(st.action).name,
+                        "why": "its level lowered the closed-loop success",
+                    }
+                    for st in states
+                ]
+                states = []
+            view_cov = self._view_coverage(smap, views)
+            state_cov = view_cov["both"]
+            geometric_ok = all(v >= self.coverage_target for v in view_cov.values())
+            if self.coverage == "states":
+                coverage = min(view_cov.values())
+            total_steps += cov_steps
             rep = LevelReport(
                 level=level,
                 starts=len(starts),
@@ -304,24 +436,46 @@ class StateSpaceBuilder:
                 successes=int(res.success.sum()),
                 positives=counts[0],
                 negatives=counts[1],
-                states=[{"action": Action(s.action).name, **s.stats} for s in states],
+                states=[
+                    {"action": Action(s.action).name, "key": KEY_NAMES[s.key], **s.stats}
+                    for s in states
+                ],
                 rejected=rejected,
                 coverage=coverage,
-                search_steps=res.search_steps,
+                search_steps=res.search_steps + cov_steps,
                 seconds=time.perf_counter() - t0,
                 state_coverage=state_cov,
                 coverage_steps=cov_steps,
+                kind=kind,
+                schedule_index=index,
+                view_coverage=view_cov,
+                coverage_anywhere=cov_anywhere,
+                closed_loop_score=level_score,
+                kept=kept,
+                successes_by_action={
+                    Action(a).name: int(res.success[res.actions == a].sum())
+                    for a in range(N_ACTIONS)
+                },
+                trials_by_action={
+                    Action(a).name: int((res.actions == a).sum()) for a in range(N_ACTIONS)
+                },
             )
             reports.append(rep)
             self._say(
                 f"level {level}: {rep.successes}/{rep.trials} trials succeeded, "
-                f"{len(states)} states ({', '.join(s['action'] for s in rep.states) or 'none'}), "
-                f"coverage {coverage:.1%} ({self.coverage}; states {state_cov:.1%}), "
-                f"{rep.search_steps:,} steps, {rep.seconds:.1f} s"
+                f"{len(states)} states ({', '.join(_label(s) for s in states) or 'none'}), "
+                f"coverage {coverage:.1%} ({self.coverage}; views "
+                + ", ".join(f"{k} {v:.0%}" for k, v in view_cov.items())
+                + f"), {rep.search_steps:,} steps, {rep.seconds:.1f} s"
             )
             for r in rejected:
                 self._say(f"  not a state: {r}")
-            done = not states or coverage >= self.coverage_target
+            reached = geometric_ok and (
+                self.coverage == "states" or coverage >= self.coverage_target
+            )
+            last_kind = kind == schedule[-1][0]
+            done = reached or (not states and last_kind)
+            index = self._next_index(rep, schedule)
             if checkpoint is not None:
                 self._save_checkpoint(Path(checkpoint), smap, reports, total_steps, coverage, done)
             if done:
@@ -337,6 +491,7 @@ class StateSpaceBuilder:
                         "coverage": coverage,
                         "coverage_measure": self.coverage,
                         "state_coverage": reports[-1].state_coverage if reports else 0.0,
+                        "view_coverage": reports[-1].view_coverage if reports else {},
                         "coverage_steps": sum(r.coverage_steps for r in reports),
                         "levels": [asdict(r) for r in reports],
                     }
@@ -349,6 +504,7 @@ class StateSpaceBuilder:
         self.coverage_ = coverage
         self.stopped_because_ = stopped
         self.state_coverage_ = reports[-1].state_coverage if reports else 0.0
+        self.view_coverage_ = dict(reports[-1].view_coverage) if reports else {}
         self.coverage_steps_ = sum(r.coverage_steps for r in reports)
         self.positives_ = Positives.concat(self._kept)
         if checkpoint is not None:
@@ -356,9 +512,37 @@ class StateSpaceBuilder:
                 path.unlink(missing_ok=True)
         return self
 
+    @staticmethod
+    def _next_index(rep: LevelReport, schedule: list[tuple[str, float, float]]) -> int:
+        """Schedule position after level ``rep``.
+
+        The next entry; past an empty level, the first entry of the next kind; the last entry
+        repeats.
+        """
+        i = rep.schedule_index
+        if not rep.states:
+            later = [j for j in range(i + 1, len(schedule)) if schedule[j][0] != rep.kind]
+            return later[0] if later else i
+        return min(i + 1, len(schedule) - 1)
+
+    @staticmethod
+    def _view_coverage(smap: StateMap, views: np.ndarray) -> dict[str, float]:
+        """Share of first views in some state, per view kind (sides unknown, as at a start)."""
+        kind = views_of(views)
+        inside = smap.classify(views) != UNKNOWN if len(smap) else np.zeros(len(views), bool)
+        return {
+            name: float(inside[kind == v].mean()) if (kind == v).any() else 1.0
+            for v, name in enumerate(VIEW_NAMES)
+        }
+
     def _stop_reason(self, reports: list[LevelReport]) -> str:
         """Why the build ended: coverage reached, a level added nothing, or max_levels."""
-        if reports and reports[-1].coverage >= self.coverage_target:
+        last = reports[-1] if reports else None
+        if (
+            last is not None
+            and all(v >= self.coverage_target for v in last.view_coverage.values())
+            and (self.coverage == "states" or last.coverage >= self.coverage_target)
+        ):
             return "coverage reached"
         if not reports or not reports[-1].states:
             return "a level added nothing"
@@ -379,11 +563,13 @@ class StateSpaceBuilder:
         kept = Positives.concat(getattr(self, "_kept", []))
         npz = path.with_suffix(".npz")
         with open(npz.with_name(npz.name + ".tmp"), "wb") as fh:
-            np.savez(fh, vectors=kept.vectors, actions=kept.actions, levels=kept.levels)
+            np.savez(
+                fh, vectors=kept.vectors, actions=kept.actions, levels=kept.levels, keys=kept.keys
+            )
         npz.with_name(npz.name + ".tmp").replace(npz)
         doc = {
             "format": "lfe-build-checkpoint",
-            "version": 1,
+            "version": 2,
             "builder": self.params(),
             "state_map": smap.to_dict(),
             "levels": [asdict(r) for r in reports],
@@ -399,13 +585,13 @@ class StateSpaceBuilder:
         """Read a checkpoint written with the same hyperparameters."""
         try:
             doc = json.loads(path.read_text())
-            if doc.get("format") != "lfe-build-checkpoint" or doc.get("version") != 1:
-                raise StateMapError(f"{path} is not a build checkpoint (version 1)")
+            if doc.get("format") != "lfe-build-checkpoint" or doc.get("version") != 2:
+                raise StateMapError(f"{path} is not a build checkpoint (version 2)")
             theirs = {k: v for k, v in doc["builder"].items() if k != "max_levels"}
             smap = StateMap.from_dict(doc["state_map"], source=str(path))
             reports = [LevelReport(**r) for r in doc["levels"]]
             with np.load(path.with_suffix(".npz")) as z:
-                vec, act, lev = z["vectors"], z["actions"], z["levels"]
+                vec, act, lev, key = z["vectors"], z["actions"], z["levels"], z["keys"]
         except (OSError, KeyError, TypeError, ValueError) as exc:
             raise StateMapError(f"build checkpoint {path} is unreadable: {exc}") from exc
         ours = {k: v for k, v in self.params().items() if k != "max_levels"}
@@ -415,20 +601,44 @@ class StateSpaceBuilder:
                 f"checkpoint {path} was written with other builder settings ({diff}); "
                 "remove it or build with the same settings"
             )
-        self._kept = [(vec[lev == lv], act[lev == lv], int(lv)) for lv in np.unique(lev)]
+        self._kept = [
+            (vec[lev == lv], act[lev == lv], int(lv), key[lev == lv]) for lv in np.unique(lev)
+        ]
         return smap, reports, int(doc["search_steps"]), float(doc["coverage"]), doc["finished"]
 
-    def _starts(self, runner: proto.TrialRunner, smap: StateMap, level: int, lo_hi) -> list[Any]:
-        """Starts whose first view is outside every state found so far (the paper's step 2)."""
+    def _starts(
+        self,
+        runner: proto.TrialRunner,
+        smap: StateMap,
+        level: int,
+        kind: str,
+        lo_hi: tuple[float, float],
+    ) -> list[Any]:
+        """Starts whose first view is outside every state found so far (the paper's step 2).
+
+        Starts of partial-view levels (kinds other than ``visible``) must also show a partial
+        view: those are the views the level is for.
+        """
         want = self.starts_per_level
-        if not len(smap):
-            return runner.starts(want, seed=self.seed * 7919 + level, difficulty=lo_hi)
+        if not len(smap) and kind == "visible":
+            return runner.starts(want, seed=self.seed * 7919 + level, difficulty=lo_hi, kind=kind)
         kept: list[Any] = []
         for attempt in range(8):
             cand = runner.starts(
-                4 * want, seed=(self.seed * 7919 + level) * 16 + attempt, difficulty=lo_hi
+                4 * want,
+                seed=(self.seed * 7919 + level) * 16 + attempt,
+                difficulty=lo_hi,
+                kind=kind,
             )
-            outside = smap.classify(runner.start_vectors(cand)) == UNKNOWN
+            first = runner.start_vectors(cand)
+            ball_side, goal_side = runner.start_sides(cand)
+            outside = (
+                smap.classify(first, ball_side=ball_side, goal_side=goal_side) == UNKNOWN
+                if len(smap)
+                else np.ones(len(cand), bool)
+            )
+            if kind != "visible":
+                outside &= views_of(first) != VIEW_BOTH
             kept.extend(c for c, o in zip(cand, outside, strict=True) if o)
             if len(kept) >= want:
                 break
@@ -438,10 +648,12 @@ class StateSpaceBuilder:
     def _fit_level(self, res: proto.TrialResults, smap: StateMap, level: int, n_starts: int):
         trial = res.trial_index()
         vec = res.vectors
+        ball_side, goal_side = res.sides
         z = transform(vec)
-        usable = np.isfinite(vec).all(axis=1)
+        keys = keys_of(vec, ball_side, goal_side)
+        usable = np.ones(len(vec), dtype=bool)
         if len(smap):
-            usable &= smap.classify(vec) == UNKNOWN
+            usable &= smap.classify(vec, ball_side=ball_side, goal_side=goal_side) == UNKNOWN
         # The winner per start: fewest steps among its successful trials.
         start = np.arange(len(res)) // N_ACTIONS
         cost = np.where(res.success, res.steps + res.verify_steps, np.iinfo(np.int64).max)
@@ -455,31 +667,97 @@ class StateSpaceBuilder:
         pos_row = usable & winner[trial]  # fitted: vectors where this action is the best one
         ok_row = usable & res.success[trial]  # counted in precision: the action works from here
         neg_row = usable & ~res.success[trial]
-        self._kept.append((vec[pos_row], res.actions[trial[pos_row]], level))
+        row_action = res.actions[trial]
+        self._kept.append((vec[pos_row], row_action[pos_row], level, keys[pos_row]))
         states: list[State] = []
         rejected: list[dict[str, Any]] = []
-        for a in range(N_ACTIONS):
-            p_rows = pos_row & (res.actions[trial] == a)
-            n_rows = neg_row & (res.actions[trial] == a)
-            o_rows = ok_row & (res.actions[trial] == a)
-            n_trials = len(np.unique(trial[p_rows]))
-            info = {
-                "action": Action(a).name,
-                "positives": int(p_rows.sum()),
-                "trials": n_trials,
-                "negatives": int(n_rows.sum()),
-            }
-            if p_rows.sum() < self.min_points or n_trials < self.min_trials:
-                if n_trials:
-                    rejected.append({**info, "why": "too few positives or trials"})
+        for key in range(N_KEYS):
+            in_key = keys == key
+            if not (pos_row & in_key).any():
                 continue
-            found = self._fit_action(z[p_rows], z[n_rows], z[o_rows], trial[p_rows], a, level)
-            if not found:
-                rejected.append(
-                    {**info, "why": f"precision below {self.precision_target} at every boundary"}
-                )
-            states.extend(found)
+            dims = list(dims_of_key(key))
+            found_key: list[State] = []
+            for a in range(N_ACTIONS):
+                p_rows = pos_row & in_key & (row_action == a)
+                n_rows = neg_row & in_key & (row_action == a)
+                o_rows = ok_row & in_key & (row_action == a)
+                n_trials = len(np.unique(trial[p_rows]))
+                info = {
+                    "key": KEY_NAMES[key],
+                    "action": Action(a).name,
+                    "positives": int(p_rows.sum()),
+                    "trials": n_trials,
+                    "negatives": int(n_rows.sum()),
+                }
+                if p_rows.sum() < self._min_points(key) or n_trials < self.min_trials:
+                    if n_trials:
+                        rejected.append({**info, "why": "too few positives or trials"})
+                    continue
+                if dims:
+                    found = self._fit_action(
+                        z[p_rows][:, dims],
+                        z[n_rows][:, dims],
+                        z[o_rows][:, dims],
+                        trial[p_rows],
+                        a,
+                        level,
+                        key,
+                    )
+                else:
+                    found = self._discrete(p_rows, n_rows, o_rows, trial, a, level, key)
+                if not found:
+                    rejected.append(
+                        {
+                            **info,
+                            "why": f"precision below {self._precision_target(key)} everywhere",
+                        }
+                    )
+                found_key.extend(found)
+            if not dims and len(found_key) > 1:
+                # One discrete state per key: the action that won from the most vectors.
+                found_key = [max(found_key, key=lambda st: st.stats["points"])]
+            states.extend(found_key)
         return states, (int(pos_row.sum()), int(neg_row.sum())), rejected
+
+    def _min_points(self, key: int) -> int:
+        """Fewest positives a state of ``key`` needs.
+
+        ``min_points`` for the 5 components of a both-in-view state, in proportion for fewer
+        (at least 10; 10 for the discrete ones).
+        """
+        m = len(dims_of_key(key))
+        return max(10, round(self.min_points * m / N_FEATURES))
+
+    def _precision_target(self, key: int) -> float:
+        """Precision a state of ``key`` must reach (``partial_precision`` for partial views)."""
+        return self.precision_target if key == 0 else self.partial_precision
+
+    def _discrete(
+        self,
+        p_rows: np.ndarray,
+        n_rows: np.ndarray,
+        o_rows: np.ndarray,
+        trial: np.ndarray,
+        action: int,
+        level: int,
+        key: int,
+    ) -> list[State]:
+        """The state of a view with nothing in sight: no components, bounded by precision."""
+        n_ok, n_neg = int(o_rows.sum()), int(n_rows.sum())
+        prec = n_ok / (n_ok + n_neg) if n_ok + n_neg else 0.0
+        if prec < self._precision_target(key):
+            return []
+        stats = {
+            "points": int(p_rows.sum()),
+            "trials": int(len(np.unique(trial[p_rows]))),
+            "inside": int(p_rows.sum()),
+            "precision": round(prec, 4),
+            "recall": 1.0,
+            "negatives_inside": n_neg,
+            "boundary_scale": 1.0,
+        }
+        empty = np.empty(0)
+        return [State(empty, np.empty((0, 0)), int(action), int(level), 2.0, stats, key)]
 
     def _fit_action(
         self,
@@ -489,27 +767,29 @@ class StateSpaceBuilder:
         trials: np.ndarray,
         action: int,
         level: int,
+        key: int = 0,
     ) -> list[State]:
-        """States for one action, fitted to positives ``zp``.
+        """States for one action and view key, fitted to positives ``zp``.
 
         They are bounded by the successes ``zo`` (all trials of the action that succeeded)
         against the negatives ``zn``.
         """
-        single = self._bounded(zp, zn, zo, trials, action, level)
-        if self.mode == "paper" or self.max_split < 2 or len(zp) < 2 * self.min_points:
+        single = self._bounded(zp, zn, zo, trials, action, level, key)
+        mp = self._min_points(key)
+        if self.mode == "paper" or self.max_split < 2 or len(zp) < 2 * mp:
             return [single] if single is not None else []
         best = [single] if single is not None else []
         best_recall = single.stats["recall"] if single is not None else 0.0
         rng = np.random.default_rng(self.seed + 31 * level + action)
         for k in range(2, self.max_split + 1):
-            if len(zp) < k * self.min_points:
+            if len(zp) < k * mp:
                 break
-            _, labels = kmeans2(zp / SCALE, k, minit="++", seed=rng)
+            _, labels = kmeans2(zp / SCALE[list(dims_of_key(key))], k, minit="++", seed=rng)
             parts = []
             for c in range(k):
                 sel = labels == c
-                if sel.sum() >= self.min_points:
-                    st = self._bounded(zp[sel], zn, zo, trials[sel], action, level)
+                if sel.sum() >= mp:
+                    st = self._bounded(zp[sel], zn, zo, trials[sel], action, level, key)
                     if st is not None:
                         parts.append(st)
             if not parts:
@@ -532,20 +812,23 @@ class StateSpaceBuilder:
         trials: np.ndarray,
         action: int,
         level: int,
+        key: int = 0,
     ) -> State | None:
+        dims = list(dims_of_key(key))
         try:
-            e = ConcentrationEllipsoid(reg=self.reg, scale=SCALE, min_points=self.min_points).fit(
-                zp
-            )
+            e = ConcentrationEllipsoid(
+                reg=self.reg, scale=SCALE[dims], min_points=self._min_points(key)
+            ).fit(zp)
         except (ValueError, StateMapError):
             return None
-        full = full_boundary(self.boundary, N_FEATURES, self.gaussian_quantile)
+        full = full_boundary(self.boundary, len(dims), self.gaussian_quantile)
         d_pos = e.mahalanobis(zp)
         d_ok = e.mahalanobis(zo)
         d_neg = e.mahalanobis(zn) if len(zn) else np.empty(0)
-        b, prec, _ = bounded_boundary(d_ok, d_neg, full, self.precision_target, self.min_points)
+        mp = self._min_points(key)
+        b, prec, _ = bounded_boundary(d_ok, d_neg, full, self._precision_target(key), mp)
         inside = int((d_pos <= b).sum())
-        if b <= 0 or inside < self.min_points:
+        if b <= 0 or inside < mp:
             return None
         n_trials = int(len(np.unique(trials[d_pos <= b])))
         if n_trials < self.min_trials:
@@ -559,4 +842,10 @@ class StateSpaceBuilder:
             "negatives_inside": int((d_neg <= b).sum()),
             "boundary_scale": round(b / full, 4),
         }
-        return State(e.mean_, e.covariance_, int(action), int(level), b, stats)
+        return State(e.mean_, e.covariance_, int(action), int(level), b, stats, key)
+
+
+def _label(state: State) -> str:
+    """``FF`` for a both-in-view state, ``FB@ball/goal=left`` for others (progress lines)."""
+    name = Action(state.action).name
+    return name if state.key == 0 else f"{name}@{KEY_NAMES[state.key]}"

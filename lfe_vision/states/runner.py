@@ -30,7 +30,8 @@ class TrialResults:
     """Results of a batch of trials; vectors are ragged (CSR: ``offsets``).
 
     ``vectors[offsets[i]:offsets[i+1]]`` are the observations of trial ``i``'s repeated-action
-    phase, from the start up to (not including) the one that entered the target.
+    phase, from the start up to (not including) the one that entered the target; NaN columns
+    are objects out of view, whose last-seen sides ``ball_side``/``goal_side`` give.
     """
 
     actions: np.ndarray  # (N,)
@@ -39,6 +40,17 @@ class TrialResults:
     verify_steps: np.ndarray  # (N,) periods spent following the target map afterwards
     offsets: np.ndarray  # (N + 1,)
     vectors: np.ndarray  # (total, 5)
+    ball_side: np.ndarray | None = None  # (total,) last-seen sides (Side values); None: unknown
+    goal_side: np.ndarray | None = None  # (total,)
+
+    @property
+    def sides(self) -> tuple[np.ndarray, np.ndarray]:
+        """Last-seen sides of ball and goal per row of ``vectors`` (zeros = unknown if absent)."""
+        zeros = np.zeros(len(self.vectors), dtype=np.int64)
+        return (
+            zeros if self.ball_side is None else np.asarray(self.ball_side, dtype=np.int64),
+            zeros if self.goal_side is None else np.asarray(self.goal_side, dtype=np.int64),
+        )
 
     @property
     def success(self) -> np.ndarray:
@@ -61,8 +73,12 @@ class TrialResults:
 class TrialRunner(Protocol):
     """What the builder needs from the world."""
 
-    def starts(self, n: int, *, seed: int, difficulty: tuple[float, float]) -> list[Any]:
-        """``n`` start situations with ball and goal in view (opaque to the builder)."""
+    def starts(self, n: int, *, seed: int, difficulty: tuple[float, float], kind: str) -> list[Any]:
+        """``n`` start situations (opaque to the builder) of ``kind``.
+
+        ``visible``: ball and goal in view; ``turned``: a short turn away from such a view;
+        ``anywhere``: any situation on the field. ``difficulty`` grows from easy to hard.
+        """
 
     def run(
         self,
@@ -73,11 +89,21 @@ class TrialRunner(Protocol):
         verify: bool,
         max_steps: int,
         seed: int,
+        partial: bool,
     ) -> TrialResults:
-        """Run one trial per (start, action) pair; see the module docstring."""
+        """Run one trial per (start, action) pair; see the module docstring.
+
+        ``partial``: a partial-view level, whose trials go on when ball or goal leave the view.
+        """
 
     def start_vectors(self, starts: list[Any]) -> np.ndarray:
-        """The feature vector (n, 5) seen at each start, before any action."""
+        """The feature vector (n, 5) seen at each start, before any action (NaN: not in view)."""
+
+    def start_sides(self, starts: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+        """Sides (``Side`` values) ball and goal were last seen on before each start, (n,) each.
+
+        ``Side.UNKNOWN`` where nothing was seen; the keys of partial views need them.
+        """
 
     def closed_loop(
         self, starts: list[Any], target: StateMap, *, seed: int

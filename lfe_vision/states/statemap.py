@@ -1,17 +1,22 @@
-"""The state map: states (ellipsoid, action, level) and vectorised classification.
+"""The state map: states (ellipsoid, action, level, view key) and vectorised classification.
 
 A vector is classified into the state whose ellipsoid contains it with the smallest normalised
-distance ``Delta_j = (z - mu_j)^T Sigma_j^-1 (z - mu_j)`` (paper, Section 3.2 step 4); a vector
-in no ellipsoid, or with ball or goal not visible, is "unknown" (-1). Distances are computed for
-all states at once as one matrix product: with ``P_j = Sigma_j^-1 = W_j W_j^T``,
+distance ``Delta_j = (z - mu_j)^T Sigma_j^-1 (z - mu_j)`` (paper, Section 3.2 step 4), among
+the states filed under the vector's own view key (``views.py``: both objects in view, only the
+ball with the goal's last-seen side, only the goal with the ball's, or neither with both
+sides). A state of a partial view lives in the components that are visible; a state of the
+view with nothing in sight is discrete (``Delta = 0`` for every vector of its key). A vector in
+no state is "unknown" (-1). Distances are computed per view for all its states at once as one
+matrix product: with ``P_j = Sigma_j^-1 = W_j W_j^T``,
 
     Delta_j(z) = sum_{a<=b} c_ab z_a z_b + sum_a l_a z_a + k,
     c_aa = P_aa, c_ab = 2 P_ab (a < b), l = -2 P_j mu_j, k = mu_j^T P_j mu_j,
 
 so ``Delta = Phi(z) C`` with quadratic features ``Phi = [z_a z_b (a <= b), z, 1]``.
 
-Saved as one JSON file (format ``lfe-state-map``, version ``FORMAT_VERSION``); floats are
-written with ``repr`` precision, so a load gives back exactly the same numbers.
+Saved as one JSON file (format ``lfe-state-map``, version ``FORMAT_VERSION``; version 1 files,
+whose states all see both objects, still load); floats are written with ``repr`` precision, so
+a load gives back exactly the same numbers.
 """
 
 from __future__ import annotations
@@ -28,24 +33,40 @@ from lfe_vision.features import Features
 from lfe_vision.jsonfile import read_json, write_json
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.transform import transform
+from lfe_vision.states.views import (
+    KEY_NAMES,
+    VIEW_DIMS,
+    VIEW_NAMES,
+    VIEW_NONE,
+    dims_of_key,
+    keys_of,
+    parse_key,
+    view_of_key,
+    views_of,
+)
 
 FORMAT = "lfe-state-map"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READ_VERSIONS = (1, 2)
 TRANSFORM = "log-size-relative-pos-v1"
 UNKNOWN = -1
 _CHUNK = 1 << 16
 
 
-def check_header(d: Any, source: str, *, fmt: str, version: int, what: str) -> None:
+def check_header(
+    d: Any, source: str, *, fmt: str, version: int | tuple[int, ...], what: str
+) -> None:
     """Raise StateMapError unless ``d`` is a ``fmt`` dict of ``version`` in our transform.
 
     The shared head of every saved state partition (state maps, kd states).
     """
+    versions = (version,) if isinstance(version, int) else tuple(version)
     if not isinstance(d, dict) or d.get("format") != fmt:
         raise StateMapError(f"{source} is not a {what} (expected format {fmt!r})")
-    if d.get("version") != version:
+    if d.get("version") not in versions:
         raise StateMapError(
-            f"{source} has {fmt} format version {d.get('version')!r}; this version reads {version}"
+            f"{source} has {fmt} format version {d.get('version')!r}; "
+            f"this version reads {', '.join(map(str, versions))}"
         )
     if d.get("transform") != TRANSFORM:
         raise StateMapError(
@@ -53,27 +74,65 @@ def check_header(d: Any, source: str, *, fmt: str, version: int, what: str) -> N
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class State:
-    """One state: an ellipsoid in the transformed space, its action and its level (S1, S2, ...)."""
+    """One state: an ellipsoid in the transformed space, its action, level (S1, S2, ...) and key.
+
+    ``key`` (``views.py``) says which view the state is for; ``mean`` and ``covariance`` live
+    in that view's visible components (``dims``): 5, 2, 3 or 0 of them.
+    """
 
     mean: np.ndarray
     covariance: np.ndarray
     action: int
     level: int
     boundary: float
-    stats: dict[str, Any] = field(default_factory=dict, compare=False)
+    stats: dict[str, Any] = field(default_factory=dict)
+    key: int = 0
+
+    def __post_init__(self) -> None:
+        m = len(dims_of_key(self.key))
+        if self.mean.shape != (m,) or self.covariance.shape != (m, m):
+            raise StateMapError(
+                f"state for view {KEY_NAMES[self.key]!r} needs a mean of shape ({m},) and a "
+                f"covariance of shape ({m}, {m}), got {self.mean.shape} and {self.covariance.shape}"
+            )
+
+    @property
+    def dims(self) -> tuple[int, ...]:
+        """Feature columns the state lives in."""
+        return dims_of_key(self.key)
+
+    @property
+    def view(self) -> int:
+        """View kind of the state (``views.VIEW_*``)."""
+        return view_of_key(self.key)
 
     @property
     def ellipsoid(self) -> ConcentrationEllipsoid:
-        """The state's ellipsoid as an estimator object."""
+        """The state's ellipsoid as an estimator object (not for the discrete no-view states)."""
+        if not self.dims:
+            raise StateMapError("a state of the view with nothing in sight has no ellipsoid")
         return ConcentrationEllipsoid.from_params(
             self.mean, self.covariance, boundary=self.boundary
         )
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, State):
+            return NotImplemented
+        return (
+            (self.action, self.level, self.boundary, self.key)
+            == (other.action, other.level, other.boundary, other.key)
+            and np.array_equal(self.mean, other.mean)
+            and np.array_equal(self.covariance, other.covariance)
+        )
+
+    __hash__ = None  # mutable arrays inside
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict."""
         return {
+            "key": KEY_NAMES[self.key],
             "mean": self.mean.tolist(),
             "covariance": self.covariance.tolist(),
             "action": Action(self.action).name,
@@ -84,19 +143,45 @@ class State:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> State:
-        """Inverse of ``to_dict``."""
-        mean = np.asarray(d["mean"], dtype=np.float64)
-        cov = np.asarray(d["covariance"], dtype=np.float64)
-        if mean.ndim != 1 or cov.shape != (len(mean), len(mean)):
-            raise StateMapError(f"state has mean of shape {mean.shape} and covariance {cov.shape}")
+        """Inverse of ``to_dict`` (version 1 states, without a key, see both objects)."""
+        key = parse_key(d.get("key", "both"))
+        m = len(dims_of_key(key))
+        for name in ("mean", "covariance"):
+            _check_numbers(d[name], name)
+        mean = np.asarray(d["mean"], dtype=np.float64).reshape(-1)
+        cov = (
+            np.asarray(d["covariance"], dtype=np.float64).reshape(m, m)
+            if m == 0
+            else (np.asarray(d["covariance"], dtype=np.float64))
+        )
+        if mean.shape != (m,) or cov.shape != (m, m):
+            raise StateMapError(
+                f"state for view {KEY_NAMES[key]!r} has mean of shape {mean.shape} and "
+                f"covariance {cov.shape}; expected ({m},) and ({m}, {m})"
+            )
+        if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
+            raise StateMapError(f"state for view {KEY_NAMES[key]!r} has non-finite numbers")
+        boundary = float(d["boundary"])
+        if not np.isfinite(boundary) or boundary <= 0:
+            raise StateMapError(f"state boundary must be a positive number, got {boundary!r}")
         return cls(
             mean,
             cov,
             int(Action.parse(d["action"])),
             int(d["level"]),
-            float(d["boundary"]),
+            boundary,
             dict(d.get("stats", {})),
+            key,
         )
+
+
+def _check_numbers(value: Any, name: str) -> None:
+    """Raise StateMapError unless ``value`` is a (nested) list of JSON numbers."""
+    if isinstance(value, list):
+        for v in value:
+            _check_numbers(v, name)
+    elif isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise StateMapError(f"state {name} holds {value!r}, not a number")
 
 
 class StateMap:
@@ -111,22 +196,32 @@ class StateMap:
 
     def _compile(self) -> None:
         k = len(self.states)
-        m = len(self.states[0].mean) if k else 5
-        self._m = m
-        self._pairs = np.array([(a, b) for a in range(m) for b in range(a, m)])
-        self._coef = np.zeros((len(self._pairs) + m + 1, k))
-        self._bound = np.array([s.boundary for s in self.states])
+        self._bound = np.array([s.boundary for s in self.states], dtype=np.float64)
         self._level = np.array([s.level for s in self.states], dtype=np.int64)
         self._action = np.array([s.action for s in self.states], dtype=np.int64)
-        for j, s in enumerate(self.states):
-            w = s.ellipsoid.whitener_
-            prec = w @ w.T
-            quad = (
-                np.where(self._pairs[:, 0] == self._pairs[:, 1], 1.0, 2.0)
-                * prec[self._pairs[:, 0], self._pairs[:, 1]]
-            )
-            lin = -2.0 * prec @ s.mean
-            self._coef[:, j] = np.concatenate([quad, lin, [s.mean @ prec @ s.mean]])
+        self._key = np.array([s.key for s in self.states], dtype=np.int64)
+        # Per view: its states' columns of the (N, K) distance matrix and their coefficients.
+        self._views: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
+        for view, dims in enumerate(VIEW_DIMS):
+            cols = np.flatnonzero([s.view == view for s in self.states]) if k else np.empty(0, int)
+            if not len(cols):
+                self._views.append(None)
+                continue
+            m = len(dims)
+            pairs = np.array([(a, b) for a in range(m) for b in range(a, m)], dtype=np.int64)
+            coef = np.zeros((len(pairs) + m + 1, len(cols)))
+            for c, j in enumerate(cols):
+                s = self.states[j]
+                if not m:
+                    continue  # the discrete no-view states: Delta = 0
+                w = s.ellipsoid.whitener_
+                prec = w @ w.T
+                quad = (
+                    np.where(pairs[:, 0] == pairs[:, 1], 1.0, 2.0) * prec[pairs[:, 0], pairs[:, 1]]
+                )
+                lin = -2.0 * prec @ s.mean
+                coef[:, c] = np.concatenate([quad, lin, [s.mean @ prec @ s.mean]])
+            self._views.append((cols, pairs.reshape(-1, 2), coef))
 
     # -------------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -152,22 +247,59 @@ class StateMap:
         """Boundary of each state."""
         return self._bound
 
-    def deltas_z(self, Z: np.ndarray) -> np.ndarray:
-        """Normalised distances (N, K) of transformed vectors to every state (NaN rows stay NaN)."""
-        Z = np.atleast_2d(np.asarray(Z, dtype=np.float64))
-        n, k = len(Z), len(self.states)
-        out = np.empty((n, k))
-        pa, pb = self._pairs[:, 0], self._pairs[:, 1]
-        for lo in range(0, n, _CHUNK):
-            z = Z[lo : lo + _CHUNK]
-            phi = np.concatenate([z[:, pa] * z[:, pb], z, np.ones((len(z), 1))], axis=1)
-            # Rounding can leave a distance a hair below zero at the centre; it is >= 0.
-            out[lo : lo + _CHUNK] = np.maximum(phi @ self._coef, 0.0)
-        return out
+    @property
+    def keys(self) -> np.ndarray:
+        """View key of each state (``views.py``)."""
+        return self._key
 
-    def deltas(self, X: np.ndarray) -> np.ndarray:
-        """Normalised distances (N, K) of feature vectors (N, 5) to every state."""
-        return self.deltas_z(transform(np.atleast_2d(X)))
+    def deltas(
+        self,
+        X: np.ndarray,
+        ball_side: np.ndarray | None = None,
+        goal_side: np.ndarray | None = None,
+        *,
+        match_sides: bool = True,
+    ) -> np.ndarray:
+        """Normalised distances (N, K) of feature vectors (N, 5) to every state.
+
+        NaN where the vector's view key is not the state's (it can never lie inside). Sides
+        are the last-seen sides of ball and goal (``Side`` values); they key the partial views
+        and count as unknown when not given. ``match_sides=False`` gives the distances to every
+        state of the same view kind whatever its sides (for the nearest-state default).
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        n, k = len(X), len(self.states)
+        out = np.full((n, k), np.nan)
+        if not k or not n:
+            return out
+        Z = transform(X)
+        views = views_of(X)
+        keys = keys_of(X, ball_side, goal_side)
+        for view, packed in enumerate(self._views):
+            if packed is None:
+                continue
+            rows = np.flatnonzero(views == view)
+            if not len(rows):
+                continue
+            cols, pairs, coef = packed
+            dims = list(VIEW_DIMS[view])
+            same = (
+                keys[rows][:, None] == self._key[cols][None, :]
+                if match_sides
+                else np.ones((len(rows), len(cols)), dtype=bool)
+            )
+            if view == VIEW_NONE:
+                d = np.zeros((len(rows), len(cols)))
+            else:
+                d = np.empty((len(rows), len(cols)))
+                pa, pb = pairs[:, 0], pairs[:, 1]
+                for lo in range(0, len(rows), _CHUNK):
+                    z = Z[rows[lo : lo + _CHUNK]][:, dims]
+                    phi = np.concatenate([z[:, pa] * z[:, pb], z, np.ones((len(z), 1))], axis=1)
+                    # Rounding can leave a distance a hair below zero at the centre; it is >= 0.
+                    d[lo : lo + _CHUNK] = np.maximum(phi @ coef, 0.0)
+            out[np.ix_(rows, cols)] = np.where(same, d, np.nan)
+        return out
 
     def classify_deltas(self, deltas: np.ndarray, max_level: int | None = None) -> np.ndarray:
         """State index per row (smallest Delta among containing states), UNKNOWN if none."""
@@ -182,14 +314,47 @@ class StateMap:
         idx = masked.argmin(axis=1)
         return np.where(np.isfinite(masked[np.arange(len(idx)), idx]), idx, UNKNOWN)
 
-    def classify(self, X: np.ndarray, max_level: int | None = None) -> np.ndarray:
-        """State index per feature vector (N, 5); UNKNOWN (-1) where in no state or not visible."""
-        return self.classify_deltas(self.deltas(X), max_level)
+    def nearest_deltas(self, deltas: np.ndarray) -> np.ndarray:
+        """The state of the vector's own key nearest by ``Delta / boundary``, inside or not.
+
+        UNKNOWN where the map has no state of that key.
+        """
+        if not len(self.states):
+            return np.full(len(deltas), UNKNOWN)
+        rel = np.where(np.isfinite(deltas), deltas / np.maximum(self._bound, 1e-12), np.inf)
+        idx = rel.argmin(axis=1)
+        return np.where(np.isfinite(rel[np.arange(len(idx)), idx]), idx, UNKNOWN)
+
+    def classify(
+        self,
+        X: np.ndarray,
+        max_level: int | None = None,
+        *,
+        ball_side: np.ndarray | None = None,
+        goal_side: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """State index per feature vector (N, 5); UNKNOWN (-1) where in no state.
+
+        ``ball_side``/``goal_side``: last-seen sides (see ``deltas``).
+        """
+        return self.classify_deltas(self.deltas(X, ball_side, goal_side), max_level)
 
     def action_for(self, features: Features) -> Action | None:
         """The action of the state ``features`` falls in, or None when unknown."""
-        s = int(self.classify(features.vector()[None])[0])
+        s = int(
+            self.classify(
+                features.vector()[None],
+                ball_side=np.array([int(features.ball_side)]),
+                goal_side=np.array([int(features.goal_side)]),
+            )[0]
+        )
         return None if s == UNKNOWN else Action(self.states[s].action)
+
+    def view_counts(self) -> dict[str, int]:
+        """Number of states per view kind (``both``, ``ball``, ``goal``, ``none``)."""
+        return {
+            name: int(sum(s.view == v for s in self.states)) for v, name in enumerate(VIEW_NAMES)
+        }
 
     # -------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -209,9 +374,11 @@ class StateMap:
     @classmethod
     def from_dict(cls, d: Any, source: str = "<dict>") -> StateMap:
         """Build a map from ``to_dict`` output, raising StateMapError naming what is wrong."""
-        check_header(d, source, fmt=FORMAT, version=FORMAT_VERSION, what="state map")
+        check_header(d, source, fmt=FORMAT, version=READ_VERSIONS, what="state map")
         try:
             states = [State.from_dict(s) for s in d["states"]]
+        except StateMapError as exc:
+            raise StateMapError(f"{source}: {exc}") from exc
         except (KeyError, TypeError, ValueError) as exc:
             raise StateMapError(f"{source} has a malformed state: {exc!r}") from exc
         return cls(states, d.get("metadata", {}))

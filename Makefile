@@ -1,11 +1,16 @@
 # Two set-up commands: `make demo` and `make test`. Both create .venv when it is missing and
-# install the project into it (editable, with the test extra) first.
+# install the project into it (editable, with the test extra) first. `make peers` and
+# `make test-peers` add the [peers] extra (Stable-Baselines3 and a CPU build of torch).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+PEERS_STAMP := $(VENV)/.installed-peers
+# Training steps of each peer in `make peers` (the comparison at a small scale, about a minute
+# each; docs/peers.md has the full-scale command).
+PEER_STEPS ?= 200000
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-peers peers lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,7 +22,18 @@ demo: $(STAMP)
 	$(BIN)/lfe demo --out out/demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not peers"
+
+$(PEERS_STAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,peers]'
+	touch $(PEERS_STAMP)
+
+peers: $(PEERS_STAMP)
+	$(BIN)/lfe peers ppo --steps $(PEER_STEPS) --out out/peers/ppo
+	$(BIN)/lfe peers dqn --steps $(PEER_STEPS) --out out/peers/dqn
+
+test-peers: $(PEERS_STAMP)
+	$(BIN)/python -m pytest -q -m peers
 
 lint: $(STAMP)
 	$(BIN)/ruff check lfe_vision sim_render tools tests

@@ -22,6 +22,7 @@ SUBCOMMANDS = (
     "build-states",
     "replay",
     "qlearn",
+    "peers",
     "robustness",
     "reproduce",
     "bench",

@@ -1,0 +1,371 @@
+"""A trained Stable-Baselines3 network as a saved policy (format ``lfe-sb3-policy``).
+
+The peers (PPO and DQN, ``lfe peers``) save one JSON file like every other method, so
+``lfe_vision.policies`` loads them and ``lfe replay`` / ``lfe robustness --methods`` run them
+with vision in the loop. The file embeds the SB3 model zip (``model.save``) as base64: the
+policy registry hands factories a dict, not a path, so a zip beside the JSON could get lost or
+mismatched; one file is copied, moved and checked as one.
+
+- ``PeerRule``: the greedy network for ``n`` robots at once on feature vectors (``reset(n)``,
+  ``act(vectors, ball_side, goal_side)``), for ``sim_render.policy_eval.run_policy_fast``. It
+  encodes the features exactly as the environment did in training
+  (``lfe_vision.observations.encode``, the last-seen sides, then ``FEATURE_SCALE``) and takes
+  the network's deterministic action, decided at the first period of an episode and every
+  ``action_repeat`` periods after it and held in between, as in training
+  (``peer_config.PeerConfig.action_repeat``). A network has no discrete states:
+  ``info["state"]`` is -1 and ``info["reason"]`` 0 (the policy itself chose, its held
+  repeats included) every period.
+- ``PeerController``: one robot on frames: ``Perception`` -> the same encoding -> the action.
+- ``PixelPeerController``: a pixel-trained network (``CnnPolicy``) on the frame itself, resized
+  as in training (``lfe_vision.observations.resize_frame``); perception only reports features.
+
+File (JSON)::
+
+    {"format": "lfe-sb3-policy", "version": 1, "learner": "ppo" | "dqn",
+     "observation": "features" | "pixels", "action_repeat": 4, "obs_scale": [9 floats] | null,
+     "pixel_shape": [h, w] | null, "model_zip_b64": "...", "config": {PeerConfig},
+     "report": {...}, "versions": {"stable_baselines3": ..., "torch": ...}}
+
+Loading needs the ``[peers]`` extra (Stable-Baselines3 and torch); without it a load raises
+``PeerPolicyError`` saying how to install it. Inference runs on the CPU with one torch thread.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lfe_vision.actions import N_ACTIONS, Action
+from lfe_vision.control import VectorController
+from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.jsonfile import read_json, write_json
+from lfe_vision.observations import N_OBS, encode, resize_frame
+
+FORMAT = "lfe-sb3-policy"
+FORMAT_VERSION = 1
+#: Divides the observation columns before the network sees them: the pixel columns by half the
+#: image width (256 px), so that views in the image lie in about [-2, 2]; the ratio, flags and
+#: sides are already in [-1, 1]. A fixed scale (not running statistics) keeps training and
+#: replay identical and needs nothing but this constant in the file.
+FEATURE_SCALE = np.array([256.0, 256.0, 256.0, 256.0, 1.0, 1.0, 1.0, 1.0, 1.0], dtype=np.float32)
+INSTALL_HINT = "install the peers extra: pip install -e '.[peers]' (or make peers)"
+#: What a policy file's loader may replace in the saved model: schedules are training state.
+_INFERENCE_OBJECTS = {
+    "learning_rate": 0.0,
+    "lr_schedule": lambda _: 0.0,
+    "clip_range": lambda _: 0.0,
+    "exploration_schedule": lambda _: 0.0,
+}
+
+
+class PeerPolicyError(StateMapError):
+    """A saved peer policy is corrupted, foreign, or cannot be loaded (extra not installed)."""
+
+
+def require_sb3() -> Any:
+    """The ``stable_baselines3`` module, torch limited to one thread; PeerPolicyError if absent."""
+    try:
+        import stable_baselines3
+        import torch
+    except ImportError as exc:
+        raise PeerPolicyError(
+            f"Stable-Baselines3 peers need stable-baselines3 and torch ({exc}); {INSTALL_HINT}"
+        ) from None
+    torch.set_num_threads(1)
+    return stable_baselines3
+
+
+def learner_class(learner: str) -> Any:
+    """The SB3 algorithm class of ``learner`` (``"ppo"`` or ``"dqn"``)."""
+    sb3 = require_sb3()
+    classes = {"ppo": sb3.PPO, "dqn": sb3.DQN}
+    if learner not in classes:
+        raise ConfigError(f"unknown learner {learner!r}; expected one of {tuple(classes)}")
+    return classes[learner]
+
+
+def scale_observations(obs: np.ndarray, scale: np.ndarray = FEATURE_SCALE) -> np.ndarray:
+    """Encoded observations (N, 9) divided by ``scale`` (float32): what the network sees."""
+    return (np.asarray(obs, dtype=np.float32) / np.asarray(scale, dtype=np.float32)).astype(
+        np.float32
+    )
+
+
+def greedy_actions(model: Any, obs: np.ndarray) -> np.ndarray:
+    """The network's deterministic actions (N,) int64 for a batch of observations."""
+    actions, _ = model.predict(obs, deterministic=True)
+    return np.asarray(actions, dtype=np.int64).reshape(len(obs))
+
+
+# -- the file ----------------------------------------------------------------------------------
+@dataclass
+class PeerPolicy:
+    """A trained SB3 model with its settings, as saved and loaded (see the module docstring)."""
+
+    learner: str
+    observation: str
+    model_zip: bytes
+    action_repeat: int = 1  # control periods each decision is held
+    obs_scale: np.ndarray | None = None  # (9,) for features
+    pixel_shape: tuple[int, int] | None = None  # for pixels
+    config: dict = field(default_factory=dict)
+    report: dict = field(default_factory=dict)
+    versions: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.learner not in ("ppo", "dqn"):
+            raise PeerPolicyError(f"unknown learner {self.learner!r}; expected 'ppo' or 'dqn'")
+        if self.observation == "features":
+            scale = FEATURE_SCALE if self.obs_scale is None else self.obs_scale
+            self.obs_scale = np.asarray(scale, dtype=np.float32)
+            if self.obs_scale.shape != (N_OBS,) or not (self.obs_scale > 0).all():
+                raise PeerPolicyError(
+                    f"obs_scale must be {N_OBS} positive numbers, got {self.obs_scale.tolist()}"
+                )
+        elif self.observation == "pixels":
+            if self.pixel_shape is None or len(self.pixel_shape) != 2:
+                raise PeerPolicyError(
+                    f"a pixel policy needs pixel_shape (h, w), got {self.pixel_shape!r}"
+                )
+            self.pixel_shape = (int(self.pixel_shape[0]), int(self.pixel_shape[1]))
+        else:
+            raise PeerPolicyError(
+                f"unknown observation {self.observation!r}; expected 'features' or 'pixels'"
+            )
+        if not isinstance(self.model_zip, bytes) or not self.model_zip:
+            raise PeerPolicyError("a peer policy needs the model's zip bytes")
+        if (
+            isinstance(self.action_repeat, bool)
+            or not isinstance(self.action_repeat, (int, np.integer))
+            or self.action_repeat < 1
+        ):
+            raise PeerPolicyError(f"action_repeat must be an int >= 1, got {self.action_repeat!r}")
+        self.action_repeat = int(self.action_repeat)
+        self._model: Any = None
+
+    @classmethod
+    def from_model(
+        cls, model: Any, config: dict, *, report: dict | None = None, scale: Any = None
+    ) -> PeerPolicy:
+        """A policy of a trained SB3 ``model`` and the ``PeerConfig.to_dict()`` it was run with."""
+        import stable_baselines3
+        import torch
+
+        buf = io.BytesIO()
+        model.save(buf)
+        pixels = config.get("observation") == "pixels"
+        return cls(
+            learner=config["learner"],
+            observation=config.get("observation", "features"),
+            model_zip=buf.getvalue(),
+            action_repeat=int(config.get("action_repeat", 1)),
+            obs_scale=None if pixels else (FEATURE_SCALE if scale is None else scale),
+            pixel_shape=tuple(config["pixel_shape"]) if pixels else None,
+            config=dict(config),
+            report=dict(report or {}),
+            versions={
+                "stable_baselines3": stable_baselines3.__version__,
+                "torch": torch.__version__,
+            },
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON document (see the module docstring)."""
+        return {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "learner": self.learner,
+            "observation": self.observation,
+            "action_repeat": self.action_repeat,
+            "obs_scale": None if self.obs_scale is None else self.obs_scale.tolist(),
+            "pixel_shape": None if self.pixel_shape is None else list(self.pixel_shape),
+            "model_zip_b64": base64.b64encode(self.model_zip).decode("ascii"),
+            "config": self.config,
+            "report": self.report,
+            "versions": self.versions,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any) -> PeerPolicy:
+        """Inverse of ``to_dict``; PeerPolicyError naming what is wrong otherwise."""
+        if not isinstance(d, dict):
+            raise PeerPolicyError(
+                f"not a peer policy: expected a JSON object, got {type(d).__name__}"
+            )
+        if d.get("format") != FORMAT:
+            raise PeerPolicyError(
+                f"not a peer policy: format {d.get('format')!r}, expected {FORMAT!r}"
+            )
+        if d.get("version") != FORMAT_VERSION:
+            raise PeerPolicyError(
+                f"peer policy version {d.get('version')!r} is not supported "
+                f"(this build reads version {FORMAT_VERSION})"
+            )
+        missing = [k for k in ("learner", "observation", "model_zip_b64") if k not in d]
+        if missing:
+            raise PeerPolicyError(f"peer policy lacks {missing}")
+        try:
+            blob = base64.b64decode(d["model_zip_b64"], validate=True)
+        except (TypeError, ValueError) as exc:
+            raise PeerPolicyError(f"peer policy's model_zip_b64 is not base64: {exc}") from None
+        return cls(
+            learner=d["learner"],
+            observation=d["observation"],
+            model_zip=blob,
+            action_repeat=d.get("action_repeat", 1),
+            obs_scale=d.get("obs_scale"),
+            pixel_shape=d.get("pixel_shape"),
+            config=dict(d.get("config") or {}),
+            report=dict(d.get("report") or {}),
+            versions=dict(d.get("versions") or {}),
+        )
+
+    def save(self, path: str | Path) -> Path:
+        """Write the JSON file atomically (parents created); returns the path."""
+        return write_json(path, self.to_dict(), allow_nan=False)
+
+    @classmethod
+    def load(cls, path: str | Path) -> PeerPolicy:
+        """Read a file written by ``save`` (PeerPolicyError if missing, corrupted or foreign)."""
+        d = read_json(path, what="peer policy", error=PeerPolicyError)
+        try:
+            return cls.from_dict(d)
+        except PeerPolicyError as exc:
+            raise PeerPolicyError(f"{path}: {exc}") from None
+
+    # -- the network -------------------------------------------------------------------------
+    def model(self) -> Any:
+        """The SB3 model (loaded once, on the CPU, for inference)."""
+        if self._model is None:
+            cls = learner_class(self.learner)
+            try:
+                self._model = cls.load(
+                    io.BytesIO(self.model_zip), device="cpu", custom_objects=_INFERENCE_OBJECTS
+                )
+            except Exception as exc:  # a zip SB3 cannot read: name it, whatever SB3 raised
+                raise PeerPolicyError(f"cannot load the {self.learner} model: {exc}") from None
+        return self._model
+
+    def rule(self) -> PeerRule:
+        """The vectorised greedy rule on feature vectors (features policies only)."""
+        if self.observation != "features":
+            raise ConfigError(
+                f"a {self.observation} policy acts on frames, not feature vectors; run it "
+                "with vision in the loop (lfe replay)"
+            )
+        return PeerRule(self.model(), self.obs_scale, action_repeat=self.action_repeat)
+
+
+# -- decision rules and controllers --------------------------------------------------------------
+class PeerRule:
+    """The network's greedy action for ``n`` robots at once (see the module docstring)."""
+
+    def __init__(
+        self, model: Any, scale: np.ndarray | None = None, *, action_repeat: int = 1
+    ) -> None:
+        self.model = model
+        self.scale = FEATURE_SCALE if scale is None else np.asarray(scale, dtype=np.float32)
+        self.action_repeat = int(action_repeat)
+        self.reset(1)
+
+    def reset(self, n: int) -> None:
+        """New episodes for ``n`` robots (the network keeps no memory; the sides come in)."""
+        self.n = int(n)
+        self.periods = 0  # periods acted this episode (all robots start together)
+        self.action = np.full(self.n, int(Action.SS), dtype=np.int64)
+
+    def observations(
+        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+    ) -> np.ndarray:
+        """What the network sees (N, 9): the environment's encoding, scaled."""
+        return scale_observations(encode(vectors, ball_side, goal_side), self.scale)
+
+    def act(
+        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Actions (n,) for vectors (n, 5) and last-seen sides; info: state (-1), reason (0).
+
+        The network decides when ``periods % action_repeat == 0`` and the action is held
+        otherwise.
+        """
+        vectors = np.atleast_2d(vectors)
+        n = len(vectors)
+        if self.periods % self.action_repeat == 0 or len(self.action) != n:
+            obs = self.observations(vectors, ball_side, goal_side)
+            self.action = greedy_actions(self.model, obs)
+        self.periods += 1
+        actions = self.action.copy()
+        return actions, {
+            "state": np.full(n, -1, dtype=np.int64),  # a network: no discrete states
+            "reason": np.zeros(n, dtype=np.int64),  # control.REASON_STATE: the policy chose
+        }
+
+
+class PeerController(VectorController):
+    """One robot on frames: ``Perception`` -> the training encoding -> the network's action."""
+
+    def __init__(self, policy: PeerPolicy, perception: Any) -> None:
+        self.policy = policy
+        super().__init__(policy.rule(), perception)
+
+    def describe(self, state: int, info: dict[str, np.ndarray]) -> dict[str, Any]:
+        """No level (a network has no states); the policy itself chose."""
+        return {"level": None, "learner": self.policy.learner, **super().describe(state, info)}
+
+
+class PixelPeerController:
+    """One robot on frames for a pixel-trained network: the resized frame -> the action.
+
+    ``perception`` (if given) only reports the features in ``info`` (recordings plot them);
+    the network never sees them.
+    """
+
+    def __init__(self, policy: PeerPolicy, perception: Any = None) -> None:
+        if policy.observation != "pixels":
+            raise ConfigError(f"expected a pixel policy, got observation {policy.observation!r}")
+        self.policy = policy
+        self.model = policy.model()
+        self.perception = perception
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new episode."""
+        self.periods = 0
+        self.action = int(Action.SS)
+        if hasattr(self.perception, "reset"):
+            self.perception.reset()
+
+    def act(self, frame: np.ndarray) -> tuple[Action, dict[str, Any]]:
+        """The network's greedy action for the RGB ``frame`` (held ``action_repeat`` periods)."""
+        if self.periods % self.policy.action_repeat == 0:
+            obs = resize_frame(np.asarray(frame), self.policy.pixel_shape)[None]
+            self.action = int(greedy_actions(self.model, obs)[0])
+        self.periods += 1
+        action = self.action
+        if not 0 <= action < N_ACTIONS:  # pragma: no cover - a Discrete(9) network
+            raise ConfigError(f"network chose action {action}, expected 0..{N_ACTIONS - 1}")
+        features = self.perception.extract(frame) if self.perception is not None else None
+        return Action(action), {
+            "features": features,
+            "state": -1,
+            "level": None,
+            "learner": self.policy.learner,
+            "reason": "state",
+        }
+
+
+def controller_factory(d: dict, perception: Any, policy: dict | None = None) -> Any:
+    """``lfe_vision.policies`` factory for ``lfe-sb3-policy`` files (no decision-rule options)."""
+    if policy:
+        raise ConfigError(
+            f"peer policies take no decision-rule options (PolicyConfig), got {sorted(policy)}"
+        )
+    peer = PeerPolicy.from_dict(d)
+    if peer.observation == "pixels":
+        return PixelPeerController(peer, perception)
+    return PeerController(peer, perception)

@@ -1,0 +1,131 @@
+"""The peers' settings, saved-file checks and the shared observation encoding (no extra needed).
+
+These run in ``make test``: nothing here imports Stable-Baselines3 or torch.
+"""
+
+from __future__ import annotations
+
+import base64
+import sys
+
+import numpy as np
+import pytest
+
+from lfe_vision import observations
+from lfe_vision.baselines.peer_config import PeerConfig
+from lfe_vision.baselines.peers import PeerPolicy, PeerPolicyError, require_sb3
+from lfe_vision.baselines.qlearning import DEFAULT_LEM, QLearningConfig
+from lfe_vision.errors import ConfigError, StateMapError
+
+
+def test_defaults_follow_the_q_learning_protocol():
+    cfg, q = PeerConfig(), QLearningConfig()
+    assert cfg.lem_stages == DEFAULT_LEM and cfg.anywhere_share == q.anywhere_share
+    assert cfg.plateau_window == q.plateau_window
+    assert cfg.plateau_tolerance == q.plateau_tolerance
+    assert cfg.max_episode_steps == q.max_episode_steps and cfg.gamma == q.discount
+    assert cfg.n_envs == 16 and cfg.eval_interval == cfg.total_steps // 12
+    assert PeerConfig(observation="pixels").n_envs == 4
+    # Discount per decision keeps the horizon in control periods.
+    assert cfg.action_repeat == 4
+    assert cfg.learner_kwargs()["gamma"] == pytest.approx(q.discount**4)
+    every = PeerConfig(action_repeat=1)
+    assert every.learner_kwargs()["gamma"] == q.discount
+    assert cfg.decisions(10) == 3 and every.decisions(10) == 10
+
+
+def test_starts_follow_the_lem_schedule():
+    cfg = PeerConfig(total_steps=1000, anywhere_share=0.5)
+    rng = np.random.default_rng(0)
+    difficulty, anywhere = cfg.starts(0, 200, rng)
+    assert difficulty == DEFAULT_LEM[0][1:] and not anywhere.any()
+    difficulty, anywhere = cfg.starts(999, 2000, rng)
+    assert difficulty == DEFAULT_LEM[-1][1:]
+    assert 0.45 < anywhere.mean() < 0.55  # from the last stage on
+
+
+def test_round_trip_and_resumable_settings():
+    cfg = PeerConfig(learner="dqn", total_steps=5000, seed=3, net_arch=(32, 16))
+    back = PeerConfig.from_dict(cfg.to_dict())
+    assert back == cfg
+    longer = PeerConfig(learner="dqn", total_steps=9000, seed=3, net_arch=(32, 16))
+    assert longer.resumable_dict() == cfg.resumable_dict()
+    assert PeerConfig(learner="dqn", seed=4).resumable_dict() != cfg.resumable_dict()
+
+
+@pytest.mark.parametrize(
+    ("over", "match"),
+    [
+        ({"learner": "sac"}, "unknown learner 'sac'"),
+        ({"observation": "depth"}, "unknown observation 'depth'"),
+        ({"learner": "dqn", "observation": "pixels"}, "PPO \\(CnnPolicy\\) only"),
+        ({"total_steps": 0}, "total_steps must be an int >= 1, got 0"),
+        ({"action_repeat": 0}, "action_repeat must be an int >= 1, got 0"),
+        ({"gamma": 0.0}, "gamma must be in \\(0, 1\\]"),
+        ({"anywhere_share": 1.5}, "anywhere_share must be in \\[0, 1\\]"),
+        ({"net_arch": ()}, "net_arch must be"),
+        ({"pixel_shape": (20, 20)}, "pixel_shape must be"),
+        ({"lem_stages": ((0.5, 0.0, 0.3),)}, "PeerConfig.lem_stages must be"),
+    ],
+)
+def test_bad_settings_are_named(over, match):
+    with pytest.raises(ConfigError, match=match):
+        PeerConfig(**over)
+    with pytest.raises(ConfigError, match="unknown PeerConfig fields"):
+        PeerConfig.from_dict({"speed": 3})
+
+
+def test_environment_encoding_is_the_library_one():
+    from sim_render import gym_obs
+
+    assert gym_obs.encode is observations.encode
+    assert gym_obs.OBS_COLUMNS == observations.OBS_COLUMNS
+    vec = np.array([[40.0, -20.0, np.nan, np.nan, np.nan]])
+    obs = observations.encode(vec, np.array([-1]), np.array([1]))
+    np.testing.assert_array_equal(obs, [[40, -20, 0, 0, 0, 1, 0, -1, 1]])
+
+
+def _file(**over) -> dict:
+    d = {
+        "format": "lfe-sb3-policy",
+        "version": 1,
+        "learner": "ppo",
+        "observation": "features",
+        "action_repeat": 4,
+        "obs_scale": [1.0] * 9,
+        "pixel_shape": None,
+        "model_zip_b64": base64.b64encode(b"PK-not-really").decode(),
+    }
+    d.update(over)
+    return d
+
+
+@pytest.mark.parametrize(
+    ("over", "match"),
+    [
+        ({"format": "lfe-q-table"}, "format 'lfe-q-table'"),
+        ({"version": 7}, "version 7"),
+        ({"model_zip_b64": "***"}, "not base64"),
+        ({"learner": "a2c"}, "unknown learner 'a2c'"),
+        ({"obs_scale": [1.0] * 3}, "obs_scale must be 9 positive"),
+        ({"action_repeat": 0}, "action_repeat must be an int >= 1"),
+        ({"observation": "pixels"}, "needs pixel_shape"),
+    ],
+)
+def test_corrupted_peer_files_are_named(over, match):
+    with pytest.raises(PeerPolicyError, match=match):
+        PeerPolicy.from_dict(_file(**over))
+    assert issubclass(PeerPolicyError, StateMapError)
+
+
+def test_round_trip_of_the_file_keeps_the_model_bytes(tmp_path):
+    p = PeerPolicy.from_dict(_file())
+    back = PeerPolicy.load(p.save(tmp_path / "p.json"))
+    assert back.model_zip == b"PK-not-really" and back.action_repeat == 4
+    assert back.to_dict() == p.to_dict()
+
+
+def test_without_the_extra_the_error_says_how_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails
+    with pytest.raises(PeerPolicyError, match=r"pip install -e '\.\[peers\]'"):
+        require_sb3()

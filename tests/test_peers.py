@@ -1,0 +1,386 @@
+"""The Stable-Baselines3 peers: a short run learns, the saved network replays, the CLI, resume.
+
+Every test here needs the ``[peers]`` extra and is marked ``peers`` (``make test-peers``; ``make
+test`` deselects them). Without the extra they fail, never skip: the ``sb3`` fixture imports
+Stable-Baselines3 and torch and fails with how to install them.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from lfe_vision.actions import Action
+from lfe_vision.baselines.peer_config import PeerConfig
+from lfe_vision.features import Features
+from lfe_vision.observations import remember_sides
+from lfe_vision.policies import controller_from_dict, load_policy_dict
+from sim_render import PlacementSampler, SceneConfig
+
+pytestmark = pytest.mark.peers
+
+#: The easy start set: ``visible`` placements of low difficulty (only stage of the schedule).
+EASY = (0.0, 0.3)
+
+
+@pytest.fixture(scope="module")
+def sb3():
+    try:
+        import stable_baselines3
+        import torch
+    except ImportError as exc:  # fail, never skip: the peers are part of the project
+        pytest.fail(f"the [peers] extra is missing ({exc}); pip install -e '.[test,peers]'")
+    torch.set_num_threads(1)
+    return stable_baselines3
+
+
+class UniformRandom:
+    """A uniformly random action every period (the vectorised rule shape)."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, n: int) -> None:
+        pass
+
+    def act(self, vectors, ball_side, goal_side):
+        n = len(vectors)
+        return self.rng.integers(0, 9, n), {"state": np.full(n, -1), "reason": np.zeros(n, int)}
+
+
+def _easy_config(**over) -> PeerConfig:
+    base = {
+        "learner": "ppo",
+        "total_steps": 100_000,
+        "eval_interval": 50_000,
+        "eval_episodes": 20,
+        "lem_stages": ((0.0, *EASY),),
+        "anywhere_share": 0.0,
+        "seed": 0,
+    }
+    return PeerConfig(**{**base, **over})
+
+
+@pytest.fixture(scope="module")
+def easy_run(sb3, tmp_path_factory):
+    """A short PPO run (about 20-40 s) on the easy start set, and its untrained twin."""
+    from sim_render.peer_training import PeerRun
+
+    scene = SceneConfig()
+    cfg = _easy_config()
+    val = PlacementSampler(scene, "visible", difficulty=EASY).sample(20, seed=31)
+    out = tmp_path_factory.mktemp("easy")
+    untrained = PeerRun(cfg, out / "untrained", scene=scene, validation=val, threads=1)
+    untrained._new_model()
+    untrained.close()
+    run = PeerRun(cfg, out / "trained", scene=scene, validation=val, threads=1)
+    report = run.fit()
+    run.close()
+    return {
+        "config": cfg,
+        "scene": scene,
+        "report": report,
+        "model": run.model,
+        "untrained": untrained.model,
+    }
+
+
+def test_the_extra_is_installed(sb3):
+    import torch
+
+    major, minor = (int(v) for v in sb3.__version__.split(".")[:2])
+    assert (major, minor) >= (2, 3)
+    assert torch.get_num_threads() == 1
+
+
+def test_short_ppo_run_learns_on_easy_starts(easy_run):
+    from lfe_vision.evaluation import wilson_interval
+    from sim_render.peer_training import FeatureEvaluator
+    from sim_render.policy_eval import run_policy_fast
+
+    cfg, scene = easy_run["config"], easy_run["scene"]
+    held = PlacementSampler(scene, "visible", difficulty=EASY).sample(200, seed=4242)
+    ev = FeatureEvaluator(held, scene, action_repeat=cfg.action_repeat, seed=3, threads=1)
+    try:
+        trained = ev.run(easy_run["model"])
+        untrained = ev.run(easy_run["untrained"])
+    finally:
+        ev.close()
+    rand = run_policy_fast(UniformRandom(5), held, config=scene, seed=3)
+    for name, r in (("trained", trained), ("untrained", untrained), ("uniform random", rand)):
+        ci = wilson_interval(r["successes"], r["episodes"])
+        print(f"{name}: {r['successes']}/{r['episodes']} ({ci[0]:.1%}-{ci[1]:.1%})")  # with -s
+    lo = wilson_interval(trained["successes"], trained["episodes"])[0]
+    # Outside the noise: the trained network's 95 % interval lies above the others'.
+    assert lo > wilson_interval(untrained["successes"], untrained["episodes"])[1], (
+        trained["success_rate"],
+        untrained["success_rate"],
+    )
+    assert lo > wilson_interval(rand["successes"], rand["episodes"])[1], rand["success_rate"]
+    assert trained["success_rate"] >= 0.6
+    report = easy_run["report"]
+    assert report["steps"] >= cfg.total_steps * 0.9 and len(report["curve"]) >= 2
+    # Validation periods count as search, as in Q-learning's protocol.
+    assert report["search_steps"] > report["curve"][0][0]
+
+
+def test_saved_network_replays_the_same_actions(easy_run, tmp_path, renderer, sim):
+    from lfe_vision.baselines.peers import PeerController, PeerPolicy, PeerRule
+    from lfe_vision.perception import Perception
+
+    cfg, model = easy_run["config"], easy_run["model"]
+    path = PeerPolicy.from_model(model, cfg.to_dict(), report={"x": 1}).save(tmp_path / "p.json")
+    d = load_policy_dict(path)
+    assert d["format"] == "lfe-sb3-policy" and d["action_repeat"] == cfg.action_repeat
+    # Feature vectors of every kind: both seen, ball or goal hidden, far off-centre.
+    rng = np.random.default_rng(0)
+    n = 400
+    vecs = np.c_[
+        rng.uniform(5, 270, n),
+        rng.uniform(-300, 300, n),
+        rng.uniform(10, 480, n),
+        rng.uniform(-256, 256, n),
+        rng.uniform(-1, 1, n),
+    ]
+    vecs[::5, :2] = np.nan
+    vecs[1::7, 2:] = np.nan
+    bside, gside = rng.integers(-1, 2, n), rng.integers(-1, 2, n)  # last seen, when hidden
+    remember_sides(vecs, bside, gside)  # a visible object is on its own side, as in the env
+    memory = PeerRule(model, action_repeat=1)
+    loaded = PeerPolicy.load(path).rule()
+    loaded.action_repeat = 1  # decide every call, to compare all vectors
+    memory.reset(n)
+    loaded.reset(n)
+    want = memory.act(vecs, bside, gside)[0]
+    got, info = loaded.act(vecs, bside, gside)
+    np.testing.assert_array_equal(got, want)
+    assert (info["state"] == -1).all() and (info["reason"] == 0).all()
+    # The registry's controller on single records gives the same actions.
+    ctrl = controller_from_dict(d, perception=None)
+    assert isinstance(ctrl, PeerController)
+    for i in range(0, n, 7):
+        ctrl.reset()
+        f = Features.from_vector(vecs[i], ball_side=int(bside[i]), goal_side=int(gside[i]))
+        action, info = ctrl.act_features(f)
+        assert action == Action(int(want[i])) and info["state"] == -1
+    # With an action repeat, a decision is held that many periods, as in training.
+    held = PeerPolicy.from_model(model, {**cfg.to_dict(), "action_repeat": 3}).to_dict()
+    ctrl = controller_from_dict(held, perception=None)
+    ctrl.reset()
+    seq = [
+        Features.from_vector(vecs[i], ball_side=int(bside[i]), goal_side=int(gside[i]))
+        for i in range(7)
+    ]
+    got = [int(ctrl.act_features(f)[0]) for f in seq]
+    assert got == [want[0]] * 3 + [want[3]] * 3 + [want[6]]
+    # With vision in the loop: frames -> Perception -> the same encoding -> the network.
+    ctrl = controller_from_dict(d, perception=Perception())
+    sim.reset(seed=5)
+    ctrl.reset()
+    frame = renderer.render(sim.data)
+    action, info = ctrl.act(frame)
+    f = Perception().extract(frame)
+    memory.reset(1)
+    expect = memory.act(
+        f.vector()[None], np.array([int(f.ball_side)]), np.array([int(f.goal_side)])
+    )
+    assert action == Action(int(expect[0][0])) and info["reason"] == "state"
+
+
+def test_fast_evaluation_runs_the_loaded_rule_like_the_model(easy_run, tmp_path):
+    from lfe_vision.baselines.peers import PeerPolicy
+    from sim_render.peer_training import FeatureEvaluator
+    from sim_render.policy_eval import run_policy_fast
+
+    cfg, scene = easy_run["config"], easy_run["scene"]
+    policy = PeerPolicy.load(
+        PeerPolicy.from_model(easy_run["model"], cfg.to_dict()).save(tmp_path / "p.json")
+    )
+    places = PlacementSampler(scene, "visible").sample(30, seed=8)
+    ev = FeatureEvaluator(places, scene, action_repeat=cfg.action_repeat, seed=2, threads=1)
+    try:
+        a = ev.run(easy_run["model"])
+    finally:
+        ev.close()
+    b = run_policy_fast(policy.rule(), places, config=scene, seed=2)
+    np.testing.assert_array_equal(a["outcome"], b["outcome"])
+    np.testing.assert_array_equal(a["steps"], b["steps"])
+
+
+def _lfe(args, capsys):
+    from lfe_vision.tools.cli import main
+
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_pixels_ppo_runs(sb3, tmp_path, capsys, renderer, sim):
+    from lfe_vision.baselines.peers import PixelPeerController
+
+    out = tmp_path / "pix"
+    code, stdout, err = _lfe(
+        [
+            "peers",
+            "ppo",
+            "--observation",
+            "pixels",
+            "--steps",
+            "256",
+            "--envs",
+            "2",
+            "--eval-episodes",
+            "1",
+            "--test-episodes",
+            "0",
+            "--out",
+            str(out),
+            "--threads",
+            "1",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    assert "CnnPolicy" in stdout and "success" in err
+    report = json.loads((out / "report.json").read_text())
+    assert report["observation"] == "pixels" and report["steps"] >= 256
+    ctrl = controller_from_dict(load_policy_dict(out / "policy.json"), perception=None)
+    assert isinstance(ctrl, PixelPeerController)
+    sim.reset(seed=2)
+    ctrl.reset()
+    action, info = ctrl.act(renderer.render(sim.data))
+    assert isinstance(action, Action) and info["state"] == -1
+
+
+def test_resume_continues_the_run(sb3, tmp_path, capsys):
+    out = tmp_path / "dqn"
+    common = [
+        "peers",
+        "dqn",
+        "--out",
+        str(out),
+        "--envs",
+        "4",
+        "--eval-interval",
+        "2000",
+        "--eval-episodes",
+        "5",
+        "--test-episodes",
+        "0",
+        "--threads",
+        "1",
+    ]
+    code, _, err = _lfe([*common, "--steps", "4000"], capsys)
+    assert code == 0, err
+    first = json.loads((out / "report.json").read_text())
+    assert (out / "checkpoint" / "model.zip").exists()
+    assert (out / "checkpoint" / "replay_buffer.pkl").exists()
+    code, _, err = _lfe([*common, "--steps", "8000", "--resume"], capsys)
+    assert code == 0, err
+    assert "resuming dqn at" in err
+    second = json.loads((out / "report.json").read_text())
+    assert second["resumed"] and second["steps"] > first["steps"]
+    n = len(first["curve"])
+    assert second["curve"][:n] == first["curve"] and len(second["curve"]) > n
+    assert second["decisions"] > first["decisions"]
+    assert second["episodes"] >= first["episodes"]
+    # Other settings than the checkpoint's: a clear error naming them.
+    code, _, err = _lfe([*common, "--steps", "8000", "--resume", "--seed", "3"], capsys)
+    errors = [line for line in err.splitlines() if line.startswith("lfe peers: error: ")]
+    assert code == 2 and len(errors) == 1 and "seed differ" in errors[0]
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["ppo", "--steps", "0"], "--steps must be a positive number of training steps, got 0"),
+        (["sac", "--steps", "10"], "unknown learner 'sac'; expected one of"),
+        (["ppo", "--steps", "10", "--observation", "depth"], "unknown observation 'depth'"),
+        (["dqn", "--steps", "10", "--observation", "pixels"], "PPO \\(CnnPolicy\\) only"),
+        (["ppo", "--steps", "10", "--action-repeat", "0"], "action_repeat must be an int >= 1"),
+    ],
+)
+def test_bad_arguments_give_one_line_errors(sb3, tmp_path, capsys, args, match):
+    import re
+
+    code, _, err = _lfe(["peers", *args, "--out", str(tmp_path / "x")], capsys)
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and err.startswith("lfe peers: error: ")
+    assert re.search(match, err), err
+    assert not (tmp_path / "x").exists()
+
+
+def test_runs_are_seeded(sb3, tmp_path, capsys):
+    import base64
+    import io
+    import zipfile
+
+    def run(name: str, seed: int) -> tuple[dict, bytes]:
+        out = tmp_path / name
+        code, _, err = _lfe(
+            [
+                "peers",
+                "ppo",
+                "--steps",
+                "2048",
+                "--envs",
+                "2",
+                "--eval-interval",
+                "1024",
+                "--eval-episodes",
+                "5",
+                "--test-episodes",
+                "10",
+                "--threads",
+                "1",
+                "--seed",
+                str(seed),
+                "--out",
+                str(out),
+            ],
+            capsys,
+        )
+        assert code == 0, err
+        policy = json.loads((out / "policy.json").read_text())
+        blob = zipfile.ZipFile(io.BytesIO(base64.b64decode(policy["model_zip_b64"])))
+        return json.loads((out / "report.json").read_text()), blob.read("policy.pth")
+
+    a, wa = run("a", 0)
+    b, wb = run("b", 0)
+    c, wc = run("c", 1)
+    assert a["curve"] == b["curve"] and a["held_out"] == b["held_out"] and wa == wb
+    assert wc != wa  # another seed, another network
+
+
+def test_vector_env_follows_the_protocol(sb3):
+    from sim_render.peer_envs import FeatureVecEnv
+
+    cfg = PeerConfig(n_envs=4, action_repeat=4, max_episode_steps=8, total_steps=1000)
+    env = FeatureVecEnv(cfg, seed=3)
+    try:
+        obs = env.reset()
+        assert obs.shape == (4, 9) and env.observation_space.contains(obs[0])
+        stay = np.full(4, int(Action.SS))
+        _, rewards, dones, infos = env.step(stay)
+        assert not dones.any() and env.steps == 16  # 4 worlds x 4 periods
+        obs, rewards, dones, infos = env.step(stay)
+        # Standing still never scores: every episode is cut at 8 periods, as a truncation.
+        assert dones.all() and env.steps == 32 and env.counter.episodes == 4
+        assert all(i["TimeLimit.truncated"] and i["outcome"] == "TIMEOUT" for i in infos)
+        assert all(i["terminal_observation"].shape == (9,) for i in infos)
+        assert (env.episode_len == 0).all()  # restarted from the schedule
+    finally:
+        env.close()
+
+
+def test_validation_placements_are_q_learnings(sb3):
+    from lfe_vision.tools.qlearn import EVAL_SEED
+
+    from sim_render.peer_training import VALIDATION_SEED, validation_placements
+
+    assert VALIDATION_SEED == EVAL_SEED
+    scene = SceneConfig()
+    want = PlacementSampler(scene, "visible").sample(5, seed=EVAL_SEED)
+    assert validation_placements(scene, 5) == want

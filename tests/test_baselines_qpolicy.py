@@ -94,7 +94,9 @@ def test_controller_holds_the_greedy_action_with_hysteresis(policy):
     seq = [near, right, near, right, right, right]
     got = [ctrl.act_features(f) for f in seq]
     assert [a for a, _ in got] == [Action.FF, Action.FF, Action.FF, Action.FF, Action.FB, Action.FB]
-    assert [i["reason"] for _, i in got] == ["state", "hold", "hold", "hold", "state", "hold"]
+    # A new action only when the (hysteresis-held) state changes; every period a state acts.
+    assert [i["new"] for _, i in got] == [True, False, False, False, True, False]
+    assert all(i["reason"] == "state" for _, i in got)
     assert got[4][1]["state"] == s_right and got[1][1]["raw_state"] == s_right
     # The vectorised rule gives the same for a batch of one.
     rule = QPolicy(replace(policy, q=q, persist=2))
@@ -121,7 +123,7 @@ def test_controller_acts_on_rendered_frames(policy, sim, renderer):
     for _ in range(4):
         action, info = ctrl.act(renderer.render(sim.data))
         assert isinstance(action, Action)
-        assert 0 <= info["state"] < 319 and info["reason"] in ("state", "hold")
+        assert 0 <= info["state"] < 319 and info["reason"] == "state"
         sim.step(action, observe=False)
     # A visible start (ball and goal in view) is one of the 243 visible states.
     sim.reset(seed=5)

@@ -155,6 +155,21 @@ def test_build_states_and_replay_tools(tmp_path):
     got = json.loads(res.stdout)
     for key in ("success_rate", "ci95", "n_states", "mean_steps", "failure_causes"):
         assert key in got
+    # What chose the actions: the map alone, with the config it records.
+    shares = [got[k] for k in ("state_share", "hold_share", "fallback_share")]
+    assert sum(shares) == pytest.approx(1.0) and got["fallback_share"] == 0.0
+    assert got["policy_source"] == "map" and got["policy_config"]["fallback"] == "map"
+    assert got["uses_rule"] is False
+    # The ablation: the same map with our rule, said so in the summary.
+    rule = tmp_path / "line_up.json"
+    rule.write_text(json.dumps({"fallback": "line_up", "hold_unknown": 0}))
+    res = run_lfe(
+        "replay", "--state-map", str(out), "--episodes", "2", "--workers", "1", "--json",
+        "--placements", "anywhere", "--policy", str(rule),
+    )  # fmt: skip
+    ablation = json.loads(res.stdout)
+    assert ablation["policy_source"] == "override" and ablation["uses_rule"] is True
+    assert ablation["fallback_share"] > 0.0
     from rerun.chunk import RrdReader
 
     paths = {c.entity_path for c in RrdReader(str(rrd)).stream().to_chunks()}

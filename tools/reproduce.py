@@ -155,6 +155,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--restart", action="store_true", help="discard a cached run of other settings in DIR"
     )
     p.add_argument("--json", action="store_true", help="print table1.json at the end")
+    p.add_argument(
+        "--from-json",
+        type=Path,
+        metavar="TABLE1_JSON",
+        help="run nothing: print the Markdown tables of a table1.json (as the docs show them)",
+    )
     p.set_defaults(func=main)
 
 
@@ -774,8 +780,23 @@ def table_markdown(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def markdown_from_json(path: Path) -> str:
+    """Table 1 and the failure breakdown as Markdown, from a ``table1.json`` (no run)."""
+    from lfe_vision.errors import ConfigError
+    from lfe_vision.jsonfile import read_json
+
+    table = read_json(path, what="table1.json", error=ConfigError)
+    md = table_markdown(table)
+    if table.get("failures"):
+        md += "\n" + failures_markdown(table["failures"])
+    return md
+
+
 def main(args: argparse.Namespace) -> int:
     """Run and print the table."""
+    if args.from_json:
+        print(markdown_from_json(args.from_json), end="")
+        return 0
     table = reproduce(
         args.out,
         scale="full" if args.full else args.scale,

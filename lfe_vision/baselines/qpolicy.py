@@ -191,7 +191,10 @@ class QController(VectorController):
             "raw_state": int(info["raw_state"][0]),
             "state_name": handmade.name(state),
             "level": None,
-            "reason": "state" if bool(info["new"][0]) else "hold",
+            # Every view lies in a hand-made state, which chose the action (held while the
+            # state persists): always "state", as the vectorised rule reports it.
+            "reason": "state",
+            "new": bool(info["new"][0]),
         }
 
 

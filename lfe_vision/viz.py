@@ -36,14 +36,17 @@ def field_lines(
 def state_slices(
     state_map: StateMap, fixed: dict[int, float] | None = None
 ) -> rr.Ellipsoids3D | None:
-    """Ellipsoids3D of every state sliced at ``fixed`` transformed coordinates.
+    """Ellipsoids3D of every both-in-view state sliced at ``fixed`` transformed coordinates.
 
     The default slice is the paper's Figure 5: goal position and orientation zero, leaving the
-    transformed (ball size, ball position, goal size) axes ``Z_NAMES[:3]``.
+    transformed (ball size, ball position, goal size) axes ``Z_NAMES[:3]``. States of partial
+    views live in fewer components and have no place in this 5-D slice.
     """
     fixed = {3: 0.0, 4: 0.0} if fixed is None else fixed
     centers, halves, quats, colours, labels = [], [], [], [], []
     for s in state_map.states:
+        if s.key != 0:
+            continue
         sl = slice_ellipsoid(s.mean, s.covariance, s.boundary, fixed)
         if sl is None:
             continue

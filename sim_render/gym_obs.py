@@ -1,27 +1,11 @@
-"""Observation layout of the Gymnasium environments: the feature columns, fill values and bounds.
+"""Observation spaces of the Gymnasium environments: the feature ``Box`` and the pixel ``Box``.
 
-The ``"features"`` (and ``"perceived"``) observation is a float32 vector of ``OBS_COLUMNS``:
-
-====  ==============  ===================  =============  ==========================================
- col  name            bounds               fill (hidden)  meaning
-====  ==============  ===================  =============  ==========================================
- 0    ball_size       [0, 1024] px         0              x1, ball diameter
- 1    ball_pos        [-1024, 1024] px     0              x2, u of the ball centre (may pass +-256)
- 2    goal_size       [0, 480] px          0              x3, mean visible pole height
- 3    goal_pos        [-256, 256] px       0              x4, mean pole u
- 4    goal_orient     [-1, 1]              0              x5, (h_left - h_right) / goal_size
- 5    ball_visible    {0, 1}                              1 when the ball is in view
- 6    goal_visible    {0, 1}                              1 when the goal is in view
- 7    ball_side       {-1, 0, 1}                          side the ball is / was last seen on
- 8    goal_side       {-1, 0, 1}                          side the goal is / was last seen on
-====  ==============  ===================  =============  ==========================================
-
-Sides are ``lfe_vision.features.Side`` values: -1 left, 1 right, 0 never seen this episode.
-Values outside the bounds (a far-off-centre ball, a wild perception estimate) are clipped to
-them, so every observation lies in the ``Box``. The ``"pixels"`` observation is the uint8 RGB
-onboard frame, optionally resized with ``cv2.INTER_AREA``. The encoding functions live in
-``lfe_vision.observations`` (a saved network policy encodes perceived features the same way on
-a robot); this module adds the Gymnasium spaces and re-exports them.
+The ``"features"`` (and ``"perceived"``) observation is the 9-column float32 vector of
+``lfe_vision.observations`` (its docstring has the table of columns, bounds and fill values;
+a saved network policy encodes perceived features the same way on a robot); values outside
+the bounds are clipped to them, so every observation lies in the ``Box``. The ``"pixels"``
+observation is the uint8 RGB onboard frame, optionally resized with ``cv2.INTER_AREA``. This
+module adds the Gymnasium spaces and re-exports the encoding.
 """
 
 from __future__ import annotations

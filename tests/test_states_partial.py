@@ -244,3 +244,17 @@ def test_maps_with_bad_numbers_are_refused(field, value, match):
     d["states"][0][field] = value
     with pytest.raises(StateMapError, match=match):
         StateMap.from_dict(d, source="bad.json")
+
+
+def test_figure5_slices_leave_out_partial_view_states():
+    """A recording of a map with partial-view states slices only its both-in-view ones."""
+    from lfe_vision.viz import state_slices
+
+    both = State(np.zeros(5), np.eye(5) * 0.05, 0, 1, 7.0)
+    ball = State(np.zeros(2), np.eye(2) * 0.05, 2, 3, 4.0, key=parse_key("ball/goal=left"))
+    none = State(
+        np.zeros(0), np.zeros((0, 0)), 6, 3, 2.0, key=parse_key("none/ball=left,goal=left")
+    )
+    sl = state_slices(StateMap([both, ball, none]))
+    assert sl is not None and len(sl.as_component_batches()) > 0
+    assert state_slices(StateMap([ball, none])) is None

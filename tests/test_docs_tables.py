@@ -1,4 +1,4 @@
-"""The result tables in the README are generated from the committed JSON, not typed by hand."""
+"""The result tables in the docs and README are generated from the committed JSON, not typed."""
 
 import json
 from pathlib import Path
@@ -14,12 +14,21 @@ def _block(md: str) -> list[str]:
     return [ln for ln in md.splitlines() if ln.startswith("|")]
 
 
-def test_readme_table1_is_the_generated_one():
+def test_table1_in_the_docs_and_readme_is_the_generated_one():
     table = json.loads((RESULTS / "table1_full.json").read_text())
     assert table["scale"]["name"] == "full"
-    readme = (ROOT / "README.md").read_text()
+    page = (ROOT / "docs" / "results.md").read_text()
     for line in _block(table_markdown(table)) + _block(failures_markdown(table["failures"])):
+        assert line in page, line
+    readme = (ROOT / "README.md").read_text()
+    for line in _block(table_markdown(table)):
         assert line in readme, line
+
+
+def test_readme_is_for_users():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.encode()) <= 15_000
+    assert readme.index("make demo") < readme.index("make test") < 400
 
 
 def test_the_committed_table_measures_every_row_with_vision_from_both_placements():

@@ -384,3 +384,29 @@ def test_validation_placements_are_q_learnings(sb3):
     scene = SceneConfig()
     want = PlacementSampler(scene, "visible").sample(5, seed=EVAL_SEED)
     assert validation_placements(scene, 5) == want
+
+
+def test_reproduce_has_the_peer_rows(sb3, tmp_path):
+    """Table 1 at the tiny scale gains PPO and DQN: trained, then measured like every row."""
+    from lfe_vision.tools.reproduce import METHODS, SCALES, reproduce
+
+    lines: list[str] = []
+    table = reproduce(tmp_path, scale="tiny", say=lines.append)
+    rows = {r["method"]: r for r in table["rows"]}
+    assert [r["method"] for r in table["rows"]] == list(METHODS)
+    tiny = SCALES["tiny"]
+    for key in ("ppo", "dqn"):
+        r = rows[key]
+        assert r["n_states"] == 0 and r["states_note"] == "none (a network)"
+        assert not r["uses_rule"] and r["vision_visible"]["fallback_share"] == 0.0
+        assert r["vision_visible"]["episodes"] == tiny.episodes
+        assert r["exact_anywhere"]["episodes"] == tiny.fast_episodes
+        assert load_policy_dict(r["policy"])["format"] == "lfe-sb3-policy"
+        report = json.loads((tmp_path / "policies" / key / "report.json").read_text())
+        assert r["search_steps"] == report["search_steps"] > 0
+        assert report["steps"] >= tiny.peer_steps - 4 * 16  # the budget, up to one decision
+        curve = r["curve"]
+        assert [p["training_steps"] for p in curve] == [s for s, _, _ in report["curve"]]
+        assert f"| {r['label']} | no | none (a network) |" in table["markdown"]
+    assert {"ppo", "dqn"} <= set(table["reach"])
+    assert table["peers"] == "included"

@@ -5,7 +5,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from lfe_vision.tools.reproduce import LABELS, METHODS, SCALES, reproduce
+from lfe_vision.tools.reproduce import LABELS, METHODS, PEER_METHODS, SCALES, reproduce
 
 from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError
@@ -15,18 +15,22 @@ from lfe_vision.states.statemap import State, StateMap
 from lfe_vision.states.transform import transform
 
 
+#: The rows every install runs (the peers' rows need the [peers] extra: tests/test_peers.py).
+CORE = tuple(k for k in METHODS if k not in PEER_METHODS)
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
     lines: list[str] = []
-    table = reproduce(out, scale="tiny", say=lines.append)
+    table = reproduce(out, scale="tiny", peers=False, say=lines.append)
     return out, table, lines
 
 
 def test_table_has_every_row(tiny_run):
     out, table, lines = tiny_run
     on_disk = json.loads((out / "table1.json").read_text())
-    assert [r["method"] for r in on_disk["rows"]] == list(METHODS)
+    assert [r["method"] for r in on_disk["rows"]] == list(CORE)
     tiny = SCALES["tiny"]
     rows = {r["method"]: r for r in on_disk["rows"]}
     for r in on_disk["rows"]:
@@ -80,13 +84,13 @@ def test_table_has_every_row(tiny_run):
     }
     md = (out / "table1.md").read_text().splitlines()
     body = [ln for ln in md if ln.startswith("| ") and not ln.startswith("| method")]
-    assert len(body) == len(METHODS)
+    assert len(body) == len(CORE)
     assert all(ln.count("|") == md[0].count("|") for ln in body)
-    for key, ln in zip(METHODS, body, strict=True):
+    for key, ln in zip(CORE, body, strict=True):
         rule = "yes" if key in ("rule", "default_rule") else "no"
         assert ln.startswith(f"| {LABELS[key]} | {rule} | {rows[key]['n_states']} |")
     assert "33 / 41 M / 83.3 %" in body[0] and "243 / 500 M / 77.4 %" in body[1]
-    assert any(ln.startswith(f"[{len(METHODS)}/{len(METHODS)}]") for ln in lines)  # progress lines
+    assert any(ln.startswith(f"[{len(CORE)}/{len(CORE)}]") for ln in lines)  # progress lines
     # Where the headline map and the rule fail, generated from the same run.
     fails = on_disk["failures"]
     for key in ("default", "rule"):
@@ -118,11 +122,11 @@ def test_run_is_resumable(tiny_run):
     out, table, _ = tiny_run
     (out / "rows" / "gaussian.vision.json").unlink()  # as if interrupted there
     lines: list[str] = []
-    again = reproduce(out, scale="tiny", say=lines.append)
+    again = reproduce(out, scale="tiny", peers=False, say=lines.append)
     cached = [ln for ln in lines if "cached" in ln]
     # Per method: build, vision, exact-feature steps, and the failure breakdown; all cached
     # but the deleted one.
-    assert len(cached) == 3 * len(METHODS) + 1 - 1
+    assert len(cached) == 3 * len(CORE) + 1 - 1
     assert not any("gaussian.vision: cached" in ln for ln in lines)
     assert again["rows"] == table["rows"]  # the same numbers: recomputed episodes are seeded
     with pytest.raises(ConfigError, match="another scale"):
@@ -199,3 +203,36 @@ def test_figure5_rerun_recording(tmp_path):
             assert "Ellipsoids3D:half_sizes" in batch.schema.names
             counts[chunk.entity_path] = len(batch.column("Ellipsoids3D:centers")[0])
     assert counts == {"/figure5/level_1": 1, "/figure5/level_2": 2}
+
+
+def test_learning_curves_of_every_learned_row(tiny_run):
+    out, table, _ = tiny_run
+    rows = {r["method"]: r for r in table["rows"]}
+    for key in ("default", "paper", "split", "gaussian", "lean"):
+        curve = rows[key]["curve"]
+        assert [p["level"] for p in curve] == list(range(1, rows[key]["stop"]["levels"] + 1))
+        steps = [p["search_steps"] for p in curve]
+        assert steps == sorted(steps) and steps[-1] == rows[key]["search_steps"]
+    q = rows["previous"]["curve"]
+    assert len(q) >= 1 and all(p["search_steps"] > p["training_steps"] for p in q)
+    assert all(rows[k]["curve"] is None for k in ("rule", "default_rule", "kd"))
+    img = cv2.imread(str(out / "learning_curves.png"))
+    assert img is not None and img.shape[0] > 300 and img.shape[1] > 500
+    # Every other curve is compared with the headline's final success.
+    assert set(table["reach"]) == {"previous", "paper", "split", "gaussian", "lean"}
+
+
+def test_missing_peers_extra_is_one_line_not_an_error(tiny_run, monkeypatch):
+    """Without Stable-Baselines3 the other rows run and one line says how to add the peers."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import now fails
+    out, table, _ = tiny_run
+    lines: list[str] = []
+    again = reproduce(out, scale="tiny", say=lines.append)  # peers=None: when installed
+    assert [r["method"] for r in again["rows"]] == list(CORE)
+    notes = [ln for ln in lines if "PPO and DQN" in ln]
+    assert len(notes) == 1 and "pip install -e '.[peers]'" in notes[0]
+    assert "make peers" in (out / "table1.md").read_text()
+    with pytest.raises(ConfigError, match="Stable-Baselines3 is not installed"):
+        reproduce(out, scale="tiny", peers=True, say=lines.append)

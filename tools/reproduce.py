@@ -18,7 +18,10 @@ Rows (``METHODS``):
 - ``lean``: the default with ``Scale.lean_starts`` start placements per level;
 - ``rule`` (ablation): an empty map with the hand-written ``line_up`` rule, which drives alone,
   with no search at all: the best rule that needs no learning;
-- ``default_rule`` (ablation): the default map with the ``line_up`` rule acting in no state.
+- ``default_rule`` (ablation): the default map with the ``line_up`` rule acting in no state;
+- ``ppo`` / ``dqn``: Stable-Baselines3 PPO and DQN on the feature observations (``lfe peers``),
+  the Q-learning baseline's protocol; a network has no states. They need the ``[peers]`` extra:
+  without it the other rows run and one line says how to add these.
 
 Only the two ablation rows use a rule (the ``rule`` column says so); every other row drives on
 what it learned. Each row reports which share of control periods a state, a map-derived hold
@@ -52,6 +55,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from lfe_vision.curves import builder_curve, learner_curve
 from lfe_vision.evaluation import HELD_OUT_SEED
 from lfe_vision.states.builder import builder_defaults
 
@@ -66,7 +70,11 @@ METHODS = (
     "lean",
     "rule",
     "default_rule",
+    "ppo",
+    "dqn",
 )
+#: The rows that need the ``[peers]`` extra (Stable-Baselines3 and torch).
+PEER_METHODS = ("ppo", "dqn")
 LABELS = {
     "default": "Proposed: the builder's defaults, no rule (headline)",
     "previous": "Previous work: Q-learning, 319 hand-made states",
@@ -77,6 +85,8 @@ LABELS = {
     "lean": "Proposed, the default with fewer starts per level (lean)",
     "rule": "Ablation: the line_up rule alone (empty map, no search)",
     "default_rule": "Ablation: default map + line_up rule",
+    "ppo": "PPO (Stable-Baselines3), features",
+    "dqn": "DQN (Stable-Baselines3), features",
 }
 #: Rows whose controller a hand-written rule helps (PolicyConfig fields they run with).
 RULE_ROWS = {"rule": {"fallback": "line_up"}, "default_rule": {"fallback": "line_up"}}
@@ -112,6 +122,8 @@ class Scale:
     lean_starts: int = 30  # start placements per level of the ``lean`` row
     coverage_samples: int = 200  # feasible starts of the builder's coverage checks
     figure_grid: int = 36  # Figure 5 grid points per axis
+    peer_steps: int = 1_500_000  # training steps of each peer (PPO, DQN)
+    peer_eval_episodes: int = 100  # the peers' validation placements (Q-learning's)
 
 
 SCALES = {
@@ -119,13 +131,14 @@ SCALES = {
         "tiny", starts=16, split_starts=16, max_levels=2, min_points=10, min_trials=2,
         max_trial_steps=150, q_steps=4_096, q_grid=False, q_batch=32, q_eval_episodes=4,
         q_evals=2, episodes=1, episodes_anywhere=1, fast_episodes=4, episode_limit=30,
-        workers=1, figure_grid=12, lean_starts=12, coverage_samples=30,
+        workers=1, figure_grid=12, lean_starts=12, coverage_samples=30, peer_steps=2_048,
+        peer_eval_episodes=4,
     ),
     "small": Scale(
         "small", starts=40, split_starts=40, max_levels=4, min_points=20, min_trials=5,
         max_trial_steps=150, q_steps=150_000, q_grid=False, q_batch=128, q_eval_episodes=40,
         q_evals=6, episodes=10, episodes_anywhere=10, fast_episodes=100, lean_starts=20,
-        coverage_samples=100,
+        coverage_samples=100, peer_steps=40_000, peer_eval_episodes=40,
     ),
     "full": Scale(
         "full", starts=BUILDER_DEFAULTS["starts_per_level"],
@@ -150,6 +163,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scale", choices=tuple(SCALES), default="small")
     p.add_argument("--full", action="store_true", help="the complete run (same as --scale full)")
     p.add_argument("--q-table", type=Path, help="reuse a trained lfe-q-table file (lfe qlearn)")
+    p.add_argument(
+        "--peers-from",
+        type=Path,
+        metavar="DIR",
+        help="reuse trained peers: DIR/ppo/policy.json and DIR/dqn/policy.json (lfe peers)",
+    )
+    p.add_argument(
+        "--no-peers", action="store_true", help="leave out the PPO and DQN rows"
+    )
     p.add_argument("--workers", type=int, help="rendering processes (default: all cores)")
     p.add_argument(
         "--restart", action="store_true", help="discard a cached run of other settings in DIR"
@@ -160,6 +182,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="TABLE1_JSON",
         help="run nothing: print the Markdown tables of a table1.json (as the docs show them)",
+    )
+    p.add_argument(
+        "--curves",
+        type=Path,
+        metavar="PNG",
+        help="with --from-json: also draw its learning curves into PNG",
     )
     p.set_defaults(func=main)
 
@@ -342,6 +370,7 @@ def train_previous_work(scale: Scale, out: Path, say, q_table: Path | None = Non
             "wall_seconds": float(rep.get("wall_seconds", float("nan"))),
             "reused": True,
             "report": {k: v for k, v in rep.items() if k != "curve"},
+            "curve": learner_curve(rep.get("curve") or []),
         }
     from lfe_vision.baselines.qlearning import QLearningConfig
 
@@ -371,7 +400,65 @@ def train_previous_work(scale: Scale, out: Path, say, q_table: Path | None = Non
         "plateau": rep["plateau"],
         "best": rep["best"],
         "grid": rep["grid"],
-        "curve": rep["curve"],
+        "curve": learner_curve(rep["curve"]),
+    }
+
+
+def peers_available() -> str | None:
+    """None when the ``[peers]`` extra is installed, else the one line saying how to add it."""
+    from lfe_vision.baselines.peers import PeerPolicyError, require_sb3
+
+    try:
+        require_sb3()
+    except PeerPolicyError:
+        from lfe_vision.baselines.peers import INSTALL_HINT
+
+        return f"PPO and DQN rows left out: Stable-Baselines3 is not installed; {INSTALL_HINT}"
+    return None
+
+
+def train_peer_row(
+    learner: str, scale: Scale, out: Path, say, peers_from: Path | None = None
+) -> dict:
+    """One peer (``lfe peers``) at the scale's budget, or a given trained one (``peers_from``).
+
+    Trains into ``out/policies/LEARNER/`` and resumes from its checkpoint after an interrupt.
+    """
+    from lfe_vision.baselines.peers import PeerPolicy
+
+    if peers_from is not None:
+        path = Path(peers_from) / learner / "policy.json"
+        rep = PeerPolicy.load(path).report
+        say(f"    reusing {path}: {rep['search_steps']:,} search steps to the plateau")
+        reused = True
+    else:
+        from lfe_vision.tools.peers import peer_config, peers
+
+        cfg = peer_config(
+            learner,
+            steps=scale.peer_steps,
+            eval_episodes=scale.peer_eval_episodes,
+            eval_interval=max(1, scale.peer_steps // 12),
+        )
+        folder = out / "policies" / learner
+        rep = peers(
+            cfg,
+            folder,
+            resume=(folder / "checkpoint").exists(),
+            test_episodes=0,  # Table 1 measures every row on the same held-out placements
+            progress=lambda line: say("    " + line.strip()),
+        )
+        path, reused = folder / "policy.json", False
+    return {
+        "policy": str(path),
+        "n_states": 0,
+        "states_note": "none (a network)",
+        "search_steps": int(rep["search_steps"]),
+        "wall_seconds": float(rep["wall_seconds"]),
+        "reused": reused,
+        "training_steps": int(rep["steps"]),
+        "plateau": rep["plateau"],
+        "curve": learner_curve(rep["curve"]),
     }
 
 
@@ -454,6 +541,10 @@ def vector_policy(d: dict, policy: dict | None = None) -> Any:
         from lfe_vision.baselines.qpolicy import QPolicy, QTablePolicy
 
         return QPolicy(QTablePolicy.from_dict(d))
+    if fmt == "lfe-sb3-policy":
+        from lfe_vision.baselines.peers import PeerPolicy
+
+        return PeerPolicy.from_dict(d).rule()
     raise StateMapError(f"no vectorised rule for policy format {fmt!r}")
 
 
@@ -487,14 +578,19 @@ def reproduce(
     q_table: Path | None = None,
     workers: int | None = None,
     restart: bool = False,
+    peers: bool | None = None,
+    peers_from: Path | None = None,
     say: Callable[[str], None] = print,
 ) -> dict:
     """Run every method into ``out`` (resumable); write and return Table 1 and Figure 5.
 
     Finished steps cached in ``out`` are reused when ``out`` holds a run of the same scale;
     a run of other settings there raises ConfigError, or with ``restart`` is discarded.
+    ``peers``: run the PPO and DQN rows (None: when the ``[peers]`` extra is installed;
+    without it one line says how to add them); ``peers_from``: reuse trained ones.
     """
     from lfe_vision.errors import ConfigError
+    from lfe_vision.curves import plot_learning_curves, steps_to_reach
     from lfe_vision.figures import SliceGrid, log_figure5, write_figure5
     from lfe_vision.states.statemap import StateMap
 
@@ -508,6 +604,16 @@ def reproduce(
     t_run = time.perf_counter()
     cache = _Cache(out, replace(scale, workers=None), say, restart)
     built: dict[str, dict] = {}
+    peers_note = None
+    if peers is None or peers:
+        peers_note = peers_available()
+        if peers_note and peers:
+            raise ConfigError(peers_note.replace("left out", "asked for"))
+        if peers_note:
+            say(peers_note)
+    methods = tuple(
+        k for k in METHODS if k not in PEER_METHODS or (peers is not False and not peers_note)
+    )
 
     runners: list[Any] = []  # one trial runner for every build, made when first needed
 
@@ -529,6 +635,8 @@ def reproduce(
             return _rule_alone(out)
         if key == "default_rule":
             return {**built["default"], "wall_seconds": built["default"]["wall_seconds"]}
+        if key in PEER_METHODS:
+            return train_peer_row(key, scale, out, say, peers_from)
         if key in ("default", "lean"):
             sc = replace(scale, starts=scale.lean_starts) if key == "lean" else scale
             path = out / "policies" / f"{key}.json"
@@ -538,8 +646,8 @@ def reproduce(
 
     # The paper-mode build comes before kd, which partitions its trials.
     try:
-        for i, key in enumerate(METHODS, 1):
-            say(f"[{i}/{len(METHODS)}] {LABELS[key]}: building")
+        for i, key in enumerate(methods, 1):
+            say(f"[{i}/{len(methods)}] {LABELS[key]}: building")
             built[key] = cache.get(f"{key}.build", lambda key=key: make(key))
             b = built[key]
             say(
@@ -550,9 +658,9 @@ def reproduce(
         for r in runners:
             r.close()
     rows = []
-    for i, key in enumerate(METHODS, 1):
+    for i, key in enumerate(methods, 1):
         b = built[key]
-        say(f"[{i}/{len(METHODS)}] {LABELS[key]}: evaluating")
+        say(f"[{i}/{len(methods)}] {LABELS[key]}: evaluating")
         pol = RULE_ROWS.get(key)
         seen = cache.get(
             f"{key}.vision", lambda b=b, pol=pol: _evaluate_rendered(b["policy"], scale, say, pol)
@@ -593,9 +701,12 @@ def reproduce(
         ],
         "figure5": fig,
         "failures": failures,
+        "peers": peers_note or ("left out (--no-peers)" if peers is False else "included"),
         "wall_seconds": time.perf_counter() - t_run,
     }
     (out / "table1.json").write_text(json.dumps(table, indent=1, default=_json_default))
+    table["reach"] = steps_to_reach(table)
+    plot_learning_curves(table, out / "learning_curves.png")
     md = table_markdown(table)
     (out / "table1.md").write_text(md)
     (out / "failures.md").write_text(failures_markdown(failures))
@@ -686,12 +797,26 @@ def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
         "wall_seconds": float(b["wall_seconds"]),
         "stop": _stop(b),
         "states": b.get("states"),
+        "states_note": b.get("states_note"),
+        "curve": _curve(key, b),
         "vision_visible": rate(vis),
         "vision_anywhere": rate(anyw),
         "exact_visible": rate(fast["visible"]) if fast else None,
         "exact_anywhere": rate(fast["anywhere"]) if fast else None,
         "policy": b["policy"],
     }
+
+
+def _curve(key: str, b: dict) -> list[dict] | None:
+    """A row's learning curve: builder levels, or the learner's validation points.
+
+    None for rows that learn nothing of their own (the rule ablations, the kd re-partition).
+    """
+    if key in RULE_ROWS:
+        return None
+    if b.get("level_reports"):
+        return builder_curve(b["level_reports"])
+    return b.get("curve")
 
 
 def _stop(b: dict) -> dict | None:
@@ -742,6 +867,8 @@ def _steps(n: float) -> str:
 
 def table_markdown(table: dict) -> str:
     """Table 1 as a markdown table with the paper's numbers beside it."""
+    from lfe_vision.curves import reach_markdown
+
     lines = [
         "| method | rule | states | search steps | success, vision, visible (95 % CI) | "
         "success, vision, anywhere (95 % CI) | exact, visible / anywhere | "
@@ -758,7 +885,8 @@ def table_markdown(table: dict) -> str:
             else "-"
         )
         lines.append(
-            f"| {r['label']} | {'yes' if r.get('uses_rule') else 'no'} | {r['n_states']} | "
+            f"| {r['label']} | {'yes' if r.get('uses_rule') else 'no'} | "
+            f"{r.get('states_note') or r['n_states']} | "
             f"{_steps(r['search_steps'])} | "
             f"{_pct(r['vision_visible'])} | {_pct(r['vision_anywhere'])} | {exact} | "
             f"{_shares(r['vision_visible'])} | {_shares(r['vision_anywhere'])} | "
@@ -775,8 +903,15 @@ def table_markdown(table: dict) -> str:
         "Periods: shares of control periods whose action a state, a map-derived hold or a "
         "rule chose. Views: geometric coverage both / ball / goal / none. The kd variant "
         "partitions the paper-mode build's trials (same search steps, wall time includes "
-        "that build).",
+        "that build). PPO and DQN: networks, no discrete states; their search steps are "
+        "Q-learning's measure (training and validation up to the plateau).",
     ]
+    peers = table.get("peers")
+    if peers and peers != "included":
+        lines += ["", f"PPO and DQN: {peers}"]
+    reach = reach_markdown(table)
+    if reach:
+        lines += ["", reach.rstrip("\n")]
     return "\n".join(lines) + "\n"
 
 
@@ -796,6 +931,13 @@ def main(args: argparse.Namespace) -> int:
     """Run and print the table."""
     if args.from_json:
         print(markdown_from_json(args.from_json), end="")
+        if args.curves:
+            from lfe_vision.curves import plot_learning_curves
+            from lfe_vision.errors import ConfigError
+            from lfe_vision.jsonfile import read_json
+
+            table = read_json(args.from_json, what="table1.json", error=ConfigError)
+            print(f"wrote {plot_learning_curves(table, args.curves)}")
         return 0
     table = reproduce(
         args.out,
@@ -803,10 +945,15 @@ def main(args: argparse.Namespace) -> int:
         q_table=args.q_table,
         workers=args.workers,
         restart=args.restart,
+        peers=False if args.no_peers else None,
+        peers_from=args.peers_from,
         say=lambda s: print(s, file=sys.stderr, flush=True),
     )
     print(table["markdown"])
-    print(f"wrote {args.out / 'table1.md'}, {args.out / 'table1.json'}, Figure 5 in {args.out}")
+    print(
+        f"wrote {args.out / 'table1.md'}, {args.out / 'table1.json'}, "
+        f"{args.out / 'learning_curves.png'}, Figure 5 in {args.out}"
+    )
     if args.json:
         table.pop("markdown")
         print(json.dumps(table, indent=1, default=_json_default))

@@ -1,0 +1,162 @@
+"""Learning curves of every Table 1 method on one plot: success against search steps.
+
+Each learned row of ``lfe reproduce``'s ``table1.json`` carries a ``curve``: a list of points
+``{"search_steps", "success", ...}`` in order, where ``search_steps`` counts every control period
+the robot acted while learning up to that point (trials, verification and coverage checks for the
+builder; training and validation episodes for Q-learning and the peers) and ``success`` is the
+greedy success from ``visible`` placements on exact features (the builder: its closed-loop
+coverage starts after each level; the others: their validation placements). The builder's points
+are its levels (``kind`` says which start placements, ``kept`` whether the level stayed);
+the learners' points are their validation points.
+
+``steps_to_reach`` answers the issue's question plainly: how many search steps each other
+method needs before its curve first reaches the headline map's final success, as a multiple of
+the headline's, or that it never does within its budget.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+#: Rows drawn as lines of points (learners) and as level markers (builders).
+LEARNER_ROWS = ("previous", "ppo", "dqn")
+
+
+def builder_curve(level_reports: list[dict]) -> list[dict]:
+    """One point per builder level: cumulative search steps, the map's visible coverage."""
+    total = 0
+    points = []
+    for rep in level_reports:
+        total += int(rep["search_steps"])
+        points.append(
+            {
+                "search_steps": total,
+                "success": float(rep["coverage"]),
+                "success_anywhere": float(rep.get("coverage_anywhere", 0.0)),
+                "level": int(rep["level"]),
+                "kind": rep.get("kind", "visible"),
+                "kept": bool(rep.get("kept", True)),
+            }
+        )
+    return points
+
+
+def learner_curve(curve: list[list[float]]) -> list[dict]:
+    """Points of a ``(training steps, success, validation periods so far)`` learning curve."""
+    return [
+        {
+            "search_steps": int(steps) + int(periods),
+            "success": float(success),
+            "training_steps": int(steps),
+        }
+        for steps, success, periods in curve
+    ]
+
+
+def steps_to_reach(table: dict, reference: str = "default") -> dict[str, dict]:
+    """For each other row with a curve: search steps to first reach ``reference``'s success.
+
+    The target is the reference's last kept level's success. ``ratio`` is the steps needed
+    over the reference's search steps (None when the curve never reaches the target).
+    """
+    rows = {r["method"]: r for r in table["rows"]}
+    ref = rows.get(reference)
+    if not ref or not ref.get("curve"):
+        return {}
+    kept = [p for p in ref["curve"] if p.get("kept", True)]
+    target = kept[-1]["success"] if kept else ref["curve"][-1]["success"]
+    out: dict[str, dict] = {}
+    for key, row in rows.items():
+        if key == reference or not row.get("curve"):
+            continue
+        hit = next((p for p in row["curve"] if p["success"] >= target), None)
+        out[key] = {
+            "target": target,
+            "reached": hit is not None,
+            "search_steps": hit["search_steps"] if hit else None,
+            "ratio": hit["search_steps"] / ref["search_steps"] if hit else None,
+            "best": max(p["success"] for p in row["curve"]),
+            "budget": row["curve"][-1]["search_steps"],
+        }
+    return out
+
+
+def reach_markdown(table: dict) -> str:
+    """``steps_to_reach`` as sentences, for the docs (generated, never typed)."""
+    rows = {r["method"]: r for r in table["rows"]}
+    reach = steps_to_reach(table)
+    if not reach:
+        return ""
+    target = next(iter(reach.values()))["target"]
+    lines = [
+        f"Steps to reach the headline map's success ({target:.0%} of its visible coverage "
+        f"starts after its last kept level, {rows['default']['search_steps']:,} search steps), "
+        "on each method's own curve:",
+        "",
+    ]
+    for key, r in reach.items():
+        label = rows[key]["label"]
+        if r["reached"]:
+            lines.append(
+                f"- {label}: reaches it after {r['search_steps']:,} search steps, "
+                f"{r['ratio']:.2f}x the headline's."
+            )
+        else:
+            lines.append(
+                f"- {label}: does not reach it within {r['budget']:,} search steps "
+                f"(best point {r['best']:.0%})."
+            )
+    return "\n".join(lines) + "\n"
+
+
+def plot_learning_curves(table: dict, path: str | Path) -> Path:
+    """Every row's curve on one log-x plot (PNG); builder levels as points, the rule as a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 5.5), dpi=110)
+    for i, row in enumerate(table["rows"]):
+        curve = row.get("curve")
+        if not curve:
+            continue
+        x = [max(p["search_steps"], 1) for p in curve]
+        y = [100 * p["success"] for p in curve]
+        colour = f"C{i % 10}"
+        if row["method"] in LEARNER_ROWS:
+            ax.plot(x, y, "-", color=colour, lw=1.6, label=row["label"])
+        else:
+            ax.plot(x, y, ":", color=colour, lw=0.8)
+            kept = [k for k, p in enumerate(curve) if p.get("kept", True)]
+            dropped = [k for k, p in enumerate(curve) if not p.get("kept", True)]
+            ax.plot(
+                [x[k] for k in kept], [y[k] for k in kept], "o", color=colour, ms=5,
+                label=row["label"] + " (levels)",
+            )  # fmt: skip
+            if dropped:
+                ax.plot([x[k] for k in dropped], [y[k] for k in dropped], "o", mfc="none",
+                        color=colour, ms=5)  # fmt: skip
+    for row in table["rows"]:
+        if row["method"] == "rule" and row.get("exact_visible"):
+            rate = 100 * row["exact_visible"]["success_rate"]
+            ax.axhline(rate, color="k", ls="--", lw=0.8)
+            ax.text(ax.get_xlim()[0] * 1.1, rate + 1, "line_up rule alone (no search)", fontsize=8)
+    ax.set_xscale("log")
+    ax.set_ylim(0, 100)
+    ax.set_xlabel("search steps (control periods acted while learning, log scale)")
+    ax.set_ylabel("greedy success from visible placements, exact features (%)")
+    ax.set_title(f"Learning curves, scale {table['scale']['name']} (hollow: level not kept)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def curve_rows(table: dict) -> list[str]:
+    """Methods with a curve, in table order (what the plot draws)."""
+    return [r["method"] for r in table["rows"] if r.get("curve")]
+

@@ -7,14 +7,6 @@ from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
-#: Seed of the held-out evaluation placements (``visible`` and ``anywhere``): used only for
-#: final measurements, never to choose a design. Chosen fresh when the learned method stopped
-#: using a hand-written rule; no builder, rule or setting was compared on it.
-HELD_OUT_SEED = 20_261_215
-#: Development placement seeds, where designs are compared. The first is the former held-out
-#: seed (the ``line_up`` rule was chosen on it, so it no longer measures anything unseen).
-DEVELOPMENT_SEEDS = (20_240_601, 1, 2)
-
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     """95 % Wilson score interval of a binomial proportion (good also near 0 and 1).

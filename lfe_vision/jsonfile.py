@@ -1,32 +1,79 @@
-"""Saved JSON files: atomic writes, and reads whose errors name the file and its fault.
+"""Saved files: the project's one atomic writer, and JSON reads whose errors name the file.
 
-Used by state maps, kd partitions, Q tables and the policy loader.
-
-A write goes to ``NAME.tmp`` first and is renamed over ``NAME`` in one step, so an interrupted
-save never leaves a half-written file in place of a good one.
+Every file the project writes goes through ``atomic_path`` (or ``write_text_atomic``,
+``write_bytes_atomic``, ``write_json`` on top of it): the content goes to a unique temporary
+name beside the target (``.NAME.XXXXXX.tmp``, so two processes never share one) and is renamed
+over ``NAME`` in one step, so an interrupted save never leaves a half-written file in place of a
+good one, and a failed write leaves no temporary file behind.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from lfe_vision.errors import LfeError
 
 
-def write_json(
-    path: str | Path, obj: Any, *, indent: int | None = None, allow_nan: bool = True
-) -> Path:
-    """Write ``obj`` as JSON to ``path`` atomically (parents created); returns the path."""
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """A unique temporary path beside ``path`` (parents created) to write into.
+
+    When the block ends normally the temporary file is renamed over ``path`` (with the usual
+    file mode, not ``mkstemp``'s private one); when it raises, the temporary file is removed.
+    Write through an open file handle: ``np.savez`` appends ``.npz`` to a bare path.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(obj, indent=indent, allow_nan=allow_nan)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns the path."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically; returns the path."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
+
+
+def write_json(
+    path: str | Path,
+    obj: Any,
+    *,
+    indent: int | None = None,
+    allow_nan: bool = True,
+    default: Any = None,
+) -> Path:
+    """Write ``obj`` as JSON to ``path`` atomically (parents created); returns the path."""
+    return write_text_atomic(
+        path, json.dumps(obj, indent=indent, allow_nan=allow_nan, default=default)
+    )
 
 
 def read_json(path: str | Path, *, what: str, error: type[LfeError]) -> Any:

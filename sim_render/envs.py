@@ -2,7 +2,7 @@
 
 - ``lfe_vision/Shoot-v0``: ``sim_render.gym_env.ShootEnv``, exact feature observations;
 - ``lfe_vision/ShootPixels-v0``: the same with ``obs="pixels"`` (the onboard frame);
-- ``lfe_vision/ShootPerceived-v0``: ``sim_render.gym_perceived.ShootPerceivedEnv``, features
+- ``lfe_vision/ShootPerceived-v0``: ``sim_render.harness.gym_perceived.ShootPerceivedEnv``, features
   measured by the perception pipeline on rendered frames.
 
 ``Shoot-v0`` also has a native vector entry point (``sim_render.gym_vector.ShootVectorEnv``):
@@ -31,7 +31,7 @@ def register_envs() -> None:
             "kwargs": {"obs": "pixels"},
         },
         "lfe_vision/ShootPerceived-v0": {
-            "entry_point": "sim_render.gym_perceived:ShootPerceivedEnv",
+            "entry_point": "sim_render.harness.gym_perceived:ShootPerceivedEnv",
             "kwargs": {},
         },
     }

@@ -9,7 +9,7 @@ One step is one control period (33 ms): the action is one of the nine ``Action``
   resized with ``cv2.INTER_AREA``).
 
 The ``"perceived"`` observation (the same vector measured by ``lfe_vision.perception`` on the
-rendered frame) is ``sim_render.gym_perceived.ShootPerceivedEnv``: the simulator's core modules do
+rendered frame) is ``sim_render.harness.gym_perceived.ShootPerceivedEnv``: the simulator's core modules do
 not import the perception library. Observations honour the scene's ``sensor_delay``.
 
 Reward: ``"sparse"`` (1 when the ball enters the goal, else 0) or ``"shaped"``
@@ -126,7 +126,7 @@ class ShootEnv(gym.Env[np.ndarray, np.int64]):
         )
         if obs not in self.OBS_MODES:
             hint = (
-                "; use sim_render.gym_perceived.ShootPerceivedEnv (lfe_vision/ShootPerceived-v0)"
+                "; use sim_render.harness.gym_perceived.ShootPerceivedEnv (lfe_vision/ShootPerceived-v0)"
                 if obs == "perceived"
                 else ""
             )

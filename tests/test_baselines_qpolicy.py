@@ -134,7 +134,7 @@ def test_controller_acts_on_rendered_frames(policy, sim, renderer):
 
 def test_rendered_episodes_run_the_q_table_format(policy, config):
     from sim_render import PlacementSampler
-    from sim_render.episodes import EpisodeSpec, run_episodes
+    from sim_render.harness.episodes import EpisodeSpec, run_episodes
 
     short = replace(config, max_steps=25)
     places = PlacementSampler(short, "visible").sample(2, seed=4)

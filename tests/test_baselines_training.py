@@ -11,7 +11,7 @@ from lfe_vision.baselines.qlearning import QLearner, QLearningConfig
 from lfe_vision.baselines.qpolicy import QTablePolicy
 from sim_render import PlacementSampler
 from sim_render.batch import BatchSim
-from sim_render.qlearning_env import BatchQEnv, QEvaluator, run_q_fast
+from sim_render.harness.qlearning_env import BatchQEnv, QEvaluator, run_q_fast
 
 EASY = ((0.0, 0.0, 0.1),)
 

@@ -10,9 +10,9 @@ import pytest
 from lfe_vision.evaluation import summarize_episodes, wilson_interval
 from lfe_vision.states.builder import StateSpaceBuilder
 from sim_render import PlacementSampler, SceneConfig
-from sim_render.closed_loop import run_map_fast
-from sim_render.episodes import EpisodeSpec, run_episodes
-from sim_render.runners import FastTrialRunner, RenderedTrialRunner
+from sim_render.harness.closed_loop import run_map_fast
+from sim_render.harness.episodes import EpisodeSpec, run_episodes
+from sim_render.harness.runners import FastTrialRunner, RenderedTrialRunner
 
 
 @pytest.fixture(scope="module")

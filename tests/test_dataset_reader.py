@@ -20,8 +20,8 @@ from lfe_vision.dataset.format import (
 )
 from lfe_vision.errors import DatasetError
 from lfe_vision.features import Features
-from sim_render.dataset_writer import make_dataset
-from sim_render.recipe import Recipe
+from sim_render.harness.dataset_writer import make_dataset
+from sim_render.harness.recipe import Recipe
 
 
 @pytest.fixture(scope="module")

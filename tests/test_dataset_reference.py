@@ -8,8 +8,8 @@ import pytest
 
 from lfe_vision.dataset import Dataset, verify_dataset
 from lfe_vision.dataset.format import EPISODE_FILE, load_json
-from sim_render.dataset_writer import EpisodeRenderer
-from sim_render.recipe import load_recipe
+from sim_render.harness.dataset_writer import EpisodeRenderer
+from sim_render.harness.recipe import load_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "datasets" / "reference"

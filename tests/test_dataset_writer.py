@@ -17,14 +17,14 @@ from lfe_vision.dataset import OUTCOME_NAMES, SEGMENTATION_LABELS, Dataset, veri
 from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
 from lfe_vision.errors import DatasetError
 from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
-from sim_render.dataset_writer import (
+from sim_render.gl import mujoco
+from sim_render.harness.dataset_writer import (
     STORED_DECIMALS,
     EpisodeRenderer,
     episode_seeds,
     make_dataset,
 )
-from sim_render.gl import mujoco
-from sim_render.recipe import Recipe
+from sim_render.harness.recipe import Recipe
 from sim_render.render import SEG_NAMES
 from sim_render.sim import Outcome
 

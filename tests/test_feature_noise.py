@@ -10,8 +10,8 @@ import pytest
 from lfe_vision.dataset import Dataset, load_arrays
 from lfe_vision.errors import ConfigError
 from lfe_vision.perception import Perception
-from sim_render.feature_noise import FeatureNoise
-from sim_render.runners import FastTrialRunner
+from sim_render.harness.feature_noise import FeatureNoise
+from sim_render.harness.runners import FastTrialRunner
 
 REFERENCE = Path(__file__).resolve().parents[1] / "datasets" / "reference"
 

@@ -14,8 +14,8 @@ from sim_render import Outcome, Placement, SoccerSim
 from sim_render.envs import ENV_IDS
 from sim_render.gym_env import ShootEnv
 from sim_render.gym_obs import OBS_COLUMNS, OBS_HIGH, OBS_LOW
-from sim_render.gym_perceived import ShootPerceivedEnv
 from sim_render.gym_reward import SHAPING_SCALE, potential
+from sim_render.harness.gym_perceived import ShootPerceivedEnv
 
 
 @pytest.fixture(scope="module")

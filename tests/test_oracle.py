@@ -3,7 +3,7 @@
 from dataclasses import replace
 
 from sim_render import PlacementSampler
-from sim_render.oracle import run_yardstick
+from sim_render.harness.oracle import run_yardstick
 
 
 def test_yardstick_scores_from_visible_placements(config):

@@ -66,7 +66,7 @@ def _easy_config(**over) -> PeerConfig:
 @pytest.fixture(scope="module")
 def easy_run(sb3, tmp_path_factory):
     """A short PPO run (about 20-40 s) on the easy start set, and its untrained twin."""
-    from sim_render.peer_training import PeerRun
+    from sim_render.harness.peer_training import PeerRun
 
     scene = SceneConfig()
     cfg = _easy_config()
@@ -97,8 +97,8 @@ def test_the_extra_is_installed(sb3):
 
 def test_short_ppo_run_learns_on_easy_starts(easy_run):
     from lfe_vision.evaluation import wilson_interval
-    from sim_render.peer_training import FeatureEvaluator
-    from sim_render.policy_eval import run_policy_fast
+    from sim_render.harness.peer_training import FeatureEvaluator
+    from sim_render.harness.policy_eval import run_policy_fast
 
     cfg, scene = easy_run["config"], easy_run["scene"]
     held = PlacementSampler(scene, "visible", difficulty=EASY).sample(200, seed=4242)
@@ -191,8 +191,8 @@ def test_saved_network_replays_the_same_actions(easy_run, tmp_path, renderer, si
 
 def test_fast_evaluation_runs_the_loaded_rule_like_the_model(easy_run, tmp_path):
     from lfe_vision.baselines.peers import PeerPolicy
-    from sim_render.peer_training import FeatureEvaluator
-    from sim_render.policy_eval import run_policy_fast
+    from sim_render.harness.peer_training import FeatureEvaluator
+    from sim_render.harness.policy_eval import run_policy_fast
 
     cfg, scene = easy_run["config"], easy_run["scene"]
     policy = PeerPolicy.load(
@@ -355,7 +355,7 @@ def test_runs_are_seeded(sb3, tmp_path, capsys):
 
 
 def test_vector_env_follows_the_protocol(sb3):
-    from sim_render.peer_envs import FeatureVecEnv
+    from sim_render.harness.peer_envs import FeatureVecEnv
 
     cfg = PeerConfig(n_envs=4, action_repeat=4, max_episode_steps=8, total_steps=1000)
     env = FeatureVecEnv(cfg, seed=3)
@@ -378,7 +378,7 @@ def test_vector_env_follows_the_protocol(sb3):
 def test_validation_placements_are_q_learnings(sb3):
     from lfe_vision.tools.qlearn import EVAL_SEED
 
-    from sim_render.peer_training import VALIDATION_SEED, validation_placements
+    from sim_render.harness.peer_training import VALIDATION_SEED, validation_placements
 
     assert VALIDATION_SEED == EVAL_SEED
     scene = SceneConfig()

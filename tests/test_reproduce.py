@@ -14,7 +14,6 @@ from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.statemap import State, StateMap
 from lfe_vision.states.transform import transform
 
-
 #: The rows every install runs (the peers' rows need the [peers] extra: tests/test_peers.py).
 CORE = tuple(k for k in METHODS if k not in PEER_METHODS)
 

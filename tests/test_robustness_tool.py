@@ -66,8 +66,8 @@ def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):
         assert s["ci95"] == pytest.approx(list(wilson_interval(k, 2)))
     # An independent run of the strongest cell with the episodes API gives the same outcomes.
     from sim_render import PlacementSampler, SceneConfig
-    from sim_render.disturbances import DEFAULT
-    from sim_render.episodes import EpisodeSpec, run_episodes
+    from sim_render.harness.disturbances import DEFAULT
+    from sim_render.harness.episodes import EpisodeSpec, run_episodes
 
     d = dataclasses.replace(DEFAULT, frame_drop_prob=0.3)
     places = PlacementSampler(SceneConfig(), "visible").sample(2, seed=report["seed"])
@@ -75,7 +75,7 @@ def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):
         d.scene(SceneConfig(max_steps=40)),
         json.loads(map_path.read_text()),
         rob._perception_dict(None, "raw", None),
-        frame_hook="sim_render.disturbances:FrameDisturber.from_dict",
+        frame_hook="sim_render.harness.disturbances:FrameDisturber.from_dict",
         frame_hook_config=d.to_dict(),
     )
     direct = run_episodes(spec, places, seed=report["seed"], workers=1)

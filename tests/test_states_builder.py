@@ -8,8 +8,8 @@ from lfe_vision.errors import ConfigError
 from lfe_vision.states.builder import StateSpaceBuilder, bounded_boundary
 from lfe_vision.states.statemap import StateMap
 from sim_render import PlacementSampler, SceneConfig
-from sim_render.closed_loop import run_map_fast
-from sim_render.runners import FastTrialRunner
+from sim_render.harness.closed_loop import run_map_fast
+from sim_render.harness.runners import FastTrialRunner
 from sim_render.sim import Outcome
 
 

@@ -63,7 +63,7 @@ def test_bad_boundary(kind, q, match):
 
 def test_builder_gaussian_option(tmp_path):
     from lfe_vision.states.builder import StateSpaceBuilder
-    from sim_render.runners import FastTrialRunner
+    from sim_render.harness.runners import FastTrialRunner
 
     runner = FastTrialRunner()
     try:
@@ -281,7 +281,7 @@ def test_generic_fast_eval_equals_a_plain_single_robot_loop():
     from lfe_vision.features import Side
     from lfe_vision.states.statemap import State, StateMap
     from sim_render import PlacementSampler, SceneConfig, SoccerSim
-    from sim_render.policy_eval import run_policy_fast
+    from sim_render.harness.policy_eval import run_policy_fast
 
     _, _, z = _blobs()
     e = ConcentrationEllipsoid(reg=0.0).fit(z[:200])

@@ -23,8 +23,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from sim_render.dataset_writer import default_workers, make_dataset
-from sim_render.recipe import Recipe
+from sim_render.harness.dataset_writer import default_workers, make_dataset
+from sim_render.harness.recipe import Recipe
 
 TARGET_SPEEDUP = 1.6
 TARGET_FPS = 60.0

@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> dict:
     """Measure and return the benchmark record."""
     from lfe_vision.states.builder import StateSpaceBuilder
     from lfe_vision.states.transform import inverse_transform, transform
-    from sim_render.runners import FastTrialRunner
+    from sim_render.harness.runners import FastTrialRunner
 
     quick = getattr(args, "quick", False)
     repeats = max(1, int(args.repeats))

@@ -169,8 +169,8 @@ def build(
     from lfe_vision.errors import ConfigError
     from lfe_vision.jsonfile import read_json
     from lfe_vision.states.builder import StateSpaceBuilder
-    from sim_render.feature_noise import FeatureNoise
-    from sim_render.runners import FastTrialRunner, RenderedTrialRunner
+    from sim_render.harness.feature_noise import FeatureNoise
+    from sim_render.harness.runners import FastTrialRunner, RenderedTrialRunner
 
     unknown = sorted(set(params) - set(_PARAMS))
     if unknown:

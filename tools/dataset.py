@@ -79,8 +79,8 @@ def _print_json(obj: Any) -> None:
 
 def cmd_make(args: argparse.Namespace) -> int:
     """Validate the recipe (before any rendering), then render the dataset."""
-    from sim_render.dataset_writer import make_dataset
-    from sim_render.recipe import load_recipe
+    from sim_render.harness.dataset_writer import make_dataset
+    from sim_render.harness.recipe import load_recipe
 
     recipe = load_recipe(args.recipe)
     result = make_dataset(

@@ -57,11 +57,11 @@ def run_demo(
     from lfe_vision.tools.build_states import build
     from lfe_vision.tools.replay import replay
 
-    from lfe_vision.evaluation import HELD_OUT_SEED
     from lfe_vision.states.statemap import StateMap
     from sim_render import PlacementSampler, SceneConfig
-    from sim_render.episodes import EpisodeSpec, episode_steps
-    from sim_render.recording import record_episodes
+    from sim_render.harness.episodes import EpisodeSpec, episode_steps
+    from sim_render.harness.protocol import HELD_OUT_SEED
+    from sim_render.harness.recording import record_episodes
 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

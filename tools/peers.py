@@ -102,7 +102,7 @@ def peers(
         raise ConfigError(f"--test-episodes must be >= 0, got {test_episodes}")
     from lfe_vision.tools.qlearn import EVAL_SEED
 
-    from sim_render.peer_training import train_peer
+    from sim_render.harness.peer_training import train_peer
 
     return train_peer(
         config,

@@ -25,7 +25,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from lfe_vision.evaluation import HELD_OUT_SEED
+from sim_render.harness.protocol import HELD_OUT_SEED
 
 #: Search steps of ``--full`` (the paper's previous work needed about 500M).
 FULL_STEPS = 300_000_000
@@ -90,7 +90,7 @@ def qlearn(
     from lfe_vision.baselines.qlearning import QLearner, best_of, grid_configs
     from lfe_vision.baselines.qpolicy import QTablePolicy
     from sim_render import PlacementSampler, SceneConfig
-    from sim_render.qlearning_env import BatchQEnv, QEvaluator, run_q_fast
+    from sim_render.harness.qlearning_env import BatchQEnv, QEvaluator, run_q_fast
 
     scene = SceneConfig()
     thresholds = handmade.Thresholds()

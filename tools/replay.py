@@ -29,7 +29,7 @@ import json
 import sys
 from pathlib import Path
 
-from lfe_vision.evaluation import HELD_OUT_SEED
+from sim_render.harness.protocol import HELD_OUT_SEED
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -79,7 +79,7 @@ def replay(
     from lfe_vision.policies import load_policy_dict
     from lfe_vision.states.statemap import FORMAT, StateMap
     from sim_render import PlacementSampler, SceneConfig
-    from sim_render.episodes import EpisodeSpec, run_episodes
+    from sim_render.harness.episodes import EpisodeSpec, run_episodes
 
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
@@ -151,7 +151,7 @@ def main(args: argparse.Namespace) -> int:
     )
     if args.rrd:
         from lfe_vision.states.statemap import StateMap
-        from sim_render.recording import record_episodes
+        from sim_render.harness.recording import record_episodes
 
         record_episodes(
             StateMap.load(args.state_map),

@@ -1,8 +1,8 @@
 """``lfe reproduce``: the paper's Table 1 (and our variants) in one command, plus Figure 5.
 
 Every method builds or learns its policy, then runs with vision in the loop (rendered frames ->
-perception -> controller, ``sim_render.episodes.run_episodes``) from the same seeded held-out
-placements (``lfe_vision.evaluation.HELD_OUT_SEED``): ``visible`` ones and ``anywhere`` ones.
+perception -> controller, ``sim_render.harness.episodes.run_episodes``) from the same seeded held-out
+placements (``sim_render.harness.protocol.HELD_OUT_SEED``): ``visible`` ones and ``anywhere`` ones.
 Rows (``METHODS``):
 
 - ``default``: **the headline**, the proposed builder with its defaults: both-in-view levels,
@@ -56,8 +56,8 @@ from pathlib import Path
 from typing import Any
 
 from lfe_vision.curves import builder_curve, learner_curve
-from lfe_vision.evaluation import HELD_OUT_SEED
 from lfe_vision.states.builder import builder_defaults
+from sim_render.harness.protocol import HELD_OUT_SEED
 
 #: Method keys in table order, and their row labels.
 METHODS = (
@@ -482,7 +482,7 @@ def _evaluate_rendered(policy_path: str, scale: Scale, say, policy: dict | None 
     from lfe_vision.evaluation import reason_shares, summarize_episodes
     from lfe_vision.policies import load_policy_dict
     from sim_render import PlacementSampler
-    from sim_render.episodes import EpisodeSpec, run_episodes
+    from sim_render.harness.episodes import EpisodeSpec, run_episodes
 
     cfg = _scene(scale)
     sets = {
@@ -552,7 +552,7 @@ def _evaluate_fast(policy_path: str, n: int, scale: Scale, policy: dict | None =
     """Exact-feature episodes from ``n`` held-out visible and ``n`` anywhere placements."""
     from lfe_vision.policies import load_policy_dict
     from sim_render import PlacementSampler
-    from sim_render.policy_eval import run_policy_fast
+    from sim_render.harness.policy_eval import run_policy_fast
 
     cfg = _scene(scale)
     out: dict[str, Any] = {}
@@ -589,8 +589,8 @@ def reproduce(
     ``peers``: run the PPO and DQN rows (None: when the ``[peers]`` extra is installed;
     without it one line says how to add them); ``peers_from``: reuse trained ones.
     """
-    from lfe_vision.errors import ConfigError
     from lfe_vision.curves import plot_learning_curves, steps_to_reach
+    from lfe_vision.errors import ConfigError
     from lfe_vision.figures import SliceGrid, log_figure5, write_figure5
     from lfe_vision.states.statemap import StateMap
 
@@ -619,7 +619,7 @@ def reproduce(
 
     def runner() -> Any:
         if not runners:
-            from sim_render.runners import FastTrialRunner
+            from sim_render.harness.runners import FastTrialRunner
 
             runners.append(FastTrialRunner())
         return runners[0]
@@ -718,7 +718,7 @@ def _failures(built: dict, scale: Scale) -> dict:
     """Where the headline map and the rule alone fail (exact features, held-out placements)."""
     from lfe_vision.policies import load_policy_dict
     from sim_render import PlacementSampler
-    from sim_render.failures import failure_breakdown
+    from sim_render.harness.failures import failure_breakdown
 
     cfg = _scene(scale)
     n = max(scale.fast_episodes, 1)

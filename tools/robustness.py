@@ -1,6 +1,6 @@
 """``lfe robustness``: closed-loop success under the paper's disturbances, per strength and method.
 
-For each disturbance of ``sim_render.disturbances.SWEEPS`` and each of its strengths (the other
+For each disturbance of ``sim_render.harness.disturbances.SWEEPS`` and each of its strengths (the other
 disturbances at the base level, by default the paper's real robot: 33 ms delay, 100 ms motor
 lag, mild noise), every method runs rendered episodes with vision in the loop from the same
 seeded held-out placements, once without and once with Kalman smoothing. Writes under ``--out``:
@@ -61,7 +61,7 @@ def parse_method(text: str) -> Method:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``robustness`` subcommand."""
-    from sim_render.disturbances import SWEEPS
+    from sim_render.harness.disturbances import SWEEPS
 
     p = sub.add_parser(
         "robustness",
@@ -159,7 +159,7 @@ def run_cell(
     by ``seed`` and ``i`` alone, so a prefix of the placements gives a prefix of the episodes.
     """
     from sim_render import SceneConfig
-    from sim_render.episodes import EpisodeSpec, run_episodes
+    from sim_render.harness.episodes import EpisodeSpec, run_episodes
 
     scene = SceneConfig() if max_steps is None else SceneConfig(max_steps=max_steps)
     spec = EpisodeSpec(
@@ -167,7 +167,7 @@ def run_cell(
         policy,
         perception,
         policy=policy_config,
-        frame_hook="sim_render.disturbances:FrameDisturber.from_dict"
+        frame_hook="sim_render.harness.disturbances:FrameDisturber.from_dict"
         if disturbances.affects_frames
         else None,
         frame_hook_config=disturbances.to_dict() if disturbances.affects_frames else None,
@@ -201,11 +201,11 @@ def robustness(
 ) -> dict:
     """Run (or resume) the sweep, write the table, JSON and plots under ``out``; return the JSON."""
     from lfe_vision.errors import ConfigError
-    from lfe_vision.evaluation import HELD_OUT_SEED
     from lfe_vision.perception import PerceptionConfig
     from lfe_vision.policies import load_policy_dict
     from sim_render import PlacementSampler, SceneConfig
-    from sim_render.disturbances import CLEAN, DEFAULT, SWEEPS
+    from sim_render.harness.disturbances import CLEAN, DEFAULT, SWEEPS
+    from sim_render.harness.protocol import HELD_OUT_SEED
 
     say = progress or (lambda line: None)
     names = list(disturbances or (list(SWEEPS) if not quick else ["sensor_delay", "frame_drop"]))
@@ -344,7 +344,7 @@ def _cell(summary: dict) -> dict:
 def _report(
     names, grid, unique, results, methods, variants, base_d, episodes, base_episodes, seed, quick
 ):
-    from sim_render.disturbances import SWEEPS
+    from sim_render.harness.disturbances import SWEEPS
 
     lines = [f"{m.name}/{v}" for m in methods for v in variants]
     base_key = _digest(base_d.to_dict())

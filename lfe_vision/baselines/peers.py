@@ -7,7 +7,7 @@ policy registry hands factories a dict, not a path, so a zip beside the JSON cou
 mismatched; one file is copied, moved and checked as one.
 
 - ``PeerRule``: the greedy network for ``n`` robots at once on feature vectors (``reset(n)``,
-  ``act(vectors, ball_side, goal_side)``), for ``sim_render.policy_eval.run_policy_fast``. It
+  ``act(vectors, ball_side, goal_side)``), for ``sim_render.harness.policy_eval.run_policy_fast``. It
   encodes the features exactly as the environment did in training
   (``lfe_vision.observations.encode``, the last-seen sides, then ``FEATURE_SCALE``) and takes
   the network's deterministic action, decided at the first period of an episode and every

@@ -43,7 +43,7 @@ learned nothing in 30M steps in a feasibility study):
   points are ``(training steps, success, validation periods so far)``.
 
 The learner is written against the small ``QEnvironment`` protocol (batched worlds, exact or
-perceived features), which ``sim_render.qlearning_env.BatchQEnv`` implements, so this module
+perceived features), which ``sim_render.harness.qlearning_env.BatchQEnv`` implements, so this module
 never imports ``sim_render`` (DESIGN.md, dependency rule).
 """
 
@@ -232,7 +232,7 @@ class StateTracker:
 
 # -- the environment protocol -----------------------------------------------------------------
 class QEnvironment(Protocol):
-    """Batched worlds for Q-learning (implemented by ``sim_render.qlearning_env.BatchQEnv``)."""
+    """Batched worlds for Q-learning (implemented by ``sim_render.harness.qlearning_env.BatchQEnv``)."""
 
     n: int
 

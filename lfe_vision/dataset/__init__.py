@@ -1,7 +1,7 @@
 """Rendered datasets: the format (``datasets/README.md``), reader, verification and summaries.
 
 Pure numpy / pyarrow / OpenCV; never imports ``sim_render`` (the writer lives there, in
-``sim_render.dataset_writer``).
+``sim_render.harness.dataset_writer``).
 """
 
 from lfe_vision.dataset.format import (

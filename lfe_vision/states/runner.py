@@ -7,7 +7,7 @@ ends the repeated-action phase when the observed vector enters the map (any stat
 scores from where it entered (the lesson of the feasibility study: mere entry into an
 over-large zone is no success). Without a target, success means scoring.
 
-``sim_render.runners`` implements it (a fast batched runner on ground-truth features and a
+``sim_render.harness.runners`` implements it (a fast batched runner on ground-truth features and a
 rendered one with frames through perception); a real robot could implement it too.
 """
 

@@ -77,8 +77,8 @@ from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.camera import CameraIntrinsics
 from sim_render.config import SceneConfig
 from sim_render.gl import mujoco
+from sim_render.harness.recipe import PolicySpec, Recipe
 from sim_render.placement import PlacementSampler
-from sim_render.recipe import PolicySpec, Recipe
 from sim_render.sim import Outcome, SoccerSim
 
 #: Order of the child seed sequences of one episode.

@@ -33,7 +33,7 @@ from lfe_vision.states import runner as proto
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
-from sim_render.feature_noise import FeatureNoise
+from sim_render.harness.feature_noise import FeatureNoise
 from sim_render.placement import Placement, PlacementSampler
 from sim_render.sim import Outcome, wrap_angle
 
@@ -116,7 +116,7 @@ class FastTrialRunner:
         Returns ``(scored, steps)``: which episodes scored within the scene's ``max_steps``
         and how many periods each took.
         """
-        from sim_render.policy_eval import run_policy_fast  # it imports this module
+        from sim_render.harness.policy_eval import run_policy_fast  # it imports this module
 
         if not starts:
             return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64)

@@ -38,7 +38,7 @@ def failure_breakdown(
 ) -> dict[str, Any]:
     """Success of the vectorised rule ``policy`` by start view, distance and angle."""
     from sim_render.camera import GroundTruthCamera
-    from sim_render.policy_eval import run_policy_fast
+    from sim_render.harness.policy_eval import run_policy_fast
     from sim_render.scene import load_scene
 
     cfg = config or SceneConfig()

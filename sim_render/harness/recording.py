@@ -19,7 +19,7 @@ from lfe_vision.features import FEATURE_NAMES
 from lfe_vision.states.statemap import StateMap
 from lfe_vision.viz import field_lines, state_slices
 from sim_render.config import SceneConfig
-from sim_render.episodes import EpisodeSpec, _controller, episode_steps
+from sim_render.harness.episodes import EpisodeSpec, _controller, episode_steps
 from sim_render.placement import PlacementSampler
 
 

@@ -1,12 +1,12 @@
 """Training the Stable-Baselines3 peers (PPO, DQN) on the shooting task, with a learning curve.
 
-The harness of ``lfe peers``: it wires the simulator's environments (``sim_render.peer_envs``)
+The harness of ``lfe peers``: it wires the simulator's environments (``sim_render.harness.peer_envs``)
 and the library's saved network policy (``lfe_vision.baselines.peers``) with the Q-learning
 baseline's protocol, so that the peers' rows of Table 1 are measured as that baseline's are:
 
 - **Learning curve**: every ``eval_interval`` training steps, greedy (deterministic) success on
   fixed validation placements (``visible``, the seed ``tools/qlearn.py`` uses), run by
-  ``sim_render.policy_eval.run_policy_fast`` on exact features, the loop Q-learning's
+  ``sim_render.harness.policy_eval.run_policy_fast`` on exact features, the loop Q-learning's
   ``QEvaluator`` runs (pixel policies: rendered episodes from the same placements). A point is
   ``(training steps, success, validation periods so far)``.
 - **Plateau and search**: ``qlearning.search_time`` with the config's window and tolerance:
@@ -55,18 +55,17 @@ from lfe_vision.baselines.peers import (
 )
 from lfe_vision.baselines.qlearning import search_time
 from lfe_vision.errors import ConfigError, StateMapError
-from lfe_vision.evaluation import HELD_OUT_SEED, summarize_episodes
+from lfe_vision.evaluation import summarize_episodes
 from lfe_vision.jsonfile import read_json, write_json
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
-from sim_render.peer_envs import FeatureVecEnv, derived_seed, pixel_vec_env
+from sim_render.harness.peer_envs import FeatureVecEnv, derived_seed, pixel_vec_env
+from sim_render.harness.policy_eval import run_policy_fast
+from sim_render.harness.protocol import HELD_OUT_SEED, VALIDATION_SEED
 from sim_render.placement import Placement, PlacementSampler
-from sim_render.policy_eval import run_policy_fast
 
 CHECKPOINT_FORMAT = "lfe-peer-checkpoint"
 CHECKPOINT_VERSION = 1
-#: Seed of the validation placements: the one of ``lfe qlearn`` (``tools/qlearn.EVAL_SEED``).
-VALIDATION_SEED = 777
 
 Progress = Callable[[str], None]
 
@@ -80,7 +79,7 @@ class FeatureEvaluator:
     """``evaluate(model) -> (success rate, periods)``: greedy episodes on exact features.
 
     ``run_policy_fast`` from fixed placements with the episode seed ``seed``, as
-    ``sim_render.qlearning_env.QEvaluator`` runs the Q table.
+    ``sim_render.harness.qlearning_env.QEvaluator`` runs the Q table.
     """
 
     def __init__(

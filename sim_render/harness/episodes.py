@@ -2,7 +2,7 @@
 
 Each episode: reset at a placement, then every control period render the onboard frame (the
 one ``sensor_delay`` periods old when the scene has latency), pass it through the optional
-frame hook (image disturbances: ``sim_render.disturbances``), let the controller choose an
+frame hook (image disturbances: ``sim_render.harness.disturbances``), let the controller choose an
 action from it, and step the simulator, until the goal, a failure or the step limit. Episodes
 run in parallel worker processes (spawn: every worker builds its own GL context), and the
 result is the same whatever the number of workers (each episode is seeded by its index).
@@ -38,7 +38,7 @@ class EpisodeSpec:
     options: dict = field(default_factory=dict)
     # With a config, ``frame_hook`` names a factory called once per episode with it, returning
     # the hook (so hooks may keep per-episode memory), e.g.
-    # "sim_render.disturbances:FrameDisturber.from_dict" with Disturbances.to_dict().
+    # "sim_render.harness.disturbances:FrameDisturber.from_dict" with Disturbances.to_dict().
     frame_hook_config: dict | None = None
 
 

@@ -19,9 +19,9 @@ from lfe_vision.baselines.qpolicy import QPolicy, QTablePolicy
 from lfe_vision.features import Side
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
+from sim_render.harness.policy_eval import run_policy_fast
+from sim_render.harness.runners import FeatureNoise, SideMemory
 from sim_render.placement import Placement, PlacementSampler
-from sim_render.policy_eval import run_policy_fast
-from sim_render.runners import FeatureNoise, SideMemory
 from sim_render.sim import Outcome
 
 

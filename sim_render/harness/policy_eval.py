@@ -1,13 +1,13 @@
 """Fast closed-loop evaluation of any vectorised policy on exact (or noisy) features.
 
-``sim_render.closed_loop.run_map_fast`` is this loop with a ``StateMap``'s ``MapPolicy``; it
+``sim_render.harness.closed_loop.run_map_fast`` is this loop with a ``StateMap``'s ``MapPolicy``; it
 takes any policy with the vectorised decision-rule shape
 
     policy.reset(n);  actions, info = policy.act(vectors (n, 5), ball_side (n,), goal_side (n,))
 
 (``MapPolicy``, ``lfe_vision.baselines.kdtree.KdPolicy``, the Q table's ``QPolicy``), so that
 variants are compared on the same worlds, sensor delay and noise. Vision in the loop is
-``sim_render.episodes.run_episodes``.
+``sim_render.harness.episodes.run_episodes``.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from lfe_vision.control import REASON_HOLD, REASONS
 from lfe_vision.evaluation import reason_shares, summarize_episodes
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
+from sim_render.harness.runners import FeatureNoise, SideMemory
 from sim_render.placement import Placement
-from sim_render.runners import FeatureNoise, SideMemory
 from sim_render.sim import Outcome
 
 

@@ -1,7 +1,7 @@
 """Closed-loop episodes of a state-map policy, fast: many worlds, exact (or noisy) features.
 
 Used by the builder's verification, by fast evaluation of maps, and by baselines. The
-vision-in-the-loop counterpart (rendered frames through perception) is ``sim_render.episodes``.
+vision-in-the-loop counterpart (rendered frames through perception) is ``sim_render.harness.episodes``.
 """
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ from lfe_vision.control import MapPolicy, PolicyConfig
 from lfe_vision.states.statemap import StateMap
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
+from sim_render.harness.policy_eval import run_policy_fast
+from sim_render.harness.runners import FeatureNoise
 from sim_render.placement import Placement
-from sim_render.policy_eval import run_policy_fast
-from sim_render.runners import FeatureNoise
 
 
 def run_map_fast(
@@ -27,7 +27,7 @@ def run_map_fast(
 ) -> dict:
     """Run the map's policy from every placement until each episode ends; summarise.
 
-    The loop is ``sim_render.policy_eval.run_policy_fast`` with the map's ``MapPolicy``.
+    The loop is ``sim_render.harness.policy_eval.run_policy_fast`` with the map's ``MapPolicy``.
     """
     return run_policy_fast(
         MapPolicy(state_map, policy), placements, config=config, noise=noise, seed=seed, sim=sim

@@ -1,0 +1,20 @@
+"""The evaluation protocol's seeds: which placements measure, which ones develop.
+
+Every measurement of a finished policy (``lfe replay``, ``lfe reproduce``, ``lfe robustness``,
+the peers' held-out test) uses ``HELD_OUT_SEED``; designs are compared on
+``DEVELOPMENT_SEEDS``; learning curves (Q-learning, the peers) validate on ``VALIDATION_SEED``.
+"""
+
+from __future__ import annotations
+
+#: Seed of the held-out evaluation placements (``visible`` and ``anywhere``): used only for
+#: final measurements, never to choose a design. Chosen fresh when the learned method stopped
+#: using a hand-written rule; no builder, rule or setting was compared on it.
+HELD_OUT_SEED = 20_261_215
+#: Development placement seeds, where designs are compared. The first is the former held-out
+#: seed (the ``line_up`` rule was chosen on it, so it no longer measures anything unseen).
+DEVELOPMENT_SEEDS = (20_240_601, 1, 2)
+#: Seed of the fixed validation placements of the learning curves (Q-learning and the peers).
+VALIDATION_SEED = 777
+#: Held-out placements per kind in the full-scale measurements (Table 1, the peers' test).
+HELD_OUT_EPISODES = 300

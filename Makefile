@@ -10,7 +10,7 @@ PEERS_STAMP := $(VENV)/.installed-peers
 # each; docs/peers.md has the full-scale command).
 PEER_STEPS ?= 200000
 
-.PHONY: demo test test-peers peers lint bench clean
+.PHONY: demo test test-fast test-peers peers lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -22,7 +22,11 @@ demo: $(STAMP)
 	$(BIN)/lfe demo --out out/demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not peers"
+	$(BIN)/python -m pytest -q -m "not peers" --durations=15
+
+# The edit loop (under 2 minutes): everything but the end-to-end tests marked slow.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not peers and not slow"
 
 $(PEERS_STAMP): pyproject.toml $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,peers]'

@@ -24,7 +24,8 @@ ground-truth features and the single-robot ``Controller`` on frames share one im
      from the map: these periods count as ``hold`` (map-derived), never as ``fallback``.
    - ``"line_up"`` and ``"arc_to_ball"``: *ablations*, hand-written rules about where ball and
      goal are. After the hold: ball not visible -> spin towards the side it was last seen on;
-     ball visible but goal not -> spin towards the goal's last-seen side; both visible ->
+     ball visible but goal not -> spin towards the goal's last-seen side (a side never seen,
+     ``Side.UNKNOWN``, counts as right, as everywhere: ``features.is_right``); both visible ->
      ``line_up`` arcs away from the goal's side of the ball (``FS`` when the goal appears left
      of the ball, ``SF`` when right), ``arc_to_ball`` arcs towards the side the ball is on. A
      rule's action is held for ``fallback_hold`` periods; these periods count as ``fallback``.
@@ -41,7 +42,7 @@ import numpy as np
 
 from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError
-from lfe_vision.features import Features, Side
+from lfe_vision.features import Features, is_right
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 
 #: What acts in no state (module docstring, rule 3): the map itself, or a named rule (ablation).
@@ -263,8 +264,8 @@ def fallback_actions(
     ball_vis = np.isfinite(vectors[:, 1])
     goal_vis = np.isfinite(vectors[:, 3])
     left_spin, right_spin = int(Action.BF), int(Action.FB)
-    out = np.where(np.asarray(ball_side) == int(Side.RIGHT), right_spin, left_spin)
-    goal_spin = np.where(np.asarray(goal_side) == int(Side.RIGHT), right_spin, left_spin)
+    out = np.where(is_right(ball_side), right_spin, left_spin)  # UNKNOWN counts as right
+    goal_spin = np.where(is_right(goal_side), right_spin, left_spin)
     out = np.where(ball_vis & ~goal_vis, goal_spin, out)
     ball_pos, goal_pos = np.nan_to_num(vectors[:, 1]), np.nan_to_num(vectors[:, 3])
     if rule == "line_up":

@@ -7,7 +7,9 @@ builder; training and validation episodes for Q-learning and the peers) and ``su
 greedy success from ``visible`` placements on exact features (the builder: its closed-loop
 coverage starts after each level; the others: their validation placements). The builder's points
 are its levels (``kind`` says which start placements, ``kept`` whether the level stayed);
-the learners' points are their validation points.
+the learners' points are their validation points. Builds with the paper's geometric stop
+measured no closed-loop success per level: their one point (``final``) is their held-out
+success on exact features at the end of the build.
 
 ``steps_to_reach`` answers the issue's question plainly: how many search steps each other
 method needs before its curve first reaches the headline map's final success, as a multiple of
@@ -117,15 +119,16 @@ def plot_learning_curves(table: dict, path: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(9, 5.5), dpi=110)
-    for i, row in enumerate(table["rows"]):
-        curve = row.get("curve")
-        if not curve:
-            continue
+    drawn = [row for row in table["rows"] if row.get("curve")]
+    for i, row in enumerate(drawn):
+        curve = row["curve"]
         x = [max(p["search_steps"], 1) for p in curve]
         y = [100 * p["success"] for p in curve]
         colour = f"C{i % 10}"
         if row["method"] in LEARNER_ROWS:
             ax.plot(x, y, "-", color=colour, lw=1.6, label=row["label"])
+        elif curve[-1].get("final"):
+            ax.plot(x, y, "s", color=colour, ms=6, label=row["label"] + " (end of build)")
         else:
             ax.plot(x, y, ":", color=colour, lw=0.8)
             kept = [k for k, p in enumerate(curve) if p.get("kept", True)]
@@ -137,16 +140,20 @@ def plot_learning_curves(table: dict, path: str | Path) -> Path:
             if dropped:
                 ax.plot([x[k] for k in dropped], [y[k] for k in dropped], "o", mfc="none",
                         color=colour, ms=5)  # fmt: skip
+    ax.set_ylim(0, 100)
     for row in table["rows"]:
         if row["method"] == "rule" and row.get("exact_visible"):
             rate = 100 * row["exact_visible"]["success_rate"]
             ax.axhline(rate, color="k", ls="--", lw=0.8)
-            ax.text(ax.get_xlim()[0] * 1.1, rate + 1, "line_up rule alone (no search)", fontsize=8)
-    ax.set_xscale("log")
-    ax.set_ylim(0, 100)
+            ax.text(ax.get_xlim()[0] * 1.15, rate + 1.2, "line_up rule alone (no search)",
+                    fontsize=8)  # fmt: skip
     ax.set_xlabel("search steps (control periods acted while learning, log scale)")
     ax.set_ylabel("greedy success from visible placements, exact features (%)")
-    ax.set_title(f"Learning curves, scale {table['scale']['name']} (hollow: level not kept)")
+    ax.set_title(
+        f"Learning curves, scale {table['scale']['name']} (circles: builder levels, hollow: "
+        "not kept; squares: end of a build)",
+        fontsize=9,
+    )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
@@ -159,4 +166,3 @@ def plot_learning_curves(table: dict, path: str | Path) -> Path:
 def curve_rows(table: dict) -> list[str]:
     """Methods with a curve, in table order (what the plot draws)."""
     return [r["method"] for r in table["rows"] if r.get("curve")]
-

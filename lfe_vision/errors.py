@@ -32,3 +32,11 @@ class StateMapError(LfeError):
 
 class RenderError(LfeError, RuntimeError):
     """Off-screen rendering could not be set up (no working OpenGL backend)."""
+
+
+class FeatureError(LfeError, ValueError):
+    """Feature vectors handed to the library are of the wrong shape or not finite enough to use."""
+
+
+class EpisodeError(LfeError, RuntimeError):
+    """A simulator or environment is stepped before ``reset`` or after its episode ended."""

@@ -12,7 +12,6 @@ transformed axes of ``states/transform.py``; ``goal_pos = 0`` is ``z4 = 0`` exac
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from lfe_vision.actions import N_ACTIONS, Action
+from lfe_vision.jsonfile import write_json
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 
 #: One colour (RGB 0..255) per action, in action-id order: FF FS FB SF SS SB BF BS BB.
@@ -146,7 +146,7 @@ def write_figure5(
         plot_figure5(state_map, out_dir / f"figure5_level{lv}.png", lv, grid=grid) for lv in levels
     ]
     summary = {"slice": {"goal_pos": 0.0, "goal_orient": 0.0}, "panels": panels}
-    (out_dir / "figure5.json").write_text(json.dumps(summary, indent=1))
+    write_json(out_dir / "figure5.json", summary, indent=1)
     return summary
 
 

@@ -1,13 +1,35 @@
 """sim_render: the MuJoCo soccer scene, off-screen rendering, exact ground truth, fast trials.
 
 Importing it registers the Gymnasium ids ``lfe_vision/Shoot-v0``, ``lfe_vision/ShootPixels-v0``
-and ``lfe_vision/ShootPerceived-v0`` (``sim_render.envs``; see ``docs/environment.md``).
+and ``lfe_vision/ShootPerceived-v0`` (``sim_render.envs``; entry points are strings, so this
+imports no MuJoCo; see ``docs/environment.md``). The names below load on first use, so that
+commands which do not render (``lfe dataset verify``, ``lfe --help``) never import MuJoCo;
+``sim_render.gl`` chooses the GL backend before MuJoCo is first imported.
+
+Public: ``SceneConfig``, ``Placement``, ``PlacementSampler``, ``SoccerSim``, ``StepResult``,
+``Outcome``. The harness that wires simulator and library is ``sim_render.harness``.
 """
 
-from sim_render import envs as _envs  # noqa: F401  (Gymnasium registration, entry-point strings)
-from sim_render import gl as _gl  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from sim_render.config import SceneConfig
-from sim_render.placement import Placement, PlacementSampler
-from sim_render.sim import Outcome, SoccerSim, StepResult
+from __future__ import annotations
 
-__all__ = ["Outcome", "Placement", "PlacementSampler", "SceneConfig", "SoccerSim", "StepResult"]
+import importlib
+from typing import Any
+
+from sim_render import envs as _envs  # noqa: F401  (Gymnasium registration, entry-point strings)
+
+_PUBLIC = {
+    "SceneConfig": "sim_render.config",
+    "Placement": "sim_render.placement",
+    "PlacementSampler": "sim_render.placement",
+    "Outcome": "sim_render.sim",
+    "SoccerSim": "sim_render.sim",
+    "StepResult": "sim_render.sim",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _PUBLIC:
+        return getattr(importlib.import_module(_PUBLIC[name]), name)
+    raise AttributeError(f"module 'sim_render' has no attribute {name!r}")

@@ -19,12 +19,12 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-from mujoco import rollout as mj_rollout
 
 from lfe_vision.actions import WHEEL_COMMANDS, validate_actions
+from lfe_vision.errors import ActionError, ConfigError
 from sim_render.camera import GroundTruthCamera
 from sim_render.config import SceneConfig
-from sim_render.gl import mujoco
+from sim_render.gl import mujoco, rollout
 from sim_render.placement import Placement
 from sim_render.scene import load_scene
 from sim_render.sim import (
@@ -77,7 +77,7 @@ class _Engine:
         self.datas = [mujoco.MjData(self.model) for _ in range(self.threads)]
         self.layout = _StateLayout(self.model)
         self.camera = GroundTruthCamera(config, self.model)
-        self._pool = mj_rollout.Rollout(nthread=self.threads)
+        self._pool = rollout.Rollout(nthread=self.threads)
 
     def initial_states(self, placements: list[Placement]) -> np.ndarray:
         data = mujoco.MjData(self.model)
@@ -95,7 +95,7 @@ class _Engine:
         self._pool.close()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class BatchStep:
     """Result of one control period for every world in a BatchSim."""
 
@@ -144,14 +144,14 @@ class BatchSim:
         """
         rows = np.asarray(rows, dtype=np.int64).reshape(-1)
         if not (len(rows) == len(placements) == len(seeds)):
-            raise ValueError(
+            raise ConfigError(
                 f"rows, placements and seeds must have one entry each per world, got "
                 f"{len(rows)}, {len(placements)} and {len(seeds)}"
             )
         if len(rows) == 0:
             return
         if rows.min() < 0 or rows.max() >= self.n:
-            raise ValueError(f"rows must lie in 0..{self.n - 1}, got {rows.tolist()}")
+            raise ConfigError(f"rows must lie in 0..{self.n - 1}, got {rows.tolist()}")
         self.states[rows] = self._engine.initial_states(placements)
         self.outcome[rows] = int(Outcome.RUNNING)
         self.steps[rows] = 0
@@ -177,7 +177,7 @@ class BatchSim:
         """Restore a ``get_state`` snapshot taken from a BatchSim of the same scene."""
         states = np.asarray(state["states"], dtype=np.float64)
         if states.ndim != 2 or states.shape[1] != self._engine.layout.nstate:
-            raise ValueError(
+            raise ConfigError(
                 f"snapshot states must have shape (n, {self._engine.layout.nstate}), "
                 f"got {states.shape}"
             )
@@ -226,7 +226,7 @@ class BatchSim:
         """Apply ``actions`` (N,) for one control period to the running worlds."""
         actions = validate_actions(actions)
         if actions.shape != (self.n,):
-            raise ValueError(f"expected {self.n} actions, got shape {actions.shape}")
+            raise ActionError(f"expected {self.n} actions, got shape {actions.shape}")
         idx = np.flatnonzero(self.active)
         if len(idx):
             cfg = self.config
@@ -260,7 +260,7 @@ class BatchSim:
         self.close()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class TrialBatch:
     """Results of repeated-action trials, ragged over trials (CSR layout).
 
@@ -326,7 +326,7 @@ def run_repeated_trials(
     actions = validate_actions(actions)
     n = len(placements)
     if actions.shape != (n,):
-        raise ValueError(f"expected {n} actions, got shape {actions.shape}")
+        raise ActionError(f"expected {n} actions, got shape {actions.shape}")
     limit = cfg.max_steps if max_steps is None else int(max_steps)
     seeds = list(range(n)) if seeds is None else [int(s) for s in seeds]
     own = engine is None

@@ -70,7 +70,7 @@ class CameraIntrinsics:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class CameraMount:
     """The camera's fixed pose in the robot frame (read from the model)."""
 
@@ -150,7 +150,7 @@ def _inside_fraction(
     return np.clip(inside / (math.pi * semi[:, 0] * semi[:, 1]), 0.0, 1.0)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class BallImage:
     """The ball's exact silhouette: an ellipse (centre, semi-axes, axis directions) per row."""
 
@@ -218,7 +218,7 @@ def ball_image(
     return BallImage(u, v, sa, sb, axes, area, valid)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class PoleImage:
     """One pole's visible segment in the image, per row of the batch."""
 
@@ -356,7 +356,7 @@ def crossbar_visible(u: np.ndarray, v: np.ndarray, intr: CameraIntrinsics) -> np
     return longest >= MIN_CROSSBAR_LENGTH_PX
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class GroundTruth:
     """Batch of exact features: vectors (N, 5) NaN where hidden, flags, and the raw geometry."""
 

@@ -53,7 +53,7 @@ KINDS = tuple(DEFAULT_MIX)
 _YAW_GRID = np.radians(np.linspace(-75.0, 75.0, 301))  # candidate yaw offsets for border kinds
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class EvalFrame:
     """One rendered frame with its segmentation, ground truth and how it was made."""
 
@@ -66,7 +66,7 @@ class EvalFrame:
     appearance: Appearance
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class FrameSet:
     """A batch of evaluation frames as arrays (frames, labels, truth) plus per-frame records."""
 

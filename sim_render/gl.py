@@ -2,8 +2,9 @@
 
 MuJoCo picks its GL backend from ``MUJOCO_GL`` when it is imported. On a headless machine (no
 ``DISPLAY``) and with ``MUJOCO_GL`` unset we choose EGL, which Mesa's software renderer provides.
-Every module of ``sim_render`` imports ``mujoco`` from here, so the choice is made before the
-first import.
+This is the project's only write to the environment, and its documented default: every module
+of ``sim_render`` imports ``mujoco`` from here, so the choice is made before the first import,
+and worker processes inherit it. (MuJoCo's EGL backend sets ``PYOPENGL_PLATFORM`` itself.)
 """
 
 from __future__ import annotations
@@ -12,10 +13,9 @@ import os
 
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
     os.environ["MUJOCO_GL"] = "egl"
-if os.environ.get("MUJOCO_GL") == "egl":
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import mujoco  # noqa: E402
+from mujoco import rollout  # noqa: E402  (after the backend choice, as mujoco itself)
 
 from lfe_vision.errors import RenderError  # noqa: E402
 
@@ -37,4 +37,4 @@ def make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Rend
         ) from exc
 
 
-__all__ = ["EGL_HINT", "make_renderer", "mujoco"]
+__all__ = ["EGL_HINT", "make_renderer", "mujoco", "rollout"]

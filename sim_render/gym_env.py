@@ -9,8 +9,8 @@ One step is one control period (33 ms): the action is one of the nine ``Action``
   resized with ``cv2.INTER_AREA``).
 
 The ``"perceived"`` observation (the same vector measured by ``lfe_vision.perception`` on the
-rendered frame) is ``sim_render.harness.gym_perceived.ShootPerceivedEnv``: the simulator's core modules do
-not import the perception library. Observations honour the scene's ``sensor_delay``.
+rendered frame) is ``sim_render.harness.gym_perceived.ShootPerceivedEnv``: the simulator's core
+modules do not import the perception library. Observations honour the scene's ``sensor_delay``.
 
 Reward: ``"sparse"`` (1 when the ball enters the goal, else 0) or ``"shaped"``
 (``sim_render.gym_reward``). ``terminated`` on every outcome but the time-out (scored, ball out,
@@ -46,7 +46,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lfe_vision.actions import N_ACTIONS, Action
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, EpisodeError
 from lfe_vision.features import Features
 from sim_render import gym_obs, gym_reward
 from sim_render.config import SceneConfig
@@ -126,7 +126,8 @@ class ShootEnv(gym.Env[np.ndarray, np.int64]):
         )
         if obs not in self.OBS_MODES:
             hint = (
-                "; use sim_render.harness.gym_perceived.ShootPerceivedEnv (lfe_vision/ShootPerceived-v0)"
+                "; use sim_render.harness.gym_perceived.ShootPerceivedEnv"
+                " (lfe_vision/ShootPerceived-v0)"
                 if obs == "perceived"
                 else ""
             )
@@ -166,7 +167,7 @@ class ShootEnv(gym.Env[np.ndarray, np.int64]):
         """One control period of ``action``; returns (obs, reward, terminated, truncated, info)."""
         act = action_id(action)
         if not self._started:
-            raise RuntimeError("call reset() before step()")
+            raise EpisodeError("call reset() before step()")
         res = self.sim.step(act)
         reward = float(gym_reward.sparse_reward(int(res.outcome)))
         if self.env_config.reward == "shaped":

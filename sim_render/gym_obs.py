@@ -1,7 +1,7 @@
 """Observation spaces of the Gymnasium environments: the feature ``Box`` and the pixel ``Box``.
 
 The ``"features"`` (and ``"perceived"``) observation is the 9-column float32 vector of
-``lfe_vision.observations`` (its docstring has the table of columns, bounds and fill values;
+``lfe_vision.features`` (its docstring has the table of columns, bounds and fill values;
 a saved network policy encodes perceived features the same way on a robot); values outside
 the bounds are clipped to them, so every observation lies in the ``Box``. The ``"pixels"``
 observation is the uint8 RGB onboard frame, optionally resized with ``cv2.INTER_AREA``. This
@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lfe_vision.errors import ConfigError
-from lfe_vision.observations import (  # the encoding itself, shared with saved network policies
+from lfe_vision.features import (  # the encoding itself, shared with saved network policies
     FILL_VALUE,
     N_OBS,
     OBS_COLUMNS,

@@ -37,8 +37,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from lfe_vision.actions import N_ACTIONS, validate_actions
-from lfe_vision.errors import ConfigError
-from lfe_vision.features import Side
+from lfe_vision.errors import ConfigError, EpisodeError
+from lfe_vision.features import SideMemory
 from sim_render import gym_obs, gym_reward
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
@@ -95,8 +95,7 @@ class ShootVectorEnv(VectorEnv):
         self._starts = EpisodeStarts(self.config)
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._history = np.zeros((n, depth, 6))  # (robot x, y, yaw, ball x, y, z), oldest first
-        self._ball_side = np.zeros(n, dtype=np.int64)
-        self._goal_side = np.zeros(n, dtype=np.int64)
+        self._sides = SideMemory(n)
         self._potential = np.zeros(n)
         self._autoreset = np.zeros(n, dtype=bool)
         self._obs = np.zeros((n, gym_obs.N_OBS), dtype=np.float32)
@@ -125,7 +124,7 @@ class ShootVectorEnv(VectorEnv):
                     f"entry, got {mask.dtype} {mask.shape}"
                 )
             if not self._started:
-                raise RuntimeError("call reset() without reset_mask first")
+                raise EpisodeError("call reset() without reset_mask first")
             rows = np.flatnonzero(mask)
         for i in rows:
             if seeds[i] is not None or self._rngs[i] is None:
@@ -144,7 +143,7 @@ class ShootVectorEnv(VectorEnv):
         if actions.shape != (self.num_envs,):
             raise ConfigError(f"expected {self.num_envs} actions, got shape {actions.shape}")
         if not self._started:
-            raise RuntimeError("call reset() before step()")
+            raise EpisodeError("call reset() before step()")
         again = np.flatnonzero(self._autoreset)
         # Worlds stepped this period (all of them unless some await their reset); a slice when
         # all, as fancy indexing costs more than the arithmetic here.
@@ -214,8 +213,7 @@ class ShootVectorEnv(VectorEnv):
             self.sim.reset_worlds(rows, places, seeds)
         now = self._state()[rows]
         self._history[rows] = now[:, None, :]
-        self._ball_side[rows] = int(Side.UNKNOWN)
-        self._goal_side[rows] = int(Side.UNKNOWN)
+        self._sides.reset(rows)
         self._potential[rows] = gym_reward.potential(self.config, now[:, :3], now[:, 3:])
 
     def _observe(self, rows: Rows) -> None:
@@ -223,10 +221,8 @@ class ShootVectorEnv(VectorEnv):
         seen = self._history[rows, 0]
         vectors = self.sim.camera.compute(seen[:, :3], seen[:, 3:]).vectors
         self._vectors[rows] = vectors
-        ball_side, goal_side = self._ball_side[rows], self._goal_side[rows]
-        gym_obs.remember_sides(vectors, ball_side, goal_side)
-        self._ball_side[rows], self._goal_side[rows] = ball_side, goal_side
-        self._obs[rows] = gym_obs.encode(vectors, ball_side, goal_side)
+        self._sides.update(vectors, rows)
+        self._obs[rows] = gym_obs.encode(vectors, self._sides.ball[rows], self._sides.goal[rows])
 
     def _infos(self, rows: Rows) -> dict[str, Any]:
         """Infos of ``rows`` batched as ``SyncVectorEnv`` batches ``ShootEnv`` infos."""
@@ -244,8 +240,8 @@ class ShootVectorEnv(VectorEnv):
             ),
             "ball_visible": mask & np.isfinite(vectors[:, 0]),
             "goal_visible": mask & np.isfinite(vectors[:, 2]),
-            "ball_side": np.where(mask, self._ball_side, 0).astype(int),
-            "goal_side": np.where(mask, self._goal_side, 0).astype(int),
+            "ball_side": np.where(mask, self._sides.ball, 0).astype(int),
+            "goal_side": np.where(mask, self._sides.goal, 0).astype(int),
         }
         infos: dict[str, Any] = {}
         for key, value in values.items():

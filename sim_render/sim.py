@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lfe_vision.actions import WHEEL_COMMANDS, Action
+from lfe_vision.errors import EpisodeError
 from lfe_vision.features import Features, SideTracker
 from sim_render.camera import GroundTruthCamera
 from sim_render.config import SceneConfig
@@ -110,7 +111,7 @@ class CommandNoise:
         return target
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class StepResult:
     """What one control period produced."""
 
@@ -181,7 +182,7 @@ class SoccerSim:
         """
         act = Action.parse(action)
         if self.outcome.done:
-            raise RuntimeError(f"episode is over ({self.outcome.name}); call reset()")
+            raise EpisodeError(f"episode is over ({self.outcome.name}); call reset()")
         self.data.ctrl[:] = wheel_ctrl(self.config, self._noise.wheels(int(act)))
         mujoco.mj_step(self.model, self.data, nstep=self.config.physics_substeps)
         # mj_step leaves poses and cameras as they were before its last integration; bring them
@@ -215,13 +216,13 @@ class SoccerSim:
 
     @property
     def ball(self) -> np.ndarray:
-        """Ball centre (x, y, z)."""
-        return self.data.qpos[BALL_QPOS]
+        """Ball centre (x, y, z) (a copy, as ``robot``)."""
+        return self.data.qpos[BALL_QPOS].copy()
 
     @property
     def ball_velocity(self) -> np.ndarray:
-        """Ball linear velocity (vx, vy, vz)."""
-        return self.data.qvel[BALL_QVEL]
+        """Ball linear velocity (vx, vy, vz) (a copy)."""
+        return self.data.qvel[BALL_QVEL].copy()
 
     @property
     def observed_state(self) -> tuple[np.ndarray, np.ndarray]:

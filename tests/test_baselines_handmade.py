@@ -7,7 +7,7 @@ import pytest
 
 from lfe_vision.baselines import handmade
 from lfe_vision.baselines.handmade import Thresholds, classify, name
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, FeatureError
 from lfe_vision.features import Side
 
 NAN = float("nan")
@@ -148,7 +148,7 @@ def test_names_are_distinct_and_readable():
     assert name(27 * 5 + 16) == "ball C/near, goal C/large/o0"
     assert name(243) == "ball lost left, goal L/small/o-"
     assert name(318) == "ball lost right, goal lost right"
-    with pytest.raises(ValueError, match="0..318"):
+    with pytest.raises(ConfigError, match="0..318"):
         name(319)
 
 
@@ -176,5 +176,5 @@ def test_thresholds_round_trip_and_unknown_field():
 
 
 def test_bad_shape_is_rejected():
-    with pytest.raises(ValueError, match=r"\(n, 5\)"):
+    with pytest.raises(FeatureError, match=r"\(n, 5\)"):
         classify(np.zeros((3, 4)), [0, 0, 0], [0, 0, 0])

@@ -11,7 +11,7 @@ import pytest
 from lfe_vision.actions import Action
 from lfe_vision.baselines import handmade
 from lfe_vision.baselines.qpolicy import QController, QPolicy, QTableError, QTablePolicy
-from lfe_vision.errors import StateMapError
+from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import Features, Side
 from lfe_vision.policies import controller_from_dict, load_policy_dict
 
@@ -78,7 +78,7 @@ def test_unreadable_files(tmp_path):
 def test_registered_with_the_policy_registry(policy):
     ctrl = controller_from_dict(policy.to_dict(), perception=None)
     assert isinstance(ctrl, QController)
-    with pytest.raises(Exception, match="decision-rule options"):
+    with pytest.raises(ConfigError, match="decision-rule options"):
         controller_from_dict(policy.to_dict(), perception=None, policy={"hold_unknown": 2})
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from lfe_vision.baselines.qlearning import QLearner, QLearningConfig
 from lfe_vision.baselines.qpolicy import QTablePolicy
+from lfe_vision.errors import ConfigError
 from sim_render import PlacementSampler
 from sim_render.batch import BatchSim
 from sim_render.harness.qlearning_env import BatchQEnv, QEvaluator, run_q_fast
@@ -125,7 +126,7 @@ def test_interrupted_run_resumes_to_the_same_result(tiny, tmp_path):
         assert (resumed.episodes, resumed.scored) == (whole.episodes, whole.scored)
         # Other settings cannot resume this checkpoint.
         env = BatchQEnv(cfg.batch_size, tiny, seed=cfg.seed, threads=1, pool_size=64)
-        with pytest.raises(Exception, match="other settings"):
+        with pytest.raises(ConfigError, match="other settings"):
             QLearner(replace(cfg, learning_rate=0.3)).fit(
                 env, evaluate, checkpoint=ckpt, resume=True
             )

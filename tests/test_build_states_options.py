@@ -6,10 +6,10 @@ import argparse
 from pathlib import Path
 
 import pytest
-from lfe_vision.tools.build_states import build, parse_difficulty
 
 from lfe_vision.errors import ConfigError
 from lfe_vision.states.statemap import StateMap
+from sim_render.harness.build import build, parse_difficulty
 
 
 def test_difficulty_schedule_parses():

@@ -7,11 +7,14 @@ import sys
 import numpy as np
 import pytest
 
+from lfe_vision.actions import Action
 from lfe_vision.evaluation import summarize_episodes, wilson_interval
 from lfe_vision.states.builder import StateSpaceBuilder
+from lfe_vision.states.statemap import StateMap
 from sim_render import PlacementSampler, SceneConfig
 from sim_render.harness.closed_loop import run_map_fast
 from sim_render.harness.episodes import EpisodeSpec, run_episodes
+from sim_render.harness.policy_eval import run_policy_fast
 from sim_render.harness.runners import FastTrialRunner, RenderedTrialRunner
 
 
@@ -39,13 +42,48 @@ def test_wilson_interval_by_hand():
     )
 
 
-def test_small_map_scores_in_closed_loop(small_map):
-    """A map from two small levels already scores from most easy placements."""
+class AlwaysForward:
+    """The baseline that needs no learning: FF every period (vectorised decision rule shape)."""
+
+    def reset(self, n: int) -> None:
+        pass
+
+    def act(self, vectors, ball_side, goal_side):
+        n = len(vectors)
+        return np.full(n, int(Action.FF)), {"state": np.full(n, -1), "reason": np.zeros(n, int)}
+
+
+@pytest.mark.slow
+def test_learned_map_beats_always_forward_in_closed_loop():
+    """Four levels of the builder score clearly more than FF alone from the same placements.
+
+    (Two small levels on easy starts learn only "go straight", which FF already does: 100 %
+    both; so the check is on the full visible range, where FF scores about 57 %.)
+    """
+    runner = FastTrialRunner()
+    try:
+        smap = (
+            StateSpaceBuilder(
+                starts_per_level=60,
+                max_levels=4,
+                difficulty_schedule=[("visible", 0.0, 1.0)] * 4,
+                seed=1,
+            )
+            .fit(runner)
+            .state_map_
+        )
+    finally:
+        runner.close()
     cfg = SceneConfig()
-    easy = PlacementSampler(cfg, "visible", difficulty=(0.0, 0.3)).sample(100, seed=9)
-    assert run_map_fast(small_map, easy, config=cfg)["success_rate"] >= 0.7
+    places = PlacementSampler(cfg, "visible").sample(200, seed=9)
+    learned = run_map_fast(smap, places, config=cfg)["success_rate"]
+    forward = run_policy_fast(AlwaysForward(), places, config=cfg)["success_rate"]
+    empty = run_map_fast(StateMap([]), places, config=cfg)["success_rate"]
+    assert empty == 0.0  # a map with nothing learned does not shoot
+    assert learned >= forward + 0.08, (learned, forward)  # about 3 standard errors at n = 200
 
 
+@pytest.mark.slow
 def test_vision_in_the_loop_matches_exact_features(small_map):
     """Rendered frames through perception give about the same success as exact features."""
     cfg = SceneConfig()

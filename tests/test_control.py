@@ -156,3 +156,20 @@ def test_partial_view_states_match_only_their_own_key():
     pol.reset(1)
     ((a, s, r),) = run(pol, [view], goal_side=Side.RIGHT)  # another key: in no state
     assert s == -1 and r == REASON_HOLD
+
+
+def test_unknown_side_means_right_in_the_fallback_and_the_hand_made_states():
+    """``Side.UNKNOWN`` has one meaning: it counts as right (``features.is_right``)."""
+    from lfe_vision.baselines.handmade import Thresholds, classify
+    from lfe_vision.control import fallback_actions
+
+    hidden = np.full((3, 5), np.nan)
+    sides = np.array([int(Side.LEFT), int(Side.UNKNOWN), int(Side.RIGHT)])
+    for rule in ("line_up", "arc_to_ball"):
+        acts = fallback_actions(hidden, sides, sides, rule)
+        assert acts[1] == acts[2] == int(Action.FB) and acts[0] == int(Action.BF)
+        ball_only = np.tile([40.0, 10.0, np.nan, np.nan, np.nan], (3, 1))
+        acts = fallback_actions(ball_only, sides, sides, rule)
+        assert acts[1] == acts[2] == int(Action.FB) and acts[0] == int(Action.BF)
+    states = classify(hidden, sides, sides, Thresholds())
+    assert states[1] == states[2] != states[0]

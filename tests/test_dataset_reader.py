@@ -167,9 +167,9 @@ def test_missing_file_is_named(ds_dir: Path) -> None:
     [
         (
             lambda m: m.update(format_version=2),
-            r"wrong format version 2; this reader reads version 1",
+            r"metadata file format version 2 is not supported; this version reads 1",
         ),
-        (lambda m: m.update(format="other"), r"not an lfe-dataset metadata file"),
+        (lambda m: m.update(format="other"), r"not a lfe-dataset metadata file: format .other."),
         (lambda m: m.pop("camera"), r"missing key 'camera'"),
         (lambda m: m.update(complete=False), r"incomplete dataset"),
         (lambda m: m["episodes"][1].update(n_frames=6), r"episodes\[1\]: no checksum recorded for"),

@@ -3,7 +3,7 @@
 import json
 from pathlib import Path
 
-from lfe_vision.tools.reproduce import failures_markdown, table_markdown
+from sim_render.harness.table1 import failures_markdown, table_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
@@ -37,3 +37,23 @@ def test_the_committed_table_measures_every_row_with_vision_from_both_placements
         assert row["vision_visible"]["episodes"] == 300, row["method"]
         assert row["vision_anywhere"]["episodes"] == 300, row["method"]
         assert row["uses_rule"] == (row["method"] in ("rule", "default_rule"))
+
+
+def test_committed_results_record_the_command_and_commit_that_wrote_them():
+    for path in sorted(RESULTS.glob("*.json")):
+        prov = json.loads(path.read_text())["provenance"]
+        assert prov["command"].startswith("lfe "), path
+        assert len(prov["commit"]) == 40 and int(prov["commit"], 16) >= 0, path
+
+
+def test_learning_curves_are_drawn_from_every_learned_row():
+    import cv2
+
+    table = json.loads((RESULTS / "table1_full.json").read_text())
+    drawn = [r["method"] for r in table["rows"] if r.get("curve")]
+    assert set(drawn) == {
+        "default", "previous", "paper", "split", "gaussian", "lean", "ppo", "dqn",
+    }  # fmt: skip
+    img = cv2.imread(str(RESULTS / "learning_curves.png"))
+    assert img is not None and img.shape[:2] == (605, 990)
+    assert "results/learning_curves.png" in (ROOT / "docs" / "results.md").read_text()

@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from lfe_vision.actions import Action
-from lfe_vision.errors import ActionError, ConfigError
+from lfe_vision.errors import ActionError, ConfigError, EpisodeError
 from sim_render import Outcome, Placement, SoccerSim
 from sim_render.envs import ENV_IDS
 from sim_render.gym_env import ShootEnv
@@ -107,7 +107,7 @@ def test_scoring_gives_reward_one_and_terminates_like_the_simulator(env, config)
         assert (terminated, truncated) == (res.terminated, res.truncated)
     _, reward, terminated, truncated, info = steps[-1]
     assert (reward, terminated, truncated, info["outcome"]) == (1.0, True, False, "SCORED")
-    with pytest.raises(RuntimeError, match="episode is over"):
+    with pytest.raises(EpisodeError, match="episode is over"):
         env.step(Action.FF)
 
 
@@ -194,7 +194,7 @@ def test_bad_constructor_arguments_raise_config_error(kwargs, match):
 
 def test_bad_actions_and_order(config):
     env = ShootEnv(config)
-    with pytest.raises(RuntimeError, match="reset"):
+    with pytest.raises(EpisodeError, match="reset"):
         env.step(0)
     env.reset(seed=0)
     with pytest.raises(ActionError, match="unknown action 9"):

@@ -8,7 +8,7 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from lfe_vision.actions import Action
-from lfe_vision.errors import ActionError, ConfigError
+from lfe_vision.errors import ActionError, ConfigError, EpisodeError
 from sim_render import Placement
 from sim_render.gym_env import ShootEnv
 from sim_render.gym_vector import ShootVectorEnv
@@ -135,7 +135,7 @@ def test_bad_constructor_arguments_raise_config_error(kwargs, match):
 
 def test_bad_step_and_reset_inputs(config):
     with ShootVectorEnv(2, config) as vec:
-        with pytest.raises(RuntimeError, match="reset"):
+        with pytest.raises(EpisodeError, match="reset"):
             vec.step(np.zeros(2, dtype=int))
         with pytest.raises(ConfigError, match="expected 2 seeds"):
             vec.reset(seed=[1, 2, 3])

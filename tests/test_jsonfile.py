@@ -39,3 +39,31 @@ def test_read_errors_name_the_file_and_the_fault(tmp_path, content, match):
         path.write_bytes(content)
     with pytest.raises(StateMapError, match=match):
         read_json(path, what="widget", error=StateMapError)
+
+
+def test_a_failing_npz_write_leaves_the_old_file_and_no_temporary(tmp_path):
+    import numpy as np
+
+    from lfe_vision.jsonfile import atomic_path, write_bytes_atomic
+
+    path = write_bytes_atomic(tmp_path / "q.npz", b"old")
+    with pytest.raises(RuntimeError, match="boom"):
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, a=np.arange(3))
+            raise RuntimeError("boom")
+    assert path.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["q.npz"]
+
+
+def test_two_temporary_names_differ(tmp_path):
+    from lfe_vision.jsonfile import atomic_path
+
+    target = tmp_path / "x.json"
+    with atomic_path(target) as a, atomic_path(target) as b:
+        assert a != b
+        assert a.parent == b.parent == tmp_path
+        assert a.name.endswith(".tmp") and b.name.endswith(".tmp")
+        a.write_text("a")
+        b.write_text("b")
+    assert target.read_text() == "a"  # the outer block renames last
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]

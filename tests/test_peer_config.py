@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from lfe_vision import observations
+from lfe_vision import features as observations
 from lfe_vision.baselines.peer_config import PeerConfig
 from lfe_vision.baselines.peers import PeerPolicy, PeerPolicyError, require_sb3
 from lfe_vision.baselines.qlearning import DEFAULT_LEM, QLearningConfig

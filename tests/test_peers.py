@@ -14,8 +14,7 @@ import pytest
 
 from lfe_vision.actions import Action
 from lfe_vision.baselines.peer_config import PeerConfig
-from lfe_vision.features import Features
-from lfe_vision.observations import remember_sides
+from lfe_vision.features import Features, remember_sides
 from lfe_vision.policies import controller_from_dict, load_policy_dict
 from sim_render import PlacementSampler, SceneConfig
 
@@ -376,19 +375,18 @@ def test_vector_env_follows_the_protocol(sb3):
 
 
 def test_validation_placements_are_q_learnings(sb3):
-    from lfe_vision.tools.qlearn import EVAL_SEED
+    """The peers validate on the documented placements (seed 777), as Q-learning does."""
+    from sim_render.harness.peer_training import validation_placements
 
-    from sim_render.harness.peer_training import VALIDATION_SEED, validation_placements
-
-    assert VALIDATION_SEED == EVAL_SEED
     scene = SceneConfig()
-    want = PlacementSampler(scene, "visible").sample(5, seed=EVAL_SEED)
+    want = PlacementSampler(scene, "visible").sample(5, seed=777)
     assert validation_placements(scene, 5) == want
+    assert validation_placements(scene, 5, 778) != want
 
 
 def test_reproduce_has_the_peer_rows(sb3, tmp_path):
     """Table 1 at the tiny scale gains PPO and DQN: trained, then measured like every row."""
-    from lfe_vision.tools.reproduce import METHODS, SCALES, reproduce
+    from sim_render.harness.reproduce import METHODS, SCALES, reproduce
 
     lines: list[str] = []
     table = reproduce(tmp_path, scale="tiny", say=lines.append)

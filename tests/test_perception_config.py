@@ -114,7 +114,7 @@ def test_unknown_nested_keys_are_named():
 def test_foreign_format_is_named():
     d = PerceptionConfig().to_dict()
     d["version"] = 99
-    with pytest.raises(ConfigError, match="not a lfe-perception-config v1 file: .*version=99"):
+    with pytest.raises(ConfigError, match="perception config format version 99 is not supported"):
         PerceptionConfig.from_dict(d)
 
 

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from lfe_vision.errors import ConfigError
 from lfe_vision.features import Features, Side
 from lfe_vision.perception.config import SmoothingConfig
 from lfe_vision.perception.smoothing import FeatureSmoother
@@ -106,5 +107,5 @@ def test_lead_frames_reports_the_track_that_many_frames_ahead(lead):
 
 
 def test_lead_frames_is_validated():
-    with pytest.raises(Exception, match="lead_frames"):
+    with pytest.raises(ConfigError, match="lead_frames"):
         SmoothingConfig(lead_frames=-1)

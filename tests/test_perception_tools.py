@@ -87,7 +87,7 @@ def test_fit_hsv_range_covers_the_object_and_rejects_the_rest():
 
 
 def test_bench_perception_json():
-    from lfe_vision.tools.bench_perception import run
+    from sim_render.harness.bench_perception import run
 
     result = run(argparse.Namespace(quick=True, repeats=1))
     json.dumps(result)

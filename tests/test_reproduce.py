@@ -5,7 +5,6 @@ import json
 import cv2
 import numpy as np
 import pytest
-from lfe_vision.tools.reproduce import LABELS, METHODS, PEER_METHODS, SCALES, reproduce
 
 from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError
@@ -13,6 +12,10 @@ from lfe_vision.figures import ACTION_COLOURS, SliceGrid, division, log_figure5,
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.statemap import State, StateMap
 from lfe_vision.states.transform import transform
+from sim_render.harness.reproduce import LABELS, METHODS, PEER_METHODS, SCALES, reproduce
+
+#: End to end (about 20 s of build and rendering): make test-fast leaves it out.
+pytestmark = pytest.mark.slow
 
 #: The rows every install runs (the peers' rows need the [peers] extra: tests/test_peers.py).
 CORE = tuple(k for k in METHODS if k not in PEER_METHODS)
@@ -207,11 +210,15 @@ def test_figure5_rerun_recording(tmp_path):
 def test_learning_curves_of_every_learned_row(tiny_run):
     out, table, _ = tiny_run
     rows = {r["method"]: r for r in table["rows"]}
-    for key in ("default", "paper", "split", "gaussian", "lean"):
+    for key in ("default", "lean"):  # the closed-loop stop: success measured every level
         curve = rows[key]["curve"]
         assert [p["level"] for p in curve] == list(range(1, rows[key]["stop"]["levels"] + 1))
         steps = [p["search_steps"] for p in curve]
         assert steps == sorted(steps) and steps[-1] == rows[key]["search_steps"]
+    for key in ("paper", "split", "gaussian"):  # the geometric stop: one point, the build's end
+        (point,) = rows[key]["curve"]
+        assert point["final"] and point["search_steps"] == rows[key]["search_steps"]
+        assert point["success"] == rows[key]["exact_visible"]["success_rate"]
     q = rows["previous"]["curve"]
     assert len(q) >= 1 and all(p["search_steps"] > p["training_steps"] for p in q)
     assert all(rows[k]["curve"] is None for k in ("rule", "default_rule", "kd"))

@@ -8,12 +8,12 @@ import json
 
 import numpy as np
 import pytest
-from lfe_vision.tools import robustness as rob
 from lfe_vision.tools.cli import build_parser
 
 from lfe_vision.actions import Action
 from lfe_vision.evaluation import wilson_interval
 from lfe_vision.states.statemap import State, StateMap
+from sim_render.harness import robustness as rob
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def test_method_specs():
         with pytest.raises(argparse.ArgumentTypeError, match="NAME=PATH"):
             rob.parse_method(bad)
     args = build_parser().parse_args(["robustness", "--state-map", "m.json", "--quick"])
-    assert args.func is rob.main and args.quick
+    assert args.func.__module__ == "lfe_vision.tools.robustness" and args.quick
 
 
 def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lfe_vision.actions import Action
-from lfe_vision.errors import ActionError
+from lfe_vision.errors import ActionError, EpisodeError
 from sim_render import Outcome, Placement, SoccerSim
 
 START = Placement(-1.0, 0.0, 0.0, 1.5, 1.2)  # ball well out of the way
@@ -107,7 +107,7 @@ def test_timeout_truncates(config):
     short.reset(START)
     results = [short.step(Action.SS) for _ in range(5)]
     assert results[-1].outcome is Outcome.TIMEOUT and results[-1].truncated
-    with pytest.raises(RuntimeError, match="episode is over"):
+    with pytest.raises(EpisodeError, match="episode is over"):
         short.step(Action.SS)
 
 
@@ -160,3 +160,27 @@ def test_frames_after_a_step_show_the_new_state(sim, renderer):
     seg = renderer.segmentation(sim.data)
     rows, cols = np.nonzero(seg == SEG_BALL)
     assert abs((cols + 0.5 - 256).mean() - res.features.ball_pos) < 0.5
+
+
+def test_ball_and_ball_velocity_are_copies_like_robot(config):
+    sim = SoccerSim(config)
+    sim.reset(START, seed=0)
+    ball, vel, robot = sim.ball, sim.ball_velocity, sim.robot
+    ball[:] = 99.0
+    vel[:] = 99.0
+    robot[:] = 99.0
+    assert not np.any(sim.ball == 99.0)
+    assert not np.any(sim.ball_velocity == 99.0)
+    assert not np.any(sim.robot == 99.0)
+
+
+def test_frozen_results_holding_arrays_compare_without_raising(config):
+    """``==`` on records of arrays is identity (``eq=False``), never an ambiguous-truth error."""
+    from sim_render.camera import CameraMount
+
+    sim = SoccerSim(config)
+    sim.reset(START, seed=0)
+    a, b = sim.step(Action.FF), sim.step(Action.FF)
+    assert a == a and a != b
+    mount = CameraMount(np.zeros(3), np.eye(3))
+    assert mount == mount and mount != CameraMount(np.zeros(3), np.eye(3))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from lfe_vision.actions import Action
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.states.builder import StateSpaceBuilder, bounded_boundary
 from lfe_vision.states.statemap import StateMap
 from sim_render import PlacementSampler, SceneConfig
@@ -35,6 +35,7 @@ def default_build(runner):
     return StateSpaceBuilder().fit(runner)
 
 
+@pytest.mark.slow
 def test_default_build_learns_views_beyond_both_in_sight(runner, default_build):
     """S1 is forward; later levels add states for partial views; no rule drives the map."""
     smap = default_build.state_map_
@@ -53,6 +54,7 @@ def test_default_build_learns_views_beyond_both_in_sight(runner, default_build):
     assert set(default_build.view_coverage_) == {"both", "ball", "goal", "none"}
 
 
+@pytest.mark.slow
 def test_closed_loop_coverage_predicts_held_out_success(default_build):
     """Independent truth: the plain evaluation loop (no rule) on 300 other placements."""
     cfg = SceneConfig()
@@ -63,6 +65,7 @@ def test_closed_loop_coverage_predicts_held_out_success(default_build):
     assert res["state_share"] >= 0.5  # most periods are decided by a learned state
 
 
+@pytest.mark.slow
 def test_the_learned_map_beats_the_best_rule_from_anywhere(default_build):
     """No rule of ours acts, yet the map shoots from more `anywhere` starts than the rule alone.
 
@@ -257,5 +260,5 @@ def test_resume_refuses_other_settings(runner, tmp_path):
     with pytest.raises(ConfigError, match="starts_per_level"):
         StateSpaceBuilder(starts_per_level=30, max_levels=1, seed=1).fit(runner, checkpoint=ckpt)
     ckpt.write_text("{not json")
-    with pytest.raises(Exception, match="unreadable"):
+    with pytest.raises(StateMapError, match="unreadable"):
         StateSpaceBuilder(starts_per_level=20, max_levels=1, seed=1).fit(runner, checkpoint=ckpt)

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lfe_vision.errors import StateMapError
+from lfe_vision.errors import FeatureError, StateMapError
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 
 
@@ -68,9 +68,9 @@ def test_collinear_or_few_points_never_singular(n, seed):
 def test_unfitted_and_bad_input_errors():
     with pytest.raises(StateMapError, match="not fitted"):
         ConcentrationEllipsoid().mahalanobis(np.zeros((1, 5)))
-    with pytest.raises(ValueError, match="at least 3 vectors"):
+    with pytest.raises(FeatureError, match="at least 3 vectors"):
         ConcentrationEllipsoid(min_points=3).fit(np.zeros((2, 5)))
-    with pytest.raises(ValueError, match="finite 2-D array"):
+    with pytest.raises(FeatureError, match="finite 2-D array"):
         ConcentrationEllipsoid().fit(np.full((4, 5), np.nan))
 
 

@@ -80,7 +80,7 @@ def test_save_load_exact(tmp_path):
     ("content", "match"),
     [
         ("{not json", "corrupted"),
-        (json.dumps({"format": "something-else"}), "is not a state map"),
+        (json.dumps({"format": "something-else"}), "not a state map: format 'something-else'"),
         (json.dumps({"format": "lfe-state-map", "version": 99}), "format version 99"),
         (
             json.dumps(

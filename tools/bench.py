@@ -1,8 +1,8 @@
 """``lfe bench TARGET [--json]``: speed benchmarks, median of repeated runs, written as JSON.
 
 Each target compares against a baseline measured in the same run (a ratio), because these
-machines are shared and noisy. Targets live in ``bench_<target>.py`` beside this module and
-expose ``run(args) -> dict``.
+machines are shared and noisy. Targets live in ``sim_render/harness/bench_<target>.py`` and
+expose ``run(settings) -> dict``; ``sim_render.harness.benchmarks`` dispatches to them.
 
 Examples::
 
@@ -13,17 +13,10 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 from pathlib import Path
 
-#: Benchmark targets: name -> module (in lfe_vision.tools) providing ``run(args) -> dict``.
-TARGETS = {
-    "sim": "bench_sim",
-    "states": "bench_states",
-    "dataset": "bench_dataset",
-    "perception": "bench_perception",
-}
+from sim_render.harness.benchmarks import TARGETS, format_benchmark, run_benchmark
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,14 +32,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Run one benchmark target and print its result."""
-    result = importlib.import_module(f"lfe_vision.tools.{TARGETS[args.target]}").run(args)
-    text = json.dumps(result, indent=2, sort_keys=True)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
-    if args.json:
-        print(text)
-    else:
-        for key, value in result.items():
-            print(f"{key:>28}: {value}")
+    result = run_benchmark(args.target, repeats=args.repeats, quick=args.quick, out=args.out)
+    print(json.dumps(result, indent=2, sort_keys=True) if args.json else format_benchmark(result))
     return 0

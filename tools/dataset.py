@@ -1,6 +1,8 @@
 """``lfe dataset``: make, verify, summarise, replay and view rendered datasets.
 
-The format is described in ``datasets/README.md``. Examples::
+The format is described in ``datasets/README.md``. The work: ``make`` is
+``sim_render.harness.dataset_writer.make_dataset``, the other actions are ``lfe_vision.dataset``
+functions. Examples::
 
     lfe dataset make datasets/recipes/random_walk.toml --out out/random_walk
     lfe dataset make datasets/recipes/random_walk.toml --out out/random_walk --resume
@@ -73,8 +75,10 @@ def _int_list(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"expected comma-separated ints, got {text!r}") from None
 
 
-def _print_json(obj: Any) -> None:
-    print(json.dumps(obj, indent=2))
+def _perception(config: Path | None) -> Any:
+    from lfe_vision.perception import Perception, PerceptionConfig
+
+    return Perception(PerceptionConfig.load(config) if config else PerceptionConfig())
 
 
 def cmd_make(args: argparse.Namespace) -> int:
@@ -82,23 +86,21 @@ def cmd_make(args: argparse.Namespace) -> int:
     from sim_render.harness.dataset_writer import make_dataset
     from sim_render.harness.recipe import load_recipe
 
-    recipe = load_recipe(args.recipe)
     result = make_dataset(
-        recipe,
+        load_recipe(args.recipe),
         args.out,
         workers=args.workers,
         resume=args.resume,
         progress=None if args.quiet else sys.stderr,
     )
-    if args.json:
-        _print_json(result.to_dict())
-    else:
-        print(
-            f"{result.path}: {result.episodes} episodes ({result.written} rendered, "
-            f"{result.skipped} already complete), {result.frames_written} frames in "
-            f"{result.seconds:.1f} s ({result.frames_per_second:.1f} frames/s, "
-            f"{result.workers} workers)"
-        )
+    r = result
+    print(
+        json.dumps(r.to_dict(), indent=2)
+        if args.json
+        else f"{r.path}: {r.episodes} episodes ({r.written} rendered, {r.skipped} already "
+        f"complete), {r.frames_written} frames in {r.seconds:.1f} s ({r.frames_per_second:.1f} "
+        f"frames/s, {r.workers} workers)"
+    )
     return 0
 
 
@@ -107,10 +109,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     from lfe_vision.dataset.verify import format_report, verify_dataset
 
     report = verify_dataset(args.dir)
-    if args.json:
-        _print_json(report.to_dict())
-    else:
-        print(format_report(report))
+    print(json.dumps(report.to_dict(), indent=2) if args.json else format_report(report))
     return 0 if report.ok else 1
 
 
@@ -120,18 +119,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     from lfe_vision.dataset.summary import format_info
 
     info = dataset_info(Dataset.open(args.dir))
-    if args.json:
-        _print_json(info)
-    else:
-        print(format_info(info))
+    print(json.dumps(info, indent=2) if args.json else format_info(info))
     return 0
-
-
-def load_perception(config: Path | None) -> Any:
-    """A ``Perception`` from a config file (or the built-in defaults)."""
-    from lfe_vision.perception import Perception, PerceptionConfig
-
-    return Perception(PerceptionConfig.load(config) if config else PerceptionConfig())
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -139,11 +128,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from lfe_vision.dataset import Dataset
     from lfe_vision.dataset.replay import format_replay, replay_dataset
 
-    result = replay_dataset(Dataset.open(args.dir), load_perception(args.config))
-    if args.json:
-        _print_json(result.to_dict())
-    else:
-        print(format_replay(result))
+    result = replay_dataset(Dataset.open(args.dir), _perception(args.config))
+    print(json.dumps(result.to_dict(), indent=2) if args.json else format_replay(result))
     return 0
 
 
@@ -152,12 +138,11 @@ def cmd_view(args: argparse.Namespace) -> int:
     from lfe_vision.dataset import Dataset
     from lfe_vision.dataset.view import export_rerun
 
-    perception = None if args.no_perception else load_perception(args.config)
     path = export_rerun(
         Dataset.open(args.dir),
         args.rrd,
         episodes=args.episodes,
-        perception=perception,
+        perception=None if args.no_perception else _perception(args.config),
         jpeg_quality=None if args.raw else 90,
     )
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB); open it with: rerun {path}")

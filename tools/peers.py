@@ -8,7 +8,8 @@ periods counted as search). Progress goes to stderr. Writes ``OUT/policy.json`` 
 ``lfe-sb3-policy``, loads where every saved policy loads), ``OUT/report.json`` and
 ``OUT/checkpoint/``; ``--resume`` continues from that checkpoint (after Ctrl-C, or with a larger
 ``--steps`` while the curve still rises). Needs the ``[peers]`` extra (``make peers``).
-Vision in the loop: ``lfe replay --state-map OUT/policy.json``. See docs/peers.md.
+Vision in the loop: ``lfe replay --state-map OUT/policy.json``. See docs/peers.md. The work:
+``sim_render.harness.peer_run.run_peer``.
 
 Examples::
 
@@ -25,10 +26,6 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
-from lfe_vision.errors import ConfigError
-
-LEARNERS = ("ppo", "dqn")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -54,71 +51,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def peer_config(
-    learner: str,
-    *,
-    steps: int,
-    observation: str = "features",
-    seed: int = 0,
-    envs: int = 0,
-    action_repeat: int | None = None,
-    eval_interval: int = 0,
-    eval_episodes: int = 100,
-):
-    """The run's ``PeerConfig`` from the command's values (ConfigError naming a bad one)."""
-    from lfe_vision.baselines.peer_config import PeerConfig
-
-    if learner not in LEARNERS:
-        raise ConfigError(f"unknown learner {learner!r}; expected one of {LEARNERS}")
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ConfigError(f"--steps must be a positive number of training steps, got {steps!r}")
-    extra = {} if action_repeat is None else {"action_repeat": action_repeat}
-    return PeerConfig(
-        learner=learner,
-        observation=observation,
-        total_steps=steps,
-        n_envs=envs,
-        seed=seed,
-        eval_interval=eval_interval,
-        eval_episodes=eval_episodes,
-        **extra,
-    )
-
-
-def peers(
-    config,
-    out: Path,
-    *,
-    resume: bool = False,
-    test_episodes: int = 300,
-    threads: int | None = None,
-    progress=None,
-) -> dict:
-    """Train one peer into ``out`` on Q-learning's validation placements; return the report."""
-    from lfe_vision.baselines.peers import require_sb3
-
-    require_sb3()  # a clear error before MuJoCo is loaded when the extra is missing
-    if test_episodes < 0:
-        raise ConfigError(f"--test-episodes must be >= 0, got {test_episodes}")
-    from lfe_vision.tools.qlearn import EVAL_SEED
-
-    from sim_render.harness.peer_training import train_peer
-
-    return train_peer(
-        config,
-        out,
-        resume=resume,
-        validation_seed=EVAL_SEED,
-        test_episodes=test_episodes,
-        threads=threads,
-        progress=progress,
-    )
-
-
 def main(args: argparse.Namespace) -> int:
     """Train and print a summary line (and the report with ``--json``)."""
-    config = peer_config(
+    from sim_render.harness.peer_run import format_peer, run_peer
+
+    report = run_peer(
         args.learner,
+        args.out,
         steps=args.steps,
         observation=args.observation,
         seed=args.seed,
@@ -126,31 +65,12 @@ def main(args: argparse.Namespace) -> int:
         action_repeat=args.action_repeat,
         eval_interval=args.eval_interval,
         eval_episodes=args.eval_episodes,
-    )
-    report = peers(
-        config,
-        args.out,
         resume=args.resume,
         test_episodes=args.test_episodes,
         threads=args.threads,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
     )
-    held = report.get("held_out", {})
-    parts = []
-    for kind, h in held.items():
-        lo, hi = h["ci95"]
-        parts.append(
-            f"{kind} {h['successes']}/{h['episodes']} = {h['success_rate']:.1%} "
-            f"(95% CI {lo:.1%}-{hi:.1%})"
-        )
-    feats = "rendered pixels" if report["observation"] == "pixels" else "exact features"
-    print(
-        f"{report['learner']} ({report['policy']}, {report['observation']}): plateau "
-        f"{report['plateau']:.1%} after {report['search_steps']:,} search steps "
-        f"({report['steps']:,} run, {report['train_steps_per_second'] or 0:,.0f} training "
-        f"steps/s, {report['wall_seconds']:.0f} s); held-out ({feats}): "
-        f"{'; '.join(parts) or 'not run'} -> {report['path']}"
-    )
+    print(format_peer(report))
     if args.json:
         print(json.dumps(report, indent=2))
     return 0

@@ -7,14 +7,17 @@
 - ``peer_config`` and ``peers``: today's learners (Stable-Baselines3 PPO and DQN, ``lfe peers``):
   their settings and the saved ``lfe-sb3-policy`` network, registered here too (loading one
   needs the ``[peers]`` extra; importing this package does not).
+- ``kdtree``: the kd-tree partition of the builder's vectors (``lfe-kd-states``).
+
+Public: what ``__all__`` lists (the saved Q-table policy, its controller and format name, and
+the ``kdtree`` and ``peers`` modules); the other modules are imported by name
+(``from lfe_vision.baselines.handmade import classify``). Their saved formats are listed in
+``lfe_vision.policies.FORMATS`` (loaded on first use), so importing this package registers
+nothing.
 """
 
-from lfe_vision.baselines import kdtree as kdtree  # registers the "lfe-kd-states" format
+from lfe_vision.baselines import kdtree as kdtree
 from lfe_vision.baselines import peers as peers
-from lfe_vision.baselines.qpolicy import FORMAT, QController, QTablePolicy, controller_factory
-from lfe_vision.policies import register_format
+from lfe_vision.baselines.qpolicy import FORMAT, QController, QTablePolicy
 
-register_format(FORMAT, controller_factory)
-register_format(peers.FORMAT, peers.controller_factory)
-
-__all__ = ["FORMAT", "QController", "QTablePolicy"]
+__all__ = ["FORMAT", "QController", "QTablePolicy", "kdtree", "peers"]

@@ -17,8 +17,8 @@ State ids (319 = 243 + 54 + 18 + 4)::
 with ``ball_sub = 3 * position + size``, ``goal_sub = 9 * position + 3 * size + orientation``
 (bin 0 = left / far / small / negative), and a lost object's side 0 = left, 1 = right: the side
 it was last seen on (``lfe_vision.features.Side``). An object never seen (``Side.UNKNOWN``)
-counts as right, as ``Side.of(0)`` does. Visibility is "all of the object's features finite",
-as in ``Features.from_vector``.
+counts as right, the one meaning of UNKNOWN (``lfe_vision.features.Side``). Visibility is
+"all of the object's features finite", as in ``Features.from_vector``.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from lfe_vision.errors import ConfigError
-from lfe_vision.features import BALL_SLICE, GOAL_SLICE, N_FEATURES, Side
+from lfe_vision.errors import ConfigError, FeatureError
+from lfe_vision.features import BALL_SLICE, GOAL_SLICE, N_FEATURES, is_right
 
 N_BALL_SUB = 9
 N_GOAL_SUB = 27
@@ -115,8 +115,8 @@ def _symmetric(x: np.ndarray, t: float) -> np.ndarray:
 
 
 def _side_bit(side: np.ndarray) -> np.ndarray:
-    """0 for LEFT, 1 for RIGHT or UNKNOWN."""
-    return (np.asarray(side) != int(Side.LEFT)).astype(np.int64)
+    """0 for LEFT, 1 for RIGHT or UNKNOWN (``lfe_vision.features.is_right``)."""
+    return is_right(side).astype(np.int64)
 
 
 def ball_substate(vectors: np.ndarray, th: Thresholds) -> np.ndarray:
@@ -149,7 +149,7 @@ def classify(
     th = thresholds or Thresholds()
     x = np.asarray(vectors, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != N_FEATURES:
-        raise ValueError(f"expected feature vectors of shape (n, {N_FEATURES}), got {x.shape}")
+        raise FeatureError(f"expected feature vectors of shape (n, {N_FEATURES}), got {x.shape}")
     n = len(x)
     bsd = np.broadcast_to(np.asarray(ball_side), (n,))
     gsd = np.broadcast_to(np.asarray(goal_side), (n,))
@@ -192,4 +192,4 @@ def name(state: int) -> str:
     if BOTH_LOST0 <= s < N_STATES:
         k = s - BOTH_LOST0
         return f"ball lost {side[k // 2]}, goal lost {side[k % 2]}"
-    raise ValueError(f"state id must be in 0..{N_STATES - 1}, got {state!r}")
+    raise ConfigError(f"state id must be in 0..{N_STATES - 1}, got {state!r}")

@@ -19,8 +19,8 @@ The partition lives in the builder's transformed space (``states/transform.py``)
 3. A leaf covers its cell of the partition, clipped to the bounding box of all the training
    vectors grown by ``pad * SCALE`` per side (``box="cell"``, the default: the tree divides the
    region the trials explored, as a kd-tree does), or only its own points' bounding box grown
-   so (``box="points"``, tighter; on one small build both gave 65-72 % on 100 exact-feature
-   episodes, within noise of each other).
+   so (``box="points"``, tighter; the two were within noise of each other on one small build;
+   the kd baseline's measured results are in docs/baselines.md and docs/results.md).
    A vector outside its leaf's box (or not seeing ball and goal) is unknown, as a vector
    outside every ellipsoid is for a ``StateMap``, and the controller falls back the same way.
 
@@ -45,10 +45,9 @@ import numpy as np
 
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.control import FeatureSource, PolicyConfig, StatePolicy, VectorController
-from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.errors import ActionError, ConfigError, FeatureError, StateMapError
 from lfe_vision.features import N_FEATURES
 from lfe_vision.jsonfile import read_json, write_json
-from lfe_vision.policies import register_format
 from lfe_vision.states.statemap import TRANSFORM, UNKNOWN, check_header
 from lfe_vision.states.transform import SCALE, transform
 
@@ -135,16 +134,16 @@ class KdStates:
         a = np.asarray(actions, dtype=np.int64)
         lv = np.ones(len(a), np.int64) if levels is None else np.asarray(levels, dtype=np.int64)
         if x.ndim != 2 or x.shape[1] != N_FEATURES or len(x) != len(a) or len(a) != len(lv):
-            raise ValueError(
+            raise FeatureError(
                 f"expected vectors (n, {N_FEATURES}) with n actions and levels, got "
                 f"{x.shape}, {a.shape}, {lv.shape}"
             )
         keep = np.isfinite(x).all(axis=1)
         x, a, lv = x[keep], a[keep], lv[keep]
         if not len(x):
-            raise ValueError("no finite vectors to partition")
+            raise FeatureError("no finite vectors to partition")
         if a.min() < 0 or a.max() >= N_ACTIONS:
-            raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {a.min()}..{a.max()}")
+            raise ActionError(f"actions must be in 0..{N_ACTIONS - 1}, got {a.min()}..{a.max()}")
         z = transform(x)
         nodes: list[list[float]] = []  # [feature, threshold, left, right, leaf]
         leaves: list[tuple[int, int, int, float, np.ndarray, np.ndarray]] = []
@@ -391,9 +390,12 @@ class KdController(VectorController):
         return {"level": level, **super().describe(state, info)}
 
 
-def _kd_controller(d: dict, perception: Any, policy: dict | None) -> KdController:
+def controller_factory(d: dict, perception: Any, policy: dict | None) -> KdController:
+    """The frame controller of a saved kd partition (``lfe_vision.policies.FORMATS``)."""
     cfg = PolicyConfig(**policy) if policy else None
     return KdController(KdStates.from_dict(d), perception, config=cfg)
 
 
-register_format(FORMAT, _kd_controller)
+def rule_factory(d: dict, policy: dict | None) -> KdPolicy:
+    """The vectorised decision rule of a saved kd partition (``lfe_vision.policies.FORMATS``)."""
+    return KdPolicy(KdStates.from_dict(d), PolicyConfig(**policy) if policy else None)

@@ -17,10 +17,8 @@ network is held (the "frame skip" of Atari DQN and PPO), 4 by default. Step budg
 schedule, the learning curve and search steps still count control periods, as Q-learning's
 do; SB3 counts decisions (``n_envs`` per vector step) and its discount is
 ``gamma ** action_repeat`` per decision, so the horizon in periods is Q-learning's. Why: held
-actions explore further through the motor lag (uniformly random actions from easy ``visible``
-starts, difficulty <= 0.1, scored 1 of 200 episodes held 1 period, 13 held 4, 27 held 8), and
-on the full protocol at 200k steps DQN needed them (held-out 37.3 % with 4, 0.7 % with 1)
-while PPO did as well either way (70.3 % with 4, 73.7 % with 1); docs/peers.md.
+actions explore further through the motor lag, and on the full protocol DQN needed them while
+PPO did about as well either way; the measured numbers are in docs/peers.md.
 
 The network's own settings (``learner_kwargs``) are Stable-Baselines3's constructor arguments;
 they are plain data here, so this module needs neither torch nor Stable-Baselines3.
@@ -252,3 +250,32 @@ class PeerConfig:
         d.pop("total_steps")
         d.pop("eval_interval")
         return d
+
+
+def peer_config(
+    learner: str,
+    *,
+    steps: int,
+    observation: str = "features",
+    seed: int = 0,
+    envs: int = 0,
+    action_repeat: int | None = None,
+    eval_interval: int = 0,
+    eval_episodes: int = 100,
+):
+    """The run's ``PeerConfig`` from the command's values (ConfigError naming a bad one)."""
+    if learner not in LEARNERS:
+        raise ConfigError(f"unknown learner {learner!r}; expected one of {LEARNERS}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ConfigError(f"--steps must be a positive number of training steps, got {steps!r}")
+    extra = {} if action_repeat is None else {"action_repeat": action_repeat}
+    return PeerConfig(
+        learner=learner,
+        observation=observation,
+        total_steps=steps,
+        n_envs=envs,
+        seed=seed,
+        eval_interval=eval_interval,
+        eval_episodes=eval_episodes,
+        **extra,
+    )

@@ -7,9 +7,9 @@ policy registry hands factories a dict, not a path, so a zip beside the JSON cou
 mismatched; one file is copied, moved and checked as one.
 
 - ``PeerRule``: the greedy network for ``n`` robots at once on feature vectors (``reset(n)``,
-  ``act(vectors, ball_side, goal_side)``), for ``sim_render.harness.policy_eval.run_policy_fast``. It
-  encodes the features exactly as the environment did in training
-  (``lfe_vision.observations.encode``, the last-seen sides, then ``FEATURE_SCALE``) and takes
+  ``act(vectors, ball_side, goal_side)``), for ``sim_render.harness.policy_eval.run_policy_fast``.
+  It encodes the features exactly as the environment did in training
+  (``lfe_vision.features.encode``, the last-seen sides, then ``FEATURE_SCALE``) and takes
   the network's deterministic action, decided at the first period of an episode and every
   ``action_repeat`` periods after it and held in between, as in training
   (``peer_config.PeerConfig.action_repeat``). A network has no discrete states:
@@ -17,7 +17,7 @@ mismatched; one file is copied, moved and checked as one.
   repeats included) every period.
 - ``PeerController``: one robot on frames: ``Perception`` -> the same encoding -> the action.
 - ``PixelPeerController``: a pixel-trained network (``CnnPolicy``) on the frame itself, resized
-  as in training (``lfe_vision.observations.resize_frame``); perception only reports features.
+  as in training (``lfe_vision.features.resize_frame``); perception only reports features.
 
 File (JSON)::
 
@@ -43,8 +43,9 @@ import numpy as np
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.control import VectorController
 from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.features import N_OBS, encode, resize_frame
+from lfe_vision.fileformat import check_header
 from lfe_vision.jsonfile import read_json, write_json
-from lfe_vision.observations import N_OBS, encode, resize_frame
 
 FORMAT = "lfe-sb3-policy"
 FORMAT_VERSION = 1
@@ -193,19 +194,7 @@ class PeerPolicy:
     @classmethod
     def from_dict(cls, d: Any) -> PeerPolicy:
         """Inverse of ``to_dict``; PeerPolicyError naming what is wrong otherwise."""
-        if not isinstance(d, dict):
-            raise PeerPolicyError(
-                f"not a peer policy: expected a JSON object, got {type(d).__name__}"
-            )
-        if d.get("format") != FORMAT:
-            raise PeerPolicyError(
-                f"not a peer policy: format {d.get('format')!r}, expected {FORMAT!r}"
-            )
-        if d.get("version") != FORMAT_VERSION:
-            raise PeerPolicyError(
-                f"peer policy version {d.get('version')!r} is not supported "
-                f"(this build reads version {FORMAT_VERSION})"
-            )
+        check_header(d, FORMAT, FORMAT_VERSION, what="peer policy", error=PeerPolicyError)
         missing = [k for k in ("learner", "observation", "model_zip_b64") if k not in d]
         if missing:
             raise PeerPolicyError(f"peer policy lacks {missing}")
@@ -361,11 +350,18 @@ class PixelPeerController:
 
 def controller_factory(d: dict, perception: Any, policy: dict | None = None) -> Any:
     """``lfe_vision.policies`` factory for ``lfe-sb3-policy`` files (no decision-rule options)."""
-    if policy:
-        raise ConfigError(
-            f"peer policies take no decision-rule options (PolicyConfig), got {sorted(policy)}"
-        )
+    from lfe_vision.policies import no_policy_options
+
+    no_policy_options("peer", policy)
     peer = PeerPolicy.from_dict(d)
     if peer.observation == "pixels":
         return PixelPeerController(peer, perception)
     return PeerController(peer, perception)
+
+
+def rule_factory(d: dict, policy: dict | None = None) -> PeerRule:
+    """The vectorised greedy rule of a saved features network (``lfe_vision.policies.FORMATS``)."""
+    from lfe_vision.policies import no_policy_options
+
+    no_policy_options("peer", policy)
+    return PeerPolicy.from_dict(d).rule()

@@ -50,7 +50,6 @@ never imports ``sim_render`` (DESIGN.md, dependency rule).
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -62,6 +61,8 @@ import numpy as np
 from lfe_vision.actions import N_ACTIONS
 from lfe_vision.baselines import handmade
 from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.fileformat import check_header
+from lfe_vision.jsonfile import atomic_path
 
 #: Stages of the default LEM schedule: (start fraction of total steps, difficulty lo, hi).
 DEFAULT_LEM = ((0.0, 0.0, 0.25), (0.1, 0.0, 0.5), (0.25, 0.0, 0.75), (0.4, 0.0, 1.0))
@@ -232,7 +233,10 @@ class StateTracker:
 
 # -- the environment protocol -----------------------------------------------------------------
 class QEnvironment(Protocol):
-    """Batched worlds for Q-learning (implemented by ``sim_render.harness.qlearning_env.BatchQEnv``)."""
+    """Batched worlds for Q-learning.
+
+    Implemented by ``sim_render.harness.qlearning_env.BatchQEnv``.
+    """
 
     n: int
 
@@ -530,10 +534,8 @@ class QLearner:
             "env": env_meta,
         }
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
 
     def _load_checkpoint(self, path: Path, env: QEnvironment) -> None:
         try:
@@ -542,11 +544,14 @@ class QLearner:
             meta = json.loads(arrays.pop("meta").tobytes().decode())
         except (OSError, ValueError, KeyError, UnicodeDecodeError) as exc:
             raise StateMapError(f"{path} is not a Q-learning checkpoint ({exc})") from None
-        if meta.get("format") != CHECKPOINT_FORMAT or meta.get("version") != CHECKPOINT_VERSION:
-            raise StateMapError(
-                f"{path} is not a {CHECKPOINT_FORMAT} version {CHECKPOINT_VERSION} file: "
-                f"format {meta.get('format')!r}, version {meta.get('version')!r}"
-            )
+        check_header(
+            meta,
+            CHECKPOINT_FORMAT,
+            CHECKPOINT_VERSION,
+            what="Q-learning checkpoint",
+            error=StateMapError,
+            source=path,
+        )
         if meta["config"] != cfg_without_total(self.config):
             raise ConfigError(
                 f"{path} was written with other settings; resume with the same ones "
@@ -607,7 +612,7 @@ def grid_configs(
 def best_of(results: list[TrainingResult]) -> int:
     """Index of the best run: highest plateau, then fewest search steps."""
     if not results:
-        raise ValueError("no runs to choose from")
+        raise ConfigError("no runs to choose from")
     return min(
         range(len(results)),
         key=lambda i: (-round(results[i].plateau, 9), results[i].search_steps),

@@ -28,6 +28,7 @@ from lfe_vision.baselines import handmade
 from lfe_vision.baselines.qlearning import StateTracker
 from lfe_vision.control import VectorController
 from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.fileformat import check_header
 from lfe_vision.jsonfile import read_json, write_json
 
 FORMAT = "lfe-q-table"
@@ -90,19 +91,7 @@ class QTablePolicy:
     @classmethod
     def from_dict(cls, d: Any) -> QTablePolicy:
         """Inverse of ``to_dict``; QTableError naming what is wrong otherwise."""
-        if not isinstance(d, dict):
-            raise QTableError(
-                f"not a Q-table policy: expected a JSON object, got {type(d).__name__}"
-            )
-        if d.get("format") != FORMAT:
-            raise QTableError(
-                f"not a Q-table policy: format {d.get('format')!r}, expected {FORMAT!r}"
-            )
-        if d.get("version") != FORMAT_VERSION:
-            raise QTableError(
-                f"Q-table policy version {d.get('version')!r} is not supported "
-                f"(this build reads version {FORMAT_VERSION})"
-            )
+        check_header(d, FORMAT, FORMAT_VERSION, what="Q-table policy", error=QTableError)
         missing = [k for k in ("thresholds", "persist", "q") if k not in d]
         if missing:
             raise QTableError(f"Q-table policy lacks {missing}")
@@ -200,8 +189,15 @@ class QController(VectorController):
 
 def controller_factory(d: dict, perception: Any, policy: dict | None = None) -> QController:
     """``lfe_vision.policies`` factory for ``lfe-q-table`` files (no decision-rule options)."""
-    if policy:
-        raise ConfigError(
-            f"Q-table policies take no decision-rule options (PolicyConfig), got {sorted(policy)}"
-        )
+    from lfe_vision.policies import no_policy_options
+
+    no_policy_options("Q-table", policy)
     return QController(QTablePolicy.from_dict(d), perception)
+
+
+def rule_factory(d: dict, policy: dict | None = None) -> QPolicy:
+    """The vectorised greedy rule of a saved Q table (``lfe_vision.policies.FORMATS``)."""
+    from lfe_vision.policies import no_policy_options
+
+    no_policy_options("Q-table", policy)
+    return QPolicy(QTablePolicy.from_dict(d))

@@ -2,6 +2,11 @@
 
 Pure numpy / pyarrow / OpenCV; never imports ``sim_render`` (the writer lives there, in
 ``sim_render.harness.dataset_writer``).
+
+Public: what ``__all__`` lists: ``Dataset.open(path)`` and its ``Episode`` / ``FrameSequence``
+/ ``FrameArrays`` views, ``load_arrays``, ``verify_dataset`` (``VerifyReport``, ``Problem``),
+``dataset_info``, ``DatasetError`` and the format constants. ``replay`` and ``view`` (perception
+replays, Rerun views) are importable modules, not re-exported here.
 """
 
 from lfe_vision.dataset.format import (

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +29,7 @@ import pyarrow as pa
 
 from lfe_vision.errors import DatasetError
 from lfe_vision.features import FEATURE_NAMES
+from lfe_vision.jsonfile import write_bytes_atomic  # noqa: F401  (the dataset writer's import)
 
 FORMAT_NAME = "lfe-dataset"
 FORMAT_VERSION = 1
@@ -181,13 +181,6 @@ def decode_png(
             f"{path}: expected a uint8 image of shape {want}, got {img.dtype} {img.shape}"
         )
     return img if labels else np.ascontiguousarray(img[..., ::-1])
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def dump_json(obj: Any) -> bytes:

@@ -47,6 +47,7 @@ from lfe_vision.dataset.format import (
 )
 from lfe_vision.errors import DatasetError
 from lfe_vision.features import FEATURE_NAMES, Features, Side
+from lfe_vision.fileformat import header_problem
 
 #: Keys every metadata file has.
 METADATA_KEYS = (
@@ -90,17 +91,15 @@ class MetadataCheck:
 
 def check_metadata(meta: Any) -> MetadataCheck:
     """Check a parsed metadata object; ``fatal`` means nothing else can be checked."""
-    if not isinstance(meta, dict):
-        return MetadataCheck((f"expected a JSON object, got {type(meta).__name__}",), True)
-    if meta.get("format") != FORMAT_NAME:
-        return MetadataCheck(
-            (f"not an {FORMAT_NAME} metadata file (format = {meta.get('format')!r})",), True
-        )
-    version = meta.get("format_version")
-    if version != FORMAT_VERSION:
-        return MetadataCheck(
-            (f"wrong format version {version!r}; this reader reads version {FORMAT_VERSION}",), True
-        )
+    problem = header_problem(
+        meta,
+        FORMAT_NAME,
+        FORMAT_VERSION,
+        what=f"{FORMAT_NAME} metadata file",
+        version_key="format_version",
+    )
+    if problem is not None:
+        return MetadataCheck((problem,), True)
     missing = [f"missing key {k!r}" for k in METADATA_KEYS if k not in meta]
     if missing:
         return MetadataCheck(tuple(missing), True)
@@ -461,7 +460,7 @@ class Dataset:
         return steps_to_numpy(self.table())
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class FrameArrays:
     """Frames of a dataset loaded into arrays (the shape of ``sim_render.frameset.FrameSet``)."""
 

@@ -37,7 +37,7 @@ def detection_counts(perceived: np.ndarray, truth: np.ndarray) -> dict[str, dict
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class ReplayResult:
     """What ``replay_dataset`` measured."""
 

@@ -2,8 +2,13 @@
 
 ``Perception(config).extract(frame) -> Features``; the stages (colour masks, edge points, ball
 and goal measurement, vector calculation, Kalman smoothing) are importable on their own. See
-``pipeline`` for the overview. ``viz`` (Rerun logging) is not imported here, to keep
-``import lfe_vision.perception`` light.
+``pipeline`` for the overview.
+
+Public: what ``__all__`` lists. The entry points are ``Perception`` and ``PerceptionConfig``
+(with ``HsvRange``, ``SmoothingConfig``); the rest are the pipeline's stages and their
+measurements (``measure_ball``, ``measure_goal``, ``colour_masks``...), the Hough baseline,
+colour tuning (``fit_colours``) and the error tables of ``evaluate``. ``viz`` (Rerun logging)
+is not imported here, to keep ``import lfe_vision.perception`` light.
 """
 
 from lfe_vision.perception.ball import (

@@ -182,7 +182,7 @@ def residuals_px(points_uv: np.ndarray, fit: BallFit, config: PerceptionConfig) 
     return (np.sqrt(x * x + y * y) - 1.0) * 0.5 * fit.size
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class BallMeasurement:
     """What the ball stage found: visibility, the fit, its edge points and the blob's area."""
 

@@ -21,6 +21,8 @@ from typing import Any
 
 from lfe_vision.errors import ConfigError
 from lfe_vision.features import IMAGE_HEIGHT, IMAGE_WIDTH
+from lfe_vision.fileformat import check_header
+from lfe_vision.jsonfile import write_text_atomic
 
 #: Focal length (px) of the default camera: ``0.5 * H / tan(fovy / 2)`` with fovy = 70 deg, H = 480.
 DEFAULT_FOCAL_PX = 0.5 * IMAGE_HEIGHT / math.tan(math.radians(70.0) / 2.0)
@@ -232,13 +234,9 @@ class PerceptionConfig:
             raise ConfigError(
                 f"a perception config must be a JSON object, got {type(values).__name__}"
             )
-        values = dict(values)
-        fmt = values.pop("format", FORMAT)
-        version = values.pop("version", FORMAT_VERSION)
-        if fmt != FORMAT or version != FORMAT_VERSION:
-            raise ConfigError(
-                f"not a {FORMAT} v{FORMAT_VERSION} file: format={fmt!r}, version={version!r}"
-            )
+        values = {"format": FORMAT, "version": FORMAT_VERSION, **values}  # both optional
+        check_header(values, FORMAT, FORMAT_VERSION, what="perception config", error=ConfigError)
+        del values["format"], values["version"]
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -274,11 +272,8 @@ class PerceptionConfig:
         return cls.from_dict(values)
 
     def save(self, path: str | Path) -> Path:
-        """Write the config as JSON to ``path`` (parents created); returns the path."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(self.to_json() + "\n")
-        return path
+        """Write the config as JSON to ``path`` atomically (parents created); returns the path."""
+        return write_text_atomic(path, self.to_json() + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> PerceptionConfig:

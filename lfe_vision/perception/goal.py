@@ -109,7 +109,7 @@ class GoalEnd:
     kind: str  # "pole" or "crossbar"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class GoalMeasurement:
     """What the goal stage found."""
 

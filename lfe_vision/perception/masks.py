@@ -48,7 +48,7 @@ def classify(rgb: np.ndarray, colour: HsvRange) -> np.ndarray:
     return (hsv_mask(cv2.cvtColor(row, cv2.COLOR_RGB2HSV), colour) > 0).reshape(rgb.shape[:-1])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class ColourMasks:
     """Full-resolution masks of one frame (uint8, 255 = in the colour box)."""
 
@@ -62,7 +62,7 @@ def colour_masks(frame: np.ndarray, config: PerceptionConfig) -> ColourMasks:
     return ColourMasks(hsv_mask(hsv, config.ball_hsv), hsv_mask(hsv, config.goal_hsv))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class CoarseGrid:
     """The detection grid: full-resolution row and column indices of the coarse samples.
 

@@ -58,7 +58,7 @@ def check_frame(frame: object, config: PerceptionConfig) -> np.ndarray:
     return frame
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class PerceptionDebug:
     """Every stage's output for one frame (for tools and tests; full-resolution masks included)."""
 

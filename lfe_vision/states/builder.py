@@ -78,6 +78,8 @@ from scipy.cluster.vq import kmeans2
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_FEATURES
+from lfe_vision.fileformat import check_header
+from lfe_vision.jsonfile import atomic_path, write_json
 from lfe_vision.states import runner as proto
 from lfe_vision.states.boundary import BOUNDARIES, full_boundary
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
@@ -163,7 +165,7 @@ class LevelReport:
     kept: bool = True
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class Positives:
     """The vectors the builder kept (step 3): raw features (n, 5), winning action, level, key.
 
@@ -559,14 +561,11 @@ class StateSpaceBuilder:
         done: bool,
     ) -> None:
         """Progress after a level: JSON (map, reports, counters) + NPZ (kept positives)."""
-        path.parent.mkdir(parents=True, exist_ok=True)
         kept = Positives.concat(getattr(self, "_kept", []))
-        npz = path.with_suffix(".npz")
-        with open(npz.with_name(npz.name + ".tmp"), "wb") as fh:
+        with atomic_path(path.with_suffix(".npz")) as tmp, open(tmp, "wb") as fh:
             np.savez(
                 fh, vectors=kept.vectors, actions=kept.actions, levels=kept.levels, keys=kept.keys
             )
-        npz.with_name(npz.name + ".tmp").replace(npz)
         doc = {
             "format": "lfe-build-checkpoint",
             "version": 2,
@@ -577,16 +576,20 @@ class StateSpaceBuilder:
             "coverage": cov,
             "finished": bool(done),
         }
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(json.loads(json.dumps(doc))))
-        tmp.replace(path)
+        write_json(path, doc)
 
     def _resume(self, path: Path):
         """Read a checkpoint written with the same hyperparameters."""
         try:
             doc = json.loads(path.read_text())
-            if doc.get("format") != "lfe-build-checkpoint" or doc.get("version") != 2:
-                raise StateMapError(f"{path} is not a build checkpoint (version 2)")
+            check_header(
+                doc,
+                "lfe-build-checkpoint",
+                2,
+                what="build checkpoint",
+                error=StateMapError,
+                source=path,
+            )
             theirs = {k: v for k, v in doc["builder"].items() if k != "max_levels"}
             smap = StateMap.from_dict(doc["state_map"], source=str(path))
             reports = [LevelReport(**r) for r in doc["levels"]]

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import cho_factor, solve_triangular
 
-from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.errors import ConfigError, FeatureError, StateMapError
 
 
 class ConcentrationEllipsoid:
@@ -49,10 +49,10 @@ class ConcentrationEllipsoid:
             raise ConfigError(f"reg must be >= 0, got {self.reg!r}")
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or not np.isfinite(X).all():
-            raise ValueError(f"expected a finite 2-D array of vectors, got shape {X.shape}")
+            raise FeatureError(f"expected a finite 2-D array of vectors, got shape {X.shape}")
         n, m = X.shape
         if n < max(1, self.min_points):
-            raise ValueError(f"need at least {max(1, self.min_points)} vectors to fit, got {n}")
+            raise FeatureError(f"need at least {max(1, self.min_points)} vectors to fit, got {n}")
         w = np.ones(n) if sample_weight is None else np.asarray(sample_weight, dtype=np.float64)
         w = w / w.sum()
         mean = w @ X

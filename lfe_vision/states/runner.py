@@ -25,7 +25,7 @@ OK, FAILED, TIMEOUT, STALLED, CIRCLED, VERIFY_FAILED, LOST = 0, 1, 2, 3, 4, 5, 6
 OUTCOME_NAMES = ("ok", "failed", "timeout", "stalled", "circled", "verify_failed", "lost")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class TrialResults:
     """Results of a batch of trials; vectors are ragged (CSR: ``offsets``).
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
 class EllipsoidSlice:
     """A slice in the free coordinates: centre, semi-axis lengths and axis directions (columns)."""
 

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from lfe_vision import fileformat
 from lfe_vision.actions import Action
 from lfe_vision.errors import StateMapError
 from lfe_vision.features import Features
@@ -58,16 +59,10 @@ def check_header(
 ) -> None:
     """Raise StateMapError unless ``d`` is a ``fmt`` dict of ``version`` in our transform.
 
-    The shared head of every saved state partition (state maps, kd states).
+    The shared head of every saved state partition (state maps, kd states):
+    ``lfe_vision.fileformat.check_header`` plus the feature transform.
     """
-    versions = (version,) if isinstance(version, int) else tuple(version)
-    if not isinstance(d, dict) or d.get("format") != fmt:
-        raise StateMapError(f"{source} is not a {what} (expected format {fmt!r})")
-    if d.get("version") not in versions:
-        raise StateMapError(
-            f"{source} has {fmt} format version {d.get('version')!r}; "
-            f"this version reads {', '.join(map(str, versions))}"
-        )
+    fileformat.check_header(d, fmt, version, what=what, error=StateMapError, source=source)
     if d.get("transform") != TRANSFORM:
         raise StateMapError(
             f"{source} uses feature transform {d.get('transform')!r}; expected {TRANSFORM!r}"

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lfe_vision.errors import FeatureError
 from lfe_vision.features import N_FEATURES
 
 #: Names of the transformed dimensions.
@@ -34,7 +35,9 @@ def transform(x: np.ndarray) -> np.ndarray:
     """Map feature vectors (..., 5) to the state space (..., 5); NaN stays NaN."""
     x = np.asarray(x, dtype=np.float64)
     if x.shape[-1] != N_FEATURES:
-        raise ValueError(f"expected feature vectors with {N_FEATURES} columns, got shape {x.shape}")
+        raise FeatureError(
+            f"expected feature vectors with {N_FEATURES} columns, got shape {x.shape}"
+        )
     ball = np.maximum(x[..., 0], _MIN_SIZE)
     goal = np.maximum(x[..., 2], _MIN_SIZE)
     z = np.empty_like(x)

@@ -1,7 +1,8 @@
 """Closed-loop episodes of a state-map policy, fast: many worlds, exact (or noisy) features.
 
 Used by the builder's verification, by fast evaluation of maps, and by baselines. The
-vision-in-the-loop counterpart (rendered frames through perception) is ``sim_render.harness.episodes``.
+vision-in-the-loop counterpart (rendered frames through perception) is
+``sim_render.harness.episodes``.
 """
 
 from __future__ import annotations
@@ -10,8 +11,8 @@ from lfe_vision.control import MapPolicy, PolicyConfig
 from lfe_vision.states.statemap import StateMap
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
+from sim_render.harness.feature_noise import FeatureNoise
 from sim_render.harness.policy_eval import run_policy_fast
-from sim_render.harness.runners import FeatureNoise
 from sim_render.placement import Placement
 
 

@@ -108,12 +108,11 @@ def make_policy(spec: PolicySpec, rng: np.random.Generator) -> Policy:
     if spec.kind == "repeat":
         action = int(Action[spec.action])
         return lambda k, frame: action
-    if spec.kind == "state_map":
-        from lfe_vision.control import Controller
+    if spec.kind == "state_map":  # any saved policy, through the one policy registry
         from lfe_vision.perception import Perception
-        from lfe_vision.states.statemap import StateMap
+        from lfe_vision.policies import controller_from_dict, load_policy_dict
 
-        controller = Controller(StateMap.load(spec.path), Perception())
+        controller = controller_from_dict(load_policy_dict(spec.path), Perception())
         return lambda k, frame: int(controller.act(frame)[0])
     if spec.kind == "random":
         choices = np.array([int(Action[a]) for a in spec.actions])
@@ -494,8 +493,6 @@ def make_dataset(
     n_workers = default_workers() if workers is None else int(workers)
     if n_workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers!r}")
-    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-        os.environ["MUJOCO_GL"] = "egl"  # inherited by the spawned workers
     start = time.perf_counter()
     records = _prepare(recipe, out, resume, progress)
     todo = [i for i in range(recipe.episodes) if i not in records]

@@ -177,7 +177,6 @@ def run_episodes(
             if progress:
                 progress(len(results), n)
     else:
-        os.environ.setdefault("MUJOCO_GL", "egl")
         ctx = mp.get_context("spawn")
         chunks = [jobs[k : k + 10] for k in range(0, n, 10)]
         with ctx.Pool(workers) as pool:

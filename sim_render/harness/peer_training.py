@@ -1,11 +1,12 @@
 """Training the Stable-Baselines3 peers (PPO, DQN) on the shooting task, with a learning curve.
 
-The harness of ``lfe peers``: it wires the simulator's environments (``sim_render.harness.peer_envs``)
-and the library's saved network policy (``lfe_vision.baselines.peers``) with the Q-learning
-baseline's protocol, so that the peers' rows of Table 1 are measured as that baseline's are:
+The harness of ``lfe peers``: it wires the simulator's environments
+(``sim_render.harness.peer_envs``) and the library's saved network policy
+(``lfe_vision.baselines.peers``) with the Q-learning baseline's protocol, so that the peers'
+rows of Table 1 are measured as that baseline's are:
 
 - **Learning curve**: every ``eval_interval`` training steps, greedy (deterministic) success on
-  fixed validation placements (``visible``, the seed ``tools/qlearn.py`` uses), run by
+  fixed validation placements (``visible``, ``protocol.VALIDATION_SEED``, as Q-learning's), run by
   ``sim_render.harness.policy_eval.run_policy_fast`` on exact features, the loop Q-learning's
   ``QEvaluator`` runs (pixel policies: rendered episodes from the same placements). A point is
   ``(training steps, success, validation periods so far)``.
@@ -532,7 +533,9 @@ def train_peer(
     Writes ``out/policy.json`` (format ``lfe-sb3-policy``), ``out/report.json`` and keeps
     ``out/checkpoint/`` for ``resume``.
     """
-    require_sb3()
+    require_sb3()  # a clear error before any work when the extra is missing
+    if test_episodes < 0:
+        raise ConfigError(f"--test-episodes must be >= 0, got {test_episodes}")
     scene = scene or SceneConfig()
     out = Path(out)
     if out.exists() and not out.is_dir():

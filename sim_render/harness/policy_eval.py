@@ -20,9 +20,10 @@ import numpy as np
 
 from lfe_vision.control import REASON_HOLD, REASONS
 from lfe_vision.evaluation import reason_shares, summarize_episodes
+from lfe_vision.features import SideMemory
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
-from sim_render.harness.runners import FeatureNoise, SideMemory
+from sim_render.harness.feature_noise import FeatureNoise
 from sim_render.placement import Placement
 from sim_render.sim import Outcome
 

@@ -16,11 +16,11 @@ import numpy as np
 
 from lfe_vision.baselines.handmade import Thresholds
 from lfe_vision.baselines.qpolicy import QPolicy, QTablePolicy
-from lfe_vision.features import Side
+from lfe_vision.features import Side, SideMemory
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
+from sim_render.harness.feature_noise import FeatureNoise
 from sim_render.harness.policy_eval import run_policy_fast
-from sim_render.harness.runners import FeatureNoise, SideMemory
 from sim_render.placement import Placement, PlacementSampler
 from sim_render.sim import Outcome
 

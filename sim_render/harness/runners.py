@@ -28,7 +28,7 @@ import numpy as np
 
 from lfe_vision.actions import N_ACTIONS, validate_actions
 from lfe_vision.control import MapPolicy, PolicyConfig
-from lfe_vision.features import N_FEATURES, Side
+from lfe_vision.features import N_FEATURES, SideMemory
 from lfe_vision.states import runner as proto
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 from sim_render.batch import BatchSim
@@ -36,24 +36,6 @@ from sim_render.config import SceneConfig
 from sim_render.harness.feature_noise import FeatureNoise
 from sim_render.placement import Placement, PlacementSampler
 from sim_render.sim import Outcome, wrap_angle
-
-
-class SideMemory:
-    """Vectorised last-seen sides of ball and goal for many worlds."""
-
-    def __init__(self, n: int, placements: list[Placement] | None = None) -> None:
-        self.ball = np.full(n, int(Side.UNKNOWN))
-        self.goal = np.full(n, int(Side.UNKNOWN))
-        for i, p in enumerate(placements or []):  # what the robot saw before its start
-            if p.seen_sides is not None:
-                self.ball[i], self.goal[i] = p.seen_sides
-
-    def update(self, vectors: np.ndarray, rows: np.ndarray) -> None:
-        """Remember the sides of the visible objects in ``vectors`` (rows of the batch)."""
-        for col, mem in ((1, self.ball), (3, self.goal)):
-            u = vectors[:, col]
-            vis = np.isfinite(u)
-            mem[rows[vis]] = np.where(u[vis] < 0, int(Side.LEFT), int(Side.RIGHT))
 
 
 class FastTrialRunner:

@@ -20,7 +20,6 @@ Example::
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import statistics
@@ -49,8 +48,11 @@ def _rates(extract: Any, frames: np.ndarray, repeats: int, reset: Any = None) ->
     }
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Measure and return the benchmark record."""
+def run(settings: Any) -> dict[str, Any]:
+    """Measure and return the benchmark record.
+
+    ``settings``: anything with ``repeats`` and ``quick`` (an ``argparse.Namespace``).
+    """
     import cv2
 
     from lfe_vision.perception import Perception
@@ -58,8 +60,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from lfe_vision.perception.evaluate import error_table, visibility_agreement
     from sim_render.frameset import render_frameset
 
-    quick = getattr(args, "quick", False)
-    repeats = max(1, int(getattr(args, "repeats", 5)))
+    quick = getattr(settings, "quick", False)
+    repeats = max(1, int(getattr(settings, "repeats", 5)))
     n = 60 if quick else 200
     seed = 12345
     fs = render_frameset(n, seed=seed, segmentation=False)

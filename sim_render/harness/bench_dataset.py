@@ -16,7 +16,6 @@ Examples::
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import tempfile
@@ -47,11 +46,14 @@ def bench_recipe(episodes: int, frames: int) -> Recipe:
     )
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Measure and return the benchmark's JSON object."""
+def run(settings: Any) -> dict[str, Any]:
+    """Measure and return the benchmark's JSON object.
+
+    ``settings``: anything with ``repeats`` and ``quick`` (an ``argparse.Namespace``).
+    """
     workers = default_workers()
-    quick = bool(getattr(args, "quick", False))
-    repeats = 1 if quick else max(1, int(getattr(args, "repeats", 5)))
+    quick = bool(getattr(settings, "quick", False))
+    repeats = 1 if quick else max(1, int(getattr(settings, "repeats", 5)))
     episodes, frames = (2 * workers, 10) if quick else (8 * workers, 60)
     recipe = bench_recipe(episodes, frames)
     runs: list[dict[str, Any]] = []

@@ -17,10 +17,10 @@ Reports the median over ``--repeats`` runs of
 
 from __future__ import annotations
 
-import argparse
 import platform
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 
@@ -48,8 +48,11 @@ def _median_rates(fns: list, repeats: int) -> list[float]:
     return [statistics.median(r) for r in rates]
 
 
-def run(args: argparse.Namespace) -> dict:
-    """Measure and return the benchmark record."""
+def run(settings: Any) -> dict:
+    """Measure and return the benchmark record.
+
+    ``settings``: anything with ``repeats`` and ``quick`` (an ``argparse.Namespace``).
+    """
     from sim_render import PlacementSampler, SceneConfig, SoccerSim
     from sim_render.batch import BatchSim, default_threads, run_repeated_trials
     from sim_render.gl import mujoco
@@ -57,8 +60,8 @@ def run(args: argparse.Namespace) -> dict:
     from sim_render.sim import ROBOT_QPOS
 
     cfg = SceneConfig()
-    quick = getattr(args, "quick", False)
-    repeats = max(1, int(args.repeats))
+    quick = getattr(settings, "quick", False)
+    repeats = max(1, int(settings.repeats))
     sim = SoccerSim(cfg)
     places = PlacementSampler(cfg, "visible").sample(64 if quick else 256, seed=0)
     renderer = Renderer(sim.model, cfg)

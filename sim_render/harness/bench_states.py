@@ -10,9 +10,9 @@
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 
@@ -35,14 +35,17 @@ def _random_map(rng: np.random.Generator, k: int):
     return StateMap(states)
 
 
-def run(args: argparse.Namespace) -> dict:
-    """Measure and return the benchmark record."""
+def run(settings: Any) -> dict:
+    """Measure and return the benchmark record.
+
+    ``settings``: anything with ``repeats`` and ``quick`` (an ``argparse.Namespace``).
+    """
     from lfe_vision.states.builder import StateSpaceBuilder
     from lfe_vision.states.transform import inverse_transform, transform
     from sim_render.harness.runners import FastTrialRunner
 
-    quick = getattr(args, "quick", False)
-    repeats = max(1, int(args.repeats))
+    quick = getattr(settings, "quick", False)
+    repeats = max(1, int(settings.repeats))
     rng = np.random.default_rng(0)
     smap = _random_map(rng, 33)
     n = 200_000 if quick else 1_000_000

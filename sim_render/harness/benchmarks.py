@@ -1,0 +1,42 @@
+"""The ``lfe bench`` targets: name -> harness module with ``run(settings) -> dict``.
+
+Each target (``bench_sim``, ``bench_states``, ``bench_dataset``, ``bench_perception``)
+compares against a baseline measured in the same run (a ratio): these machines are shared.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+#: Benchmark targets: name -> module in ``sim_render.harness`` providing ``run(settings)``.
+TARGETS = {
+    "sim": "bench_sim",
+    "states": "bench_states",
+    "dataset": "bench_dataset",
+    "perception": "bench_perception",
+}
+
+
+def run_benchmark(
+    target: str, *, repeats: int = 5, quick: bool = False, out: Path | None = None
+) -> dict:
+    """Run one target (median of ``repeats`` runs); also write its JSON to ``out`` if given."""
+    from lfe_vision.errors import ConfigError
+
+    if target not in TARGETS:
+        raise ConfigError(f"unknown benchmark {target!r}; known: {sorted(TARGETS)}")
+    module = importlib.import_module(f"sim_render.harness.{TARGETS[target]}")
+    result = module.run(SimpleNamespace(repeats=repeats, quick=quick))
+    if out is not None:
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+    return result
+
+
+def format_benchmark(result: dict) -> str:
+    """The table ``lfe bench`` prints without ``--json``: one ``key: value`` line each."""
+    return "\n".join(f"{key:>28}: {value}" for key, value in result.items())

@@ -1,0 +1,130 @@
+"""The whole pipeline at a small scale on the default scene (``lfe demo``, ``make demo``).
+
+Build a state map (``harness.build``), replay it with vision in the loop from held-out
+``visible`` and ``anywhere`` placements (``harness.replay``), record the first episodes and
+write the first one's onboard frames as PNGs, then Table 1 at the small scale
+(``harness.reproduce``).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+
+def run_demo(
+    out: Path,
+    *,
+    seed: int = 0,
+    starts: int | None = None,
+    levels: int | None = None,
+    episodes: int = 40,
+    record: int = 2,
+    table: bool = True,
+    say=print,
+) -> dict:
+    """Run the small pipeline into ``out`` and return what it measured and wrote."""
+    from lfe_vision.states.statemap import StateMap
+    from sim_render.harness.build import build
+    from sim_render.harness.protocol import HELD_OUT_SEED
+    from sim_render.harness.recording import record_episodes
+    from sim_render.harness.replay import replay
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    say("1/4 building a state map (the builder's defaults where not given)")
+    built = build(
+        out / "state_map.json",
+        starts=starts,
+        max_levels=levels,
+        seed=seed,
+        progress=lambda s: say("    " + s),
+    )
+    say(
+        f"    {built['n_states']} states {built['views']}, {built['search_steps']:,} search "
+        f"steps, coverage {built['coverage']:.1%}, stopped: {built['stopped_because']}"
+    )
+    summaries = {}
+    for kind in ("visible", "anywhere"):
+        say(f"2/4 replaying {episodes} {kind} episodes with vision in the loop")
+        summaries[kind] = replay(
+            out / "state_map.json",
+            episodes=episodes,
+            placements=kind,
+            progress=lambda d, n: say(f"    {d}/{n} episodes"),
+        )
+        summaries[kind].pop("episodes_detail")
+    say(f"3/4 recording {record} episodes")
+    smap = StateMap.load(out / "state_map.json")
+    rrd = record_episodes(smap, out / "replay.rrd", episodes=record, seed=HELD_OUT_SEED)
+    frames = out / "frames"
+    n_frames = write_onboard_frames(smap, frames, seed=HELD_OUT_SEED)
+    table1 = None
+    if table:
+        from sim_render.harness.reproduce import reproduce
+
+        say("4/4 Table 1 at the small scale (every method, vision in the loop)")
+        table1 = reproduce(
+            out / "reproduce", scale="small", restart=True, say=lambda s: say("    " + s)
+        )
+    return {
+        "table1": table1,
+        "table1_path": str(out / "reproduce" / "table1.md"),
+        "state_map": str(out / "state_map.json"),
+        "n_states": built["n_states"],
+        "search_steps": built["search_steps"],
+        "views": built["views"],
+        "replay": summaries,
+        "rrd": str(rrd),
+        "frames": n_frames,
+        "frames_dir": str(frames),
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def write_onboard_frames(smap, folder: Path, *, seed: int) -> int:
+    """One ``visible`` episode's onboard frames as lossless PNGs in ``folder``; returns how many."""
+    import cv2
+
+    from sim_render import PlacementSampler, SceneConfig
+    from sim_render.harness.episodes import EpisodeSpec, episode_steps
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob("*.png"):
+        old.unlink()
+    cfg = SceneConfig()
+    place = PlacementSampler(cfg, "visible").sample(1, seed=seed)[0]
+    n_frames = 0
+    for rec in episode_steps(EpisodeSpec(cfg, smap.to_dict()), place, 0):
+        cv2.imwrite(
+            str(folder / f"onboard_{rec['step']:04d}.png"),
+            cv2.cvtColor(rec["frame"], cv2.COLOR_RGB2BGR),
+        )
+        n_frames += 1
+    return n_frames
+
+
+def format_demo(res: dict) -> str:
+    """What ``lfe demo`` prints at the end."""
+    lines = [
+        f"state map: {res['n_states']} states {res['views']}, {res['search_steps']:,} search "
+        f"steps -> {res['state_map']}"
+    ]
+    for kind, r in res["replay"].items():
+        lo, hi = r["ci95"]
+        lines.append(
+            f"vision in the loop, {kind}: {r['successes']}/{r['episodes']} scored = "
+            f"{r['success_rate']:.1%} (95% CI {lo:.1%}-{hi:.1%}); periods: state "
+            f"{r['state_share']:.1%}, hold {r['hold_share']:.1%}, rule {r['fallback_share']:.1%}; "
+            f"failures {r['failure_causes'] or 'none'}"
+        )
+    lines.append(
+        f"recording: {res['rrd']} (view with: rerun {res['rrd']}); "
+        f"{res['frames']} PNG frames in {res['frames_dir']}"
+    )
+    if res["table1"] is not None:
+        lines.append(f"Table 1, small scale ({res['table1_path']}):")
+        lines.append(res["table1"]["markdown"])
+    lines.append(f"took {res['seconds']:.0f} s")
+    return "\n".join(lines)

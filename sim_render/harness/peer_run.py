@@ -1,0 +1,64 @@
+"""``lfe peers`` settings -> ``PeerConfig`` -> ``peer_training.train_peer``; and its report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def run_peer(
+    learner: str,
+    out: Path,
+    *,
+    steps: int = 1_500_000,
+    observation: str = "features",
+    seed: int = 0,
+    envs: int = 0,
+    action_repeat: int | None = None,
+    eval_interval: int = 0,
+    eval_episodes: int = 100,
+    resume: bool = False,
+    test_episodes: int = 300,
+    threads: int | None = None,
+    progress=None,
+) -> dict:
+    """Train PPO or DQN into ``out`` and return the report (also in ``out/report.json``)."""
+    from lfe_vision.baselines.peer_config import peer_config
+    from sim_render.harness.peer_training import train_peer
+
+    config = peer_config(
+        learner,
+        steps=steps,
+        observation=observation,
+        seed=seed,
+        envs=envs,
+        action_repeat=action_repeat,
+        eval_interval=eval_interval,
+        eval_episodes=eval_episodes,
+    )
+    return train_peer(
+        config,
+        out,
+        resume=resume,
+        test_episodes=test_episodes,
+        threads=threads,
+        progress=progress,
+    )
+
+
+def format_peer(report: dict) -> str:
+    """The summary line ``lfe peers`` prints: plateau, search steps and held-out successes."""
+    parts = []
+    for kind, h in report.get("held_out", {}).items():
+        lo, hi = h["ci95"]
+        parts.append(
+            f"{kind} {h['successes']}/{h['episodes']} = {h['success_rate']:.1%} "
+            f"(95% CI {lo:.1%}-{hi:.1%})"
+        )
+    feats = "rendered pixels" if report["observation"] == "pixels" else "exact features"
+    return (
+        f"{report['learner']} ({report['policy']}, {report['observation']}): plateau "
+        f"{report['plateau']:.1%} after {report['search_steps']:,} search steps "
+        f"({report['steps']:,} run, {report['train_steps_per_second'] or 0:,.0f} training "
+        f"steps/s, {report['wall_seconds']:.0f} s); held-out ({feats}): "
+        f"{'; '.join(parts) or 'not run'} -> {report['path']}"
+    )

@@ -1,0 +1,693 @@
+"""Table 1 of the paper (and our variants) and Figure 5: the run behind ``lfe reproduce``.
+
+Every method of ``METHODS`` builds or learns its policy, then runs with vision in the loop
+(rendered frames -> perception -> controller, ``sim_render.harness.episodes.run_episodes``) and
+on exact features, from the same seeded held-out placements
+(``sim_render.harness.protocol.HELD_OUT_SEED``): ``visible`` ones and ``anywhere`` ones. The
+rows, scales and output files are described in ``lfe reproduce --help`` and docs/results.md.
+
+``reproduce(out, scale=...)`` runs every step into ``out`` through one ``RunCache``
+(``sim_render.harness.cache``): one file per finished build and evaluation under ``out/rows/``,
+the policies under ``out/policies/``; an interrupted run continues where it stopped. The
+Markdown rendering is ``sim_render.harness.table1``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from lfe_vision.curves import builder_curve, learner_curve
+from lfe_vision.jsonfile import atomic_path, write_json, write_text_atomic
+from lfe_vision.policies import load_policy_dict, rule_from_dict
+from lfe_vision.states.builder import builder_defaults
+from sim_render.harness.cache import RunCache, json_default
+from sim_render.harness.protocol import HELD_OUT_SEED
+from sim_render.harness.provenance import provenance
+from sim_render.harness.table1 import PAPER, failures_markdown, markdown_from_json, table_markdown
+
+__all__ = [
+    "LABELS",
+    "METHODS",
+    "PAPER",
+    "PEER_METHODS",
+    "RULE_ROWS",
+    "SCALES",
+    "Scale",
+    "failures_markdown",
+    "markdown_from_json",
+    "peers_available",
+    "reproduce",
+    "table_markdown",
+    "train_peer_row",
+    "train_previous_work",
+]
+
+#: Method keys in table order, and their row labels.
+METHODS = (
+    "default",
+    "previous",
+    "paper",
+    "split",
+    "gaussian",
+    "kd",
+    "lean",
+    "rule",
+    "default_rule",
+    "ppo",
+    "dqn",
+)
+#: The rows that need the ``[peers]`` extra (Stable-Baselines3 and torch).
+PEER_METHODS = ("ppo", "dqn")
+LABELS = {
+    "default": "Proposed: the builder's defaults, no rule (headline)",
+    "previous": "Previous work: Q-learning, 319 hand-made states",
+    "paper": "Proposed, paper mode, the paper's stop",
+    "split": "Proposed, split mode, the paper's stop",
+    "gaussian": "Variant: Gaussian boundary (chi2 0.9 quantile), the paper's stop",
+    "kd": "Variant: kd-tree leaves (same trials as paper mode)",
+    "lean": "Proposed, the default with fewer starts per level (lean)",
+    "rule": "Ablation: the line_up rule alone (empty map, no search)",
+    "default_rule": "Ablation: default map + line_up rule",
+    "ppo": "PPO (Stable-Baselines3), features",
+    "dqn": "DQN (Stable-Baselines3), features",
+}
+#: Rows whose controller a hand-written rule helps (PolicyConfig fields they run with).
+RULE_ROWS = {"rule": {"fallback": "line_up"}, "default_rule": {"fallback": "line_up"}}
+
+#: The builder's own defaults (the full scale takes them, never re-declares them).
+BUILDER_DEFAULTS = builder_defaults()
+
+
+@dataclass(frozen=True)
+class Scale:
+    """How much work each method gets (see the module docstring)."""
+
+    name: str
+    starts: int  # builder start placements per level (paper, gaussian)
+    split_starts: int  # the same for split mode
+    max_levels: int
+    min_points: int  # builder minimum points per state (and kd minimum leaf size)
+    min_trials: int
+    max_trial_steps: int  # builder trial step limit (its default: 150)
+    q_steps: int  # Q-learning search steps (per grid setting)
+    q_grid: bool
+    q_batch: int
+    q_eval_episodes: int  # validation placements of the Q-learning curve
+    q_evals: int  # evaluations over the run (the learning curve's points)
+    episodes: int  # rendered held-out episodes per method from visible placements
+    episodes_anywhere: int  # ... and from anywhere placements
+    fast_episodes: int  # exact-feature episodes (visible and anywhere) per method, 0 = skip
+    episode_limit: int | None = None  # step limit of evaluation episodes (None: the scene's)
+    workers: int | None = None  # rendering processes (None: all cores)
+    lean_starts: int = 30  # start placements per level of the ``lean`` row
+    coverage_samples: int = 200  # feasible starts of the builder's coverage checks
+    figure_grid: int = 36  # Figure 5 grid points per axis
+    peer_steps: int = 1_500_000  # training steps of each peer (PPO, DQN)
+    peer_eval_episodes: int = 100  # the peers' validation placements (Q-learning's)
+
+
+SCALES = {
+    "tiny": Scale(
+        "tiny", starts=16, split_starts=16, max_levels=2, min_points=10, min_trials=2,
+        max_trial_steps=150, q_steps=4_096, q_grid=False, q_batch=32, q_eval_episodes=4,
+        q_evals=2, episodes=1, episodes_anywhere=1, fast_episodes=4, episode_limit=30,
+        workers=1, figure_grid=12, lean_starts=12, coverage_samples=30, peer_steps=2_048,
+        peer_eval_episodes=4,
+    ),
+    "small": Scale(
+        "small", starts=40, split_starts=40, max_levels=4, min_points=20, min_trials=5,
+        max_trial_steps=150, q_steps=150_000, q_grid=False, q_batch=128, q_eval_episodes=40,
+        q_evals=6, episodes=10, episodes_anywhere=10, fast_episodes=100, lean_starts=20,
+        coverage_samples=100, peer_steps=40_000, peer_eval_episodes=40,
+    ),
+    "full": Scale(
+        "full", starts=BUILDER_DEFAULTS["starts_per_level"],
+        split_starts=2 * BUILDER_DEFAULTS["starts_per_level"],
+        max_levels=BUILDER_DEFAULTS["max_levels"], min_points=BUILDER_DEFAULTS["min_points"],
+        min_trials=BUILDER_DEFAULTS["min_trials"],
+        max_trial_steps=BUILDER_DEFAULTS["max_trial_steps"], q_steps=5_000_000, q_grid=True,
+        q_batch=128, q_eval_episodes=100, q_evals=20, episodes=300, episodes_anywhere=300,
+        fast_episodes=300, coverage_samples=BUILDER_DEFAULTS["coverage_samples"],
+    ),
+}  # fmt: skip
+
+
+# -- building / learning -------------------------------------------------------------------------
+def _build(
+    runner: Any,
+    scale: Scale,
+    mode: str,
+    boundary: str,
+    policy_path: Path,
+    say,
+    coverage: str = "states",
+) -> tuple[dict, Any]:
+    """Run the ellipsoid builder on ``runner``, save its map; return (row info, builder)."""
+    from lfe_vision.states.builder import StateSpaceBuilder
+
+    t0 = time.perf_counter()
+    builder = StateSpaceBuilder(
+        mode=mode,
+        boundary=boundary,
+        starts_per_level=scale.split_starts if mode == "split" else scale.starts,
+        max_levels=scale.max_levels,
+        min_points=scale.min_points,
+        min_trials=scale.min_trials,
+        max_trial_steps=scale.max_trial_steps,
+        coverage=coverage,
+        coverage_samples=scale.coverage_samples,
+        seed=0,
+        progress=lambda s: say("    " + s),
+    ).fit(runner)
+    wall = time.perf_counter() - t0
+    builder.state_map_.save(policy_path)
+    smap = builder.state_map_
+    info = {
+        "policy": str(policy_path),
+        "n_states": len(smap),
+        "views": smap.view_counts(),
+        "search_steps": builder.search_steps_,
+        "coverage": builder.coverage_,
+        "coverage_measure": coverage,
+        "state_coverage": builder.state_coverage_,
+        "view_coverage": builder.view_coverage_,
+        "coverage_steps": builder.coverage_steps_,
+        "stopped_because": builder.stopped_because_,
+        "levels": len(builder.report_),
+        "level_reports": [asdict(r) for r in builder.report_],
+        "states": [
+            {"key": k, "action": st["action"], "level": st["level"], **st["stats"]}
+            for k, st in zip(_key_names(smap), smap.to_dict()["states"], strict=True)
+        ],
+        "wall_seconds": wall,
+    }
+    return info, builder
+
+
+def _key_names(smap: Any) -> list[str]:
+    from lfe_vision.states.views import KEY_NAMES
+
+    return [KEY_NAMES[s.key] for s in smap.states]
+
+
+def _build_paper(runner: Any, scale: Scale, out: Path, say) -> dict:
+    import numpy as np
+
+    path = out / "policies" / "paper.json"
+    info, builder = _build(runner, scale, "paper", "concentration", path, say)
+    pos = builder.positives_
+    with atomic_path(out / "policies" / "paper.positives.npz") as tmp, tmp.open("wb") as f:
+        np.savez(f, **asdict(pos))
+    info["positives"] = int(len(pos.actions))
+    return info
+
+
+def _build_kd(scale: Scale, out: Path, paper: dict, say) -> dict:
+    import numpy as np
+
+    from lfe_vision.baselines.kdtree import KdConfig, KdStates
+
+    t0 = time.perf_counter()
+    with np.load(out / "policies" / "paper.positives.npz") as pos:
+        both = pos["keys"] == 0  # kd leaves partition the both-in-view vectors
+        kd = KdStates.fit(
+            pos["vectors"][both],
+            pos["actions"][both],
+            pos["levels"][both],
+            KdConfig(min_leaf=scale.min_points),
+        )
+    fit = time.perf_counter() - t0
+    kd.metadata.update({"search_steps": paper["search_steps"], "source": paper["policy"]})
+    path = kd.save(out / "policies" / "kd.json")
+    say(f"    {len(kd)} leaves from {kd.metadata['points']:,} kept vectors in {fit:.1f} s")
+    return {
+        "policy": str(path),
+        "n_states": len(kd),
+        "search_steps": paper["search_steps"],
+        "wall_seconds": paper["wall_seconds"] + fit,
+        "fit_seconds": fit,
+        "points": kd.metadata["points"],
+    }
+
+
+def _rule_alone(out: Path) -> dict:
+    """The ``rule`` ablation's policy: a state map with no states, so the rule drives alone."""
+    from lfe_vision.states.statemap import StateMap
+
+    path = StateMap([], {"note": "empty map: the line_up rule alone (ablation)"}).save(
+        out / "policies" / "rule.json"
+    )
+    return {"policy": str(path), "n_states": 0, "search_steps": 0, "wall_seconds": 0.0}
+
+
+def train_previous_work(scale: Scale, out: Path, say, q_table: Path | None = None) -> dict:
+    """Q-learning on the 319 hand-made states (``lfe qlearn``), or a given trained table."""
+    from lfe_vision.baselines.qpolicy import QTablePolicy
+    from sim_render.harness.qlearn import qlearn
+
+    if q_table is not None:
+        pol = QTablePolicy.load(q_table)
+        rep = pol.report
+        if "search_steps" not in rep:
+            from lfe_vision.errors import ConfigError
+
+            raise ConfigError(f"{q_table} has no training report (search_steps); train it again")
+        say(f"    reusing {q_table}: {rep['search_steps']:,} search steps to the plateau")
+        return {
+            "policy": str(q_table),
+            "n_states": int(rep.get("n_states", 319)),
+            "search_steps": int(rep["search_steps"]),
+            "wall_seconds": float(rep.get("wall_seconds", float("nan"))),
+            "reused": True,
+            "report": {k: v for k, v in rep.items() if k != "curve"},
+            "curve": learner_curve(rep.get("curve") or []),
+        }
+    from lfe_vision.baselines.qlearning import QLearningConfig
+
+    cfg = QLearningConfig(
+        total_steps=scale.q_steps,
+        batch_size=scale.q_batch,
+        eval_interval=max(scale.q_batch, scale.q_steps // scale.q_evals),
+        seed=0,
+    )
+    path = out / "policies" / "previous.json"
+    t0 = time.perf_counter()
+    rep = qlearn(
+        path,
+        cfg,
+        grid=scale.q_grid,
+        resume=True,
+        eval_episodes=scale.q_eval_episodes,
+        test_episodes=max(1, scale.fast_episodes),
+        progress=lambda s: say("    " + s),
+    )
+    return {
+        "policy": str(path),
+        "n_states": int(rep["n_states"]),
+        "search_steps": int(rep["search_steps"]),
+        "wall_seconds": time.perf_counter() - t0,
+        "states_visited": rep["states_visited"],
+        "plateau": rep["plateau"],
+        "best": rep["best"],
+        "grid": rep["grid"],
+        "curve": learner_curve(rep["curve"]),
+    }
+
+
+def peers_available() -> str | None:
+    """None when the ``[peers]`` extra is installed, else the one line saying how to add it."""
+    from lfe_vision.baselines.peers import PeerPolicyError, require_sb3
+
+    try:
+        require_sb3()
+    except PeerPolicyError:
+        from lfe_vision.baselines.peers import INSTALL_HINT
+
+        return f"PPO and DQN rows left out: Stable-Baselines3 is not installed; {INSTALL_HINT}"
+    return None
+
+
+def train_peer_row(
+    learner: str, scale: Scale, out: Path, say, peers_from: Path | None = None
+) -> dict:
+    """One peer (``lfe peers``) at the scale's budget, or a given trained one (``peers_from``).
+
+    Trains into ``out/policies/LEARNER/`` and resumes from its checkpoint after an interrupt.
+    """
+    from lfe_vision.baselines.peers import PeerPolicy
+
+    if peers_from is not None:
+        path = Path(peers_from) / learner / "policy.json"
+        rep = PeerPolicy.load(path).report
+        say(f"    reusing {path}: {rep['search_steps']:,} search steps to the plateau")
+        reused = True
+    else:
+        from lfe_vision.baselines.peer_config import peer_config
+        from sim_render.harness.peer_training import train_peer
+
+        cfg = peer_config(
+            learner,
+            steps=scale.peer_steps,
+            eval_episodes=scale.peer_eval_episodes,
+            eval_interval=max(1, scale.peer_steps // 12),
+        )
+        folder = out / "policies" / learner
+        rep = train_peer(
+            cfg,
+            folder,
+            resume=(folder / "checkpoint").exists(),
+            test_episodes=0,  # Table 1 measures every row on the same held-out placements
+            progress=lambda line: say("    " + line.strip()),
+        )
+        path, reused = folder / "policy.json", False
+    return {
+        "policy": str(path),
+        "n_states": 0,
+        "states_note": "none (a network)",
+        "search_steps": int(rep["search_steps"]),
+        "wall_seconds": float(rep["wall_seconds"]),
+        "reused": reused,
+        "training_steps": int(rep["steps"]),
+        "plateau": rep["plateau"],
+        "curve": learner_curve(rep["curve"]),
+    }
+
+
+# -- evaluation ----------------------------------------------------------------------------------
+def _scene(scale: Scale):
+    from sim_render import SceneConfig
+
+    cfg = SceneConfig()
+    return replace(cfg, max_steps=scale.episode_limit) if scale.episode_limit else cfg
+
+
+def _evaluate_rendered(policy_path: str, scale: Scale, say, policy: dict | None = None) -> dict:
+    """Rendered episodes from the held-out visible and anywhere placements (one worker pool).
+
+    Returns ``{"visible": summary, "anywhere": summary, "wall_seconds": ...}``; the episodes
+    are seeded by their index in the joined list (visible first), as ``run_episodes`` does.
+    ``policy``: PolicyConfig fields overriding the map's own (the rule ablations).
+    """
+    import numpy as np
+
+    from lfe_vision.evaluation import reason_shares, summarize_episodes
+    from sim_render import PlacementSampler
+    from sim_render.harness.episodes import EpisodeSpec, run_episodes
+
+    cfg = _scene(scale)
+    sets = {
+        "visible": PlacementSampler(cfg, "visible").sample(scale.episodes, seed=HELD_OUT_SEED),
+        "anywhere": PlacementSampler(cfg, "anywhere").sample(
+            scale.episodes_anywhere, seed=HELD_OUT_SEED
+        ),
+    }
+    places = sets["visible"] + sets["anywhere"]
+    spec = EpisodeSpec(cfg, load_policy_dict(policy_path), policy=policy)
+    t0 = time.perf_counter()
+    res = run_episodes(
+        spec,
+        places,
+        seed=HELD_OUT_SEED,
+        workers=scale.workers,
+        progress=lambda d, t: say(f"    {d}/{t} episodes"),
+    )
+    detail = res["episodes_detail"]
+    out: dict[str, Any] = {"wall_seconds": time.perf_counter() - t0}
+    lo = 0
+    for kind, ps in sets.items():
+        part = detail[lo : lo + len(ps)]
+        lo += len(ps)
+        summary = summarize_episodes([d["outcome"] for d in part], [d["steps"] for d in part])
+        summary["mean_unknown_share"] = (
+            float(np.mean([d["unknown_share"] for d in part])) if part else float("nan")
+        )
+        summary.update(reason_shares(np.sum([d["reasons"] for d in part], axis=0)))
+        summary["placements"] = kind
+        out[kind] = summary
+    out["episodes_detail"] = detail
+    return out
+
+
+def _evaluate_fast(policy_path: str, n: int, scale: Scale, policy: dict | None = None) -> dict:
+    """Exact-feature episodes from ``n`` held-out visible and ``n`` anywhere placements."""
+    from sim_render import PlacementSampler
+    from sim_render.harness.policy_eval import run_policy_fast
+
+    cfg = _scene(scale)
+    out: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    for kind in ("visible", "anywhere"):
+        places = PlacementSampler(cfg, kind).sample(n, seed=HELD_OUT_SEED)
+        res = run_policy_fast(
+            rule_from_dict(load_policy_dict(policy_path), policy),
+            places,
+            config=cfg,
+            seed=HELD_OUT_SEED,
+        )
+        out[kind] = {k: v for k, v in res.items() if k not in ("outcome", "steps")}
+    out["wall_seconds"] = time.perf_counter() - t0
+    return out
+
+
+# -- the run -------------------------------------------------------------------------------------
+def reproduce(
+    out: Path,
+    *,
+    scale: str | Scale = "small",
+    q_table: Path | None = None,
+    workers: int | None = None,
+    restart: bool = False,
+    peers: bool | None = None,
+    peers_from: Path | None = None,
+    say: Callable[[str], None] = print,
+) -> dict:
+    """Run every method into ``out`` (resumable); write and return Table 1 and Figure 5.
+
+    Finished steps cached in ``out`` are reused when ``out`` holds a run of the same scale;
+    a run of other settings there raises ConfigError, or with ``restart`` is discarded.
+    ``peers``: run the PPO and DQN rows (None: when the ``[peers]`` extra is installed;
+    without it one line says how to add them); ``peers_from``: reuse trained ones.
+    """
+    from lfe_vision.curves import plot_learning_curves, steps_to_reach
+    from lfe_vision.errors import ConfigError
+    from lfe_vision.figures import SliceGrid, log_figure5, write_figure5
+    from lfe_vision.states.statemap import StateMap
+
+    if isinstance(scale, str):
+        if scale not in SCALES:
+            raise ConfigError(f"scale must be one of {tuple(SCALES)}, got {scale!r}")
+        scale = SCALES[scale]
+    if workers is not None:
+        scale = replace(scale, workers=workers)
+    out = Path(out)
+    t_run = time.perf_counter()
+    settings = {"scale": asdict(replace(scale, workers=None)), "held_out_seed": HELD_OUT_SEED}
+    cache = RunCache(out, settings, say, restart, owned=("policies",))
+    built: dict[str, dict] = {}
+    peers_note = None
+    if peers is None or peers:
+        peers_note = peers_available()
+        if peers_note and peers:
+            raise ConfigError(peers_note.replace("left out", "asked for"))
+        if peers_note:
+            say(peers_note)
+    methods = tuple(
+        k for k in METHODS if k not in PEER_METHODS or (peers is not False and not peers_note)
+    )
+
+    runners: list[Any] = []  # one trial runner for every build, made when first needed
+
+    def runner() -> Any:
+        if not runners:
+            from sim_render.harness.runners import FastTrialRunner
+
+            runners.append(FastTrialRunner())
+        return runners[0]
+
+    def make(key: str) -> dict:
+        if key == "previous":
+            return train_previous_work(scale, out, say, q_table)
+        if key == "paper":
+            return _build_paper(runner(), scale, out, say)
+        if key == "kd":
+            return _build_kd(scale, out, built["paper"], say)
+        if key == "rule":
+            return _rule_alone(out)
+        if key == "default_rule":
+            return {**built["default"], "wall_seconds": built["default"]["wall_seconds"]}
+        if key in PEER_METHODS:
+            return train_peer_row(key, scale, out, say, peers_from)
+        if key in ("default", "lean"):
+            sc = replace(scale, starts=scale.lean_starts) if key == "lean" else scale
+            path = out / "policies" / f"{key}.json"
+            return _build(runner(), sc, "paper", "concentration", path, say, "closed_loop")[0]
+        mode, boundary = ("split", "concentration") if key == "split" else ("paper", "gaussian")
+        return _build(runner(), scale, mode, boundary, out / "policies" / f"{key}.json", say)[0]
+
+    # The paper-mode build comes before kd, which partitions its trials.
+    try:
+        for i, key in enumerate(methods, 1):
+            say(f"[{i}/{len(methods)}] {LABELS[key]}: building")
+            built[key] = cache.get(f"{key}.build", lambda key=key: make(key))
+            b = built[key]
+            say(
+                f"  {key}: {b['n_states']} states, {b['search_steps']:,} search steps, "
+                f"{b['wall_seconds']:.0f} s"
+            )
+    finally:
+        for r in runners:
+            r.close()
+    rows = []
+    for i, key in enumerate(methods, 1):
+        b = built[key]
+        say(f"[{i}/{len(methods)}] {LABELS[key]}: evaluating")
+        pol = RULE_ROWS.get(key)
+        seen = cache.get(
+            f"{key}.vision", lambda b=b, pol=pol: _evaluate_rendered(b["policy"], scale, say, pol)
+        )
+        vis, anyw = seen["visible"], seen["anywhere"]
+        fast = None
+        if scale.fast_episodes:
+            fast = cache.get(
+                f"{key}.fast",
+                lambda b=b, pol=pol: _evaluate_fast(b["policy"], scale.fast_episodes, scale, pol),
+            )
+        say(
+            f"  {key}: vision, visible {vis['successes']}/{vis['episodes']}, anywhere "
+            f"{anyw['successes']}/{anyw['episodes']}"
+            + (
+                f"; exact features {fast['visible']['successes']}/{fast['visible']['episodes']}"
+                if fast
+                else ""
+            )
+        )
+        rows.append(_row(key, b, vis, anyw, fast))
+    failures = cache.get("failures", lambda: _failures(built, scale))
+    say("Figure 5 (paper-mode map, levels 1 and 2)")
+    smap = StateMap.load(built["paper"]["policy"])
+    fig = write_figure5(smap, out, grid=SliceGrid(n=scale.figure_grid))
+    fig["rrd"] = str(log_figure5(smap, out / "figure5.rrd"))
+    fig["level2_trials"] = _level2_trials(built["paper"])
+    table = {
+        "format": "lfe-table1",
+        "version": 1,
+        "scale": asdict(scale),
+        "held_out_seed": HELD_OUT_SEED,
+        "episode_limit": _scene(scale).max_steps,
+        "rows": rows,
+        "paper": [
+            {"method": k, "n_states": s, "search_steps": st, "success_rate": r / 100}
+            for k, (s, st, r) in PAPER.items()
+        ],
+        "figure5": fig,
+        "failures": failures,
+        "peers": peers_note or ("left out (--no-peers)" if peers is False else "included"),
+        "wall_seconds": time.perf_counter() - t_run,
+        "provenance": provenance(),
+    }
+    write_json(out / "table1.json", table, indent=1, default=json_default)
+    table["reach"] = steps_to_reach(table)
+    plot_learning_curves(table, out / "learning_curves.png")
+    md = table_markdown(table)
+    write_text_atomic(out / "table1.md", md)
+    write_text_atomic(out / "failures.md", failures_markdown(failures))
+    table["markdown"] = md
+    return table
+
+
+def _failures(built: dict, scale: Scale) -> dict:
+    """Where the headline map and the rule alone fail (exact features, held-out placements)."""
+    from sim_render import PlacementSampler
+    from sim_render.harness.failures import failure_breakdown
+
+    cfg = _scene(scale)
+    n = max(scale.fast_episodes, 1)
+    out: dict[str, Any] = {}
+    for key in ("default", "rule"):
+        d = load_policy_dict(built[key]["policy"])
+        out[key] = {
+            kind: failure_breakdown(
+                rule_from_dict(d, RULE_ROWS.get(key)),
+                PlacementSampler(cfg, kind).sample(n, seed=HELD_OUT_SEED),
+                config=cfg,
+                seed=HELD_OUT_SEED,
+            )
+            for kind in ("visible", "anywhere")
+        }
+    return out
+
+
+def _level2_trials(paper: dict) -> dict | None:
+    """What level 2 of the paper-mode build did per action (why Figure 5(b) looks as it does).
+
+    Trials per action from level 2's starts, how many reached level 1's states and scored from
+    there, and which actions became states.
+    """
+    reps = paper.get("level_reports") or []
+    if len(reps) < 2:
+        return None
+    rep = reps[1]
+    return {
+        "trials": rep["trials_by_action"],
+        "successes": rep["successes_by_action"],
+        "states": [s["action"] for s in rep["states"]],
+        "rejected": {r["action"]: r["why"] for r in rep["rejected"] if r["key"] == "both"},
+    }
+
+
+def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
+    def rate(r: dict | None) -> dict | None:
+        if r is None:
+            return None
+        keys = ("episodes", "successes", "success_rate", "ci95", "failure_causes")
+        shares = ("state_share", "hold_share", "fallback_share")
+        return {k: r[k] for k in keys} | {k: r.get(k) for k in shares}
+
+    return {
+        "method": key,
+        "label": LABELS[key],
+        "uses_rule": key in RULE_ROWS,
+        "policy_config": RULE_ROWS.get(key),
+        "n_states": int(b["n_states"]),
+        "views": b.get("views"),
+        "search_steps": int(b["search_steps"]),
+        "wall_seconds": float(b["wall_seconds"]),
+        "stop": _stop(b),
+        "states": b.get("states"),
+        "states_note": b.get("states_note"),
+        "curve": _curve(key, b, fast),
+        "vision_visible": rate(vis),
+        "vision_anywhere": rate(anyw),
+        "exact_visible": rate(fast["visible"]) if fast else None,
+        "exact_anywhere": rate(fast["anywhere"]) if fast else None,
+        "policy": b["policy"],
+    }
+
+
+def _curve(key: str, b: dict, fast: dict | None = None) -> list[dict] | None:
+    """A row's learning curve: builder levels, or the learner's validation points.
+
+    Builds with the closed-loop stop measured their success after every level: one point per
+    level. Builds with the paper's geometric stop did not (their level coverage is geometric):
+    one point, their final held-out success on exact features (``final``). None for rows that
+    learn nothing of their own (the rule ablations, the kd re-partition).
+    """
+    if key in RULE_ROWS:
+        return None
+    if b.get("level_reports") and b.get("coverage_measure") == "closed_loop":
+        return builder_curve(b["level_reports"])
+    if b.get("level_reports"):
+        if not fast:
+            return None
+        return [
+            {
+                "search_steps": int(b["search_steps"]),
+                "success": float(fast["visible"]["success_rate"]),
+                "level": len(b["level_reports"]),
+                "kept": True,
+                "final": True,
+            }
+        ]
+    return b.get("curve")
+
+
+def _stop(b: dict) -> dict | None:
+    """How a builder row's build ended (levels, reason, both coverages); None for the others."""
+    if "stopped_because" not in b:
+        return None
+    return {
+        k: b[k]
+        for k in (
+            "levels",
+            "stopped_because",
+            "coverage_measure",
+            "coverage",
+            "state_coverage",
+            "view_coverage",
+            "coverage_steps",
+        )
+    }

@@ -140,6 +140,7 @@ def plot_learning_curves(table: dict, path: str | Path) -> Path:
             if dropped:
                 ax.plot([x[k] for k in dropped], [y[k] for k in dropped], "o", mfc="none",
                         color=colour, ms=5)  # fmt: skip
+    ax.set_xscale("log")
     ax.set_ylim(0, 100)
     for row in table["rows"]:
         if row["method"] == "rule" and row.get("exact_visible"):

@@ -1,16 +1,18 @@
 # Two set-up commands: `make demo` and `make test`. Both create .venv when it is missing and
 # install the project into it (editable, with the test extra) first. `make peers` and
-# `make test-peers` add the [peers] extra (Stable-Baselines3 and a CPU build of torch).
+# `make test-peers` add the [peers] extra (Stable-Baselines3 and a CPU build of torch);
+# `make test-ray` the [ray] extra (the ray execution backend, docs/cluster.md).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PEERS_STAMP := $(VENV)/.installed-peers
+RAY_STAMP := $(VENV)/.installed-ray
 # Training steps of each peer in `make peers` (the comparison at a small scale, about a minute
 # each; docs/peers.md has the full-scale command).
 PEER_STEPS ?= 200000
 
-.PHONY: demo test test-fast test-peers peers lint bench clean
+.PHONY: demo test test-fast test-peers test-ray peers lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -22,22 +24,37 @@ demo: $(STAMP)
 	$(BIN)/lfe demo --out out/demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not peers" --durations=15
+	$(BIN)/python -m pytest -q -m "not peers and not ray" --durations=15
 
 # The edit loop (under 2 minutes): everything but the end-to-end tests marked slow.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not peers and not slow"
+	$(BIN)/python -m pytest -q -m "not peers and not ray and not slow"
 
 $(PEERS_STAMP): pyproject.toml $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,peers]'
 	touch $(PEERS_STAMP)
 
+# Trains both peers, then Table 1 at the small scale with their rows beside the builder's.
 peers: $(PEERS_STAMP)
 	$(BIN)/lfe peers ppo --steps $(PEER_STEPS) --out out/peers/ppo
 	$(BIN)/lfe peers dqn --steps $(PEER_STEPS) --out out/peers/dqn
+	$(BIN)/lfe reproduce --out out/reproduce_peers --peers-from out/peers
 
 test-peers: $(PEERS_STAMP)
 	$(BIN)/python -m pytest -q -m peers
+
+$(RAY_STAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,ray]'
+	touch $(RAY_STAMP)
+
+# Ray traffic stays on loopback: as root, in a network namespace with only `lo` when possible.
+test-ray: $(RAY_STAMP)
+	@if [ "$$(id -u)" = 0 ] && unshare -n true 2>/dev/null; then \
+	  echo "test-ray: in a network namespace with only loopback"; \
+	  unshare -n sh -c 'ip link set lo up && $(BIN)/python -m pytest -q -m ray'; \
+	else \
+	  $(BIN)/python -m pytest -q -m ray; \
+	fi
 
 lint: $(STAMP)
 	$(BIN)/ruff check lfe_vision sim_render tools tests

@@ -40,3 +40,15 @@ class FeatureError(LfeError, ValueError):
 
 class EpisodeError(LfeError, RuntimeError):
     """A simulator or environment is stepped before ``reset`` or after its episode ended."""
+
+
+class OutputError(LfeError):
+    """An output path cannot be written (checked before long work starts).
+
+    Its parent is a file, it is a folder where a file is expected (or the reverse), its folder
+    cannot be created, or the filesystem refuses writes there (read-only, no permission).
+    """
+
+
+class OutputLockedError(OutputError):
+    """Another live ``lfe`` process is writing the same output (it holds the output's lock)."""

@@ -14,6 +14,7 @@ prefixed with ``"{source}: "`` when the file is named.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from typing import Any
 
@@ -67,3 +68,60 @@ def check_header(
     problem = header_problem(d, fmt, versions, what=what, version_key=version_key)
     if problem is not None:
         raise error(problem if source is None else f"{source}: {problem}")
+
+
+def _where(source: object | None, field: str) -> str:
+    return f"{field}" if source is None else f"{source}: {field}"
+
+
+def check_numbers(
+    value: Any,
+    field: str,
+    *,
+    error: type[LfeError],
+    source: object | None = None,
+    finite: bool = True,
+) -> None:
+    """Raise ``error`` naming ``source``, ``field`` and the value unless ``value`` is numbers.
+
+    Numbers: a JSON number or a (nested) list of them; no strings, booleans or nulls, and
+    (``finite``) no NaN or inf.
+    """
+    if isinstance(value, list):
+        for v in value:
+            check_numbers(v, field, error=error, source=source, finite=finite)
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise error(f"{_where(source, field)} holds {value!r}, not a number")
+    if finite and not math.isfinite(value):
+        raise error(f"{_where(source, field)} holds {value!r}, not a finite number")
+
+
+def check_int(
+    value: Any,
+    field: str,
+    *,
+    error: type[LfeError],
+    source: object | None = None,
+    minimum: int | None = None,
+) -> int:
+    """``value`` as an int, or ``error`` naming ``source``, ``field`` and the value."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or (minimum is not None and value < minimum)
+    ):
+        at_least = "" if minimum is None else f" >= {minimum}"
+        raise error(f"{_where(source, field)} must be an int{at_least}, got {value!r}")
+    return value
+
+
+def check_object(
+    value: Any, field: str, *, error: type[LfeError], source: object | None = None
+) -> dict:
+    """``value`` as a dict (None gives ``{}``), or ``error`` naming the field and the value."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise error(f"{_where(source, field)} must be a JSON object, got {value!r}")
+    return value

@@ -211,7 +211,10 @@ def test_fast_evaluation_runs_the_loaded_rule_like_the_model(easy_run, tmp_path)
 def _lfe(args, capsys):
     from lfe_vision.tools.cli import main
 
-    code = main(args)
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse's own usage errors
+        code = exc.code
     out = capsys.readouterr()
     return code, out.out, out.err
 
@@ -294,21 +297,23 @@ def test_resume_continues_the_run(sb3, tmp_path, capsys):
 @pytest.mark.parametrize(
     ("args", "match"),
     [
-        (["ppo", "--steps", "0"], "--steps must be a positive number of training steps, got 0"),
+        (["ppo", "--steps", "0"], "argument --steps: must be an integer >= 1, got '0'"),
         (["sac", "--steps", "10"], "unknown learner 'sac'; expected one of"),
         (["ppo", "--steps", "10", "--observation", "depth"], "unknown observation 'depth'"),
         (["dqn", "--steps", "10", "--observation", "pixels"], "PPO \\(CnnPolicy\\) only"),
-        (["ppo", "--steps", "10", "--action-repeat", "0"], "action_repeat must be an int >= 1"),
+        (["ppo", "--steps", "10", "--action-repeat", "0"], "argument --action-repeat: must be"),
     ],
 )
 def test_bad_arguments_give_one_line_errors(sb3, tmp_path, capsys, args, match):
+    """One error line (argparse may print its usage line before it), exit 2, nothing trained."""
     import re
 
     code, _, err = _lfe(["peers", *args, "--out", str(tmp_path / "x")], capsys)
-    assert code == 2
-    assert len(err.strip().splitlines()) == 1 and err.startswith("lfe peers: error: ")
+    assert code == 2 and "Traceback" not in err
+    errors = [ln for ln in err.strip().splitlines() if not ln.startswith(("usage:", " "))]
+    assert len(errors) == 1 and errors[0].startswith("lfe peers: error: ")
     assert re.search(match, err), err
-    assert not (tmp_path / "x").exists()
+    assert not (tmp_path / "x" / "policy.json").exists()
 
 
 def test_runs_are_seeded(sb3, tmp_path, capsys):

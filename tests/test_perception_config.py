@@ -124,5 +124,5 @@ def test_bad_json_text_is_named():
 
 
 def test_missing_file_is_named(tmp_path):
-    with pytest.raises(ConfigError, match="does not exist"):
+    with pytest.raises(ConfigError, match="missing.json: no such file"):
         PerceptionConfig.load(tmp_path / "missing.json")

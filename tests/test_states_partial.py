@@ -232,10 +232,10 @@ def test_version_1_maps_still_load():
 @pytest.mark.parametrize(
     ("field", "value", "match"),
     [
-        ("mean", [float("nan")] * 5, "non-finite"),
-        ("covariance", [[float("inf")] * 5] * 5, "non-finite"),
-        ("boundary", float("nan"), "boundary must be a positive number"),
-        ("boundary", -1.0, "boundary must be a positive number"),
+        ("mean", [float("nan")] * 5, "mean holds nan, not a finite number"),
+        ("covariance", [[float("inf")] * 5] * 5, "covariance holds inf, not a finite number"),
+        ("boundary", float("nan"), "boundary holds nan, not a finite number"),
+        ("boundary", -1.0, "boundary must be a number > 0, got -1.0"),
         ("mean", ["5.37", 0, 0, 0, 0], "not a number"),
     ],
 )

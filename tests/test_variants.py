@@ -218,9 +218,9 @@ def test_kd_policy_hysteresis_and_the_rule_ablation():
         (lambda d: d.update(format="lfe-state-map"), "not a kd state file"),
         (lambda d: d.update(version=99), "format version 99"),
         (lambda d: d.update(transform="raw"), "feature transform"),
-        (lambda d: d["nodes"].pop("left"), "malformed kd partition"),
+        (lambda d: d["nodes"].pop("left"), "nodes.left is missing"),
         (lambda d: d["nodes"]["left"].__setitem__(0, 0), "not a tree"),
-        (lambda d: d["states"]["action"].__setitem__(0, "XX"), "malformed"),
+        (lambda d: d["states"]["action"].__setitem__(0, "XX"), "unknown action 'XX'"),
         (lambda d: d["states"]["lo"].pop(), "boxes have shapes"),
     ],
 )

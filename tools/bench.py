@@ -8,6 +8,7 @@ Examples::
 
     lfe bench sim --json
     lfe bench sim --json --out out/bench_sim.json
+    lfe bench dataset --backend ray --json     # docs/cluster.md
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
+from sim_render.harness.arguments import positive_int
 from sim_render.harness.benchmarks import TARGETS, format_benchmark, run_benchmark
 
 
@@ -25,13 +27,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("target", choices=sorted(TARGETS), help="what to measure")
     p.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
     p.add_argument("--out", type=Path, help="also write the JSON to this file")
-    p.add_argument("--repeats", type=int, default=5, help="repeated runs; the median is reported")
+    p.add_argument(
+        "--repeats", type=positive_int, default=5, help="repeated runs; the median is reported"
+    )
     p.add_argument("--quick", action="store_true", help="smaller workloads (for tests)")
+    p.add_argument(
+        "--backend", choices=("local", "ray"), default="local", help="dataset: ray vs local"
+    )
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     """Run one benchmark target and print its result."""
-    result = run_benchmark(args.target, repeats=args.repeats, quick=args.quick, out=args.out)
+    result = run_benchmark(
+        args.target, repeats=args.repeats, quick=args.quick, out=args.out, backend=args.backend
+    )
     print(json.dumps(result, indent=2, sort_keys=True) if args.json else format_benchmark(result))
     return 0

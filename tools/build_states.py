@@ -29,6 +29,7 @@ import json
 import sys
 from pathlib import Path
 
+from sim_render.harness.arguments import nonnegative_int, positive_int, positive_probability
 from sim_render.harness.build import PARAMS, build, format_build, parse_difficulty
 
 
@@ -51,12 +52,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="paper: one ellipsoid per action, key and level; split: a few where one is not convex",
     )
     p.add_argument("--out", type=Path, required=True, help="where to write the state map (JSON)")
-    p.add_argument("--seed", type=_nonnegative_int)
-    p.add_argument("--starts", type=_positive_int, help="start placements per level")
-    p.add_argument("--max-levels", type=_positive_int)
-    p.add_argument("--precision", type=float, help="precision target of both-in-view states")
-    p.add_argument("--partial-precision", type=float, help="precision target of partial views")
-    p.add_argument("--max-split", type=_positive_int, help="split mode: most ellipsoids per action")
+    p.add_argument("--seed", type=nonnegative_int)
+    p.add_argument("--starts", type=positive_int, help="start placements per level")
+    p.add_argument("--max-levels", type=positive_int)
+    p.add_argument(
+        "--precision", type=positive_probability, help="precision target of both-in-view states"
+    )
+    p.add_argument(
+        "--partial-precision", type=positive_probability, help="precision target of partial views"
+    )
+    p.add_argument("--max-split", type=positive_int, help="split mode: most ellipsoids per action")
     p.add_argument(
         "--difficulty",
         type=parse_difficulty,
@@ -70,10 +75,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="stop measure: closed_loop = share of feasible starts from which the map shoots, "
         "with every view kind's geometric coverage; states = the geometric ones (the paper's)",
     )
-    p.add_argument("--coverage-target", type=float, help="stop at this coverage")
+    p.add_argument("--coverage-target", type=positive_probability, help="stop at this coverage")
     p.add_argument(
         "--coverage-samples",
-        type=_positive_int,
+        type=positive_int,
         help="feasible starts of each kind the coverage is measured on",
     )
     p.add_argument("--policy", type=Path, help="JSON of PolicyConfig fields the trials verify with")
@@ -92,20 +97,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="continue an interrupted build from OUT.partial.json (otherwise it starts afresh)",
     )
     p.set_defaults(func=main)
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
-
-
-def _nonnegative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
-    return value
 
 
 def main(args: argparse.Namespace) -> int:

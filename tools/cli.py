@@ -57,6 +57,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"lfe {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a full disk, a read-only filesystem, ... during the command
+        import errno
+
+        writing = exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG)
+        verb = "write" if writing else "read" if exc.errno == errno.ENOENT else "write/read"
+        paths = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+        what = f"cannot {verb} {paths}" if paths else f"cannot {verb} a file"
+        print(f"lfe {args.command}: error: {what}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

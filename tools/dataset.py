@@ -21,6 +21,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sim_render.harness.arguments import index_list, positive_int
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``dataset`` subcommand and its actions."""
@@ -34,10 +36,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     m = actions.add_parser("make", help="render a dataset from a recipe")
     m.add_argument("recipe", type=Path, help="recipe file (.toml or .json), see datasets/recipes/")
     m.add_argument("--out", type=Path, required=True, help="dataset folder to write")
-    m.add_argument(
-        "--workers", type=int, default=None, help="worker processes (default: all cores)"
-    )
+    m.add_argument("--workers", type=positive_int, help="worker processes (default: all cores)")
     m.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    m.add_argument("--backend", choices=("local", "ray"), default="local", help="docs/cluster.md")
+    m.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
     m.add_argument("--quiet", action="store_true", help="no progress lines")
     m.add_argument("--json", action="store_true", help="print a JSON summary")
     m.set_defaults(func=cmd_make)
@@ -61,18 +63,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     w = actions.add_parser("view", help="write a Rerun recording (.rrd) of the episodes")
     w.add_argument("dir", type=Path)
     w.add_argument("--rrd", type=Path, required=True, help="recording file to write")
-    w.add_argument("--episodes", type=_int_list, help="comma-separated episode indices")
+    w.add_argument("--episodes", type=index_list, help="comma-separated episode indices")
     w.add_argument("--config", type=Path, help="perception config JSON (default: built-in)")
     w.add_argument("--no-perception", action="store_true", help="ground truth only")
     w.add_argument("--raw", action="store_true", help="raw frames instead of JPEG in the recording")
     w.set_defaults(func=cmd_view)
-
-
-def _int_list(text: str) -> list[int]:
-    try:
-        return [int(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated ints, got {text!r}") from None
 
 
 def _perception(config: Path | None) -> Any:
@@ -84,6 +79,7 @@ def _perception(config: Path | None) -> Any:
 def cmd_make(args: argparse.Namespace) -> int:
     """Validate the recipe (before any rendering), then render the dataset."""
     from sim_render.harness.dataset_writer import make_dataset
+    from sim_render.harness.execution import Backend
     from sim_render.harness.recipe import load_recipe
 
     result = make_dataset(
@@ -92,6 +88,7 @@ def cmd_make(args: argparse.Namespace) -> int:
         workers=args.workers,
         resume=args.resume,
         progress=None if args.quiet else sys.stderr,
+        backend=Backend(args.backend, address=args.address),
     )
     r = result
     print(

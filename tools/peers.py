@@ -27,6 +27,8 @@ import json
 import sys
 from pathlib import Path
 
+from sim_render.harness.arguments import nonnegative_int, positive_int
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``peers`` subcommand."""
@@ -36,17 +38,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     p.add_argument("learner", help="ppo or dqn")
-    p.add_argument("--steps", type=int, default=1_500_000, help="training steps (periods)")
+    p.add_argument("--steps", type=positive_int, default=1_500_000, help="training steps (periods)")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint/")
     p.add_argument("--observation", default="features", help="features (default) or pixels")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--envs", type=int, default=0, help="worlds (default 16; pixels 4)")
-    p.add_argument("--action-repeat", type=int, default=None, help="periods per decision (4)")
-    p.add_argument("--eval-interval", type=int, default=0, help="default: steps / 12")
-    p.add_argument("--eval-episodes", type=int, default=100, help="validation placements")
-    p.add_argument("--test-episodes", type=int, default=300, help="held-out placements")
-    p.add_argument("--threads", type=int, default=None, help="physics threads (default: all)")
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--envs", type=positive_int, help="worlds (default 16; pixels 4)")
+    p.add_argument("--action-repeat", type=positive_int, help="periods per decision (4)")
+    p.add_argument("--eval-interval", type=positive_int, help="default: steps / 12")
+    p.add_argument("--eval-episodes", type=positive_int, default=100, help="validation placements")
+    p.add_argument("--test-episodes", type=nonnegative_int, default=300, help="held-out placements")
+    p.add_argument("--threads", type=positive_int, help="physics threads (default: all)")
     p.add_argument("--json", action="store_true", help="print the report as JSON at the end")
     p.set_defaults(func=main)
 

@@ -25,6 +25,12 @@ import json
 import sys
 from pathlib import Path
 
+from sim_render.harness.arguments import (
+    nonnegative_int,
+    positive_int,
+    positive_probability,
+    probability,
+)
 from sim_render.harness.qlearn import FULL_STEPS, format_qlearn, run_qlearn
 
 
@@ -36,20 +42,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     p.add_argument("--out", type=Path, required=True, help="where to write the policy (JSON)")
-    p.add_argument("--steps", type=int, default=2_000_000, help="search steps (per grid setting)")
+    p.add_argument(
+        "--steps", type=positive_int, default=2_000_000, help="search steps (per grid setting)"
+    )
     p.add_argument("--full", action="store_true", help=f"train {FULL_STEPS:,} steps")
     p.add_argument("--grid", action="store_true", help="grid over learning rate, discount, eps")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt.npz")
-    p.add_argument("--learning-rate", type=float, default=None)
-    p.add_argument("--discount", type=float, default=None, help="per control period")
-    p.add_argument("--epsilon", type=float, default=None, help="initial exploration")
-    p.add_argument("--persist", type=int, default=None, help="hysteresis periods")
-    p.add_argument("--batch", type=int, default=None, help="worlds stepped together")
-    p.add_argument("--eval-interval", type=int, default=None, help="steps between evaluations")
-    p.add_argument("--eval-episodes", type=int, default=100, help="validation placements")
-    p.add_argument("--test-episodes", type=int, default=300, help="held-out placements")
-    p.add_argument("--threads", type=int, default=None, help="physics threads (default: all)")
+    p.add_argument("--learning-rate", type=positive_probability)
+    p.add_argument("--discount", type=positive_probability, help="per control period")
+    p.add_argument("--epsilon", type=probability, help="initial exploration")
+    p.add_argument("--persist", type=positive_int, help="hysteresis periods")
+    p.add_argument("--batch", type=positive_int, help="worlds stepped together")
+    p.add_argument("--eval-interval", type=positive_int, help="steps between evaluations")
+    p.add_argument("--eval-episodes", type=positive_int, default=100, help="validation placements")
+    p.add_argument("--test-episodes", type=positive_int, default=300, help="held-out placements")
+    p.add_argument("--threads", type=positive_int, help="physics threads (default: all)")
     p.add_argument("--json", action="store_true", help="print the report as JSON at the end")
     p.set_defaults(func=main)
 

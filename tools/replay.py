@@ -19,6 +19,7 @@ Examples::
     lfe replay --state-map out/map.json --episodes 300 --json
     lfe replay --state-map out/map.json --placements anywhere --episodes 100
     lfe replay --state-map out/map.json --episodes 20 --rrd out/replay.rrd
+    lfe replay --state-map out/map.json --episodes 300 --backend ray --address 10.0.0.1:6379
     echo '{"fallback": "line_up"}' > out/line_up.json      # the ablation: map + our rule
     lfe replay --state-map out/map.json --policy out/line_up.json --episodes 100
 """
@@ -30,6 +31,8 @@ import json
 import sys
 from pathlib import Path
 
+from sim_render.harness.arguments import nonnegative_int, positive_int
+from sim_render.harness.execution import BACKENDS, make_backend
 from sim_render.harness.protocol import HELD_OUT_SEED
 from sim_render.harness.replay import format_replay, replay
 
@@ -42,18 +45,27 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     p.add_argument("--state-map", type=Path, required=True)
-    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--episodes", type=positive_int, default=100)
     p.add_argument("--placements", choices=("visible", "anywhere"), default="visible")
     p.add_argument(
-        "--seed", type=int, default=HELD_OUT_SEED, help="placement seed (held out by default)"
+        "--seed",
+        type=nonnegative_int,
+        default=HELD_OUT_SEED,
+        help="placement seed (held out by default)",
     )
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON")
     p.add_argument(
         "--policy", type=Path, help="JSON of PolicyConfig fields (overrides the map's own)"
     )
-    p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, help="worker processes (default: all cores)")
+    p.add_argument(
+        "--backend", choices=BACKENDS, default="local", help="rendered episodes: docs/cluster.md"
+    )
+    p.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
     p.add_argument("--rrd", type=Path, help="record the first episodes to this Rerun file")
-    p.add_argument("--record", type=int, default=3, help="episodes to record with --rrd")
+    p.add_argument(
+        "--record", type=nonnegative_int, default=3, help="episodes to record with --rrd"
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=main)
 
@@ -68,6 +80,7 @@ def main(args: argparse.Namespace) -> int:
         perception=args.perception,
         policy_config=args.policy,
         workers=args.workers,
+        backend=make_backend(args.backend, args.address, args.workers),
         progress=lambda done, total: print(
             f"  {done}/{total} episodes", file=sys.stderr, flush=True
         ),

@@ -42,6 +42,10 @@ Examples::
     lfe reproduce --out out/reproduce                    # small scale
     lfe reproduce --full --out out/reproduce_full         # the complete run
     lfe reproduce --full --q-table out/q.json --out out/reproduce_full   # reuse a trained Q table
+    lfe reproduce --full --out out/reproduce_full --backend ray --address 10.0.0.1:6379
+
+``--backend ray`` runs the rendered evaluation episodes as Ray tasks (``docs/cluster.md``); the
+builds and trainings stay in this process, and the cache in DIR does not depend on the backend.
 """
 
 from __future__ import annotations
@@ -51,7 +55,9 @@ import json
 import sys
 from pathlib import Path
 
+from sim_render.harness.arguments import positive_int
 from sim_render.harness.cache import json_default
+from sim_render.harness.execution import BACKENDS, make_backend
 from sim_render.harness.reproduce import SCALES, reproduce
 from sim_render.harness.table1 import curves_from_json, markdown_from_json
 
@@ -74,7 +80,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="reuse trained peers: DIR/ppo/policy.json and DIR/dqn/policy.json (lfe peers)",
     )
     p.add_argument("--no-peers", action="store_true", help="leave out the PPO and DQN rows")
-    p.add_argument("--workers", type=int, help="rendering processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, help="rendering processes (default: all cores)")
+    p.add_argument(
+        "--backend", choices=BACKENDS, default="local", help="rendered episodes: docs/cluster.md"
+    )
+    p.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
     p.add_argument(
         "--restart", action="store_true", help="discard a cached run of other settings in DIR"
     )
@@ -106,6 +116,7 @@ def main(args: argparse.Namespace) -> int:
         scale="full" if args.full else args.scale,
         q_table=args.q_table,
         workers=args.workers,
+        backend=make_backend(args.backend, args.address, args.workers),
         restart=args.restart,
         peers=False if args.no_peers else None,
         peers_from=args.peers_from,

@@ -20,6 +20,7 @@ Examples::
     lfe robustness --state-map out/map_default.json --methods qlearn=out/q.json --out out/rob
     lfe robustness --state-map out/map.json --disturbances sensor_delay frame_drop --episodes 100
     lfe robustness --state-map out/map.json --quick --out /tmp/rob      # a small end-to-end run
+    lfe robustness --state-map out/map.json --out out/rob --backend ray   # cells' episodes on Ray
 """
 
 from __future__ import annotations
@@ -29,8 +30,10 @@ import json
 import sys
 from pathlib import Path
 
+from sim_render.harness.arguments import nonnegative_int, positive_int
 from sim_render.harness.cache import json_default
 from sim_render.harness.disturbances import SWEEPS
+from sim_render.harness.execution import BACKENDS, make_backend
 from sim_render.harness.robustness import VARIANTS, parse_method, robustness, summary
 
 
@@ -57,24 +60,32 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help=f"sweeps to run (default: all of {', '.join(SWEEPS)})",
     )
-    p.add_argument("--episodes", type=int, help="episodes per cell (default 30; quick: 3)")
+    p.add_argument("--episodes", type=positive_int, help="episodes per cell (default 30; quick: 3)")
     p.add_argument(
         "--base-episodes",
-        type=int,
+        type=positive_int,
         help="episodes of the base-level cell, which every sweep shares (default 200; quick: 3)",
     )
     p.add_argument(
         "--base", choices=("default", "clean"), default="default", help="level of the others"
     )
     p.add_argument("--out", type=Path, default=Path("out/robustness"))
-    p.add_argument("--seed", type=int, help="placement and noise seed (default: held out)")
-    p.add_argument("--max-steps", type=int, help="step limit per episode (default: the scene's)")
+    p.add_argument(
+        "--seed", type=nonnegative_int, help="placement and noise seed (default: held out)"
+    )
+    p.add_argument(
+        "--max-steps", type=positive_int, help="step limit per episode (default: the scene's)"
+    )
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (smoothing is set here)")
     p.add_argument("--kalman", type=Path, help="JSON of SmoothingConfig fields for 'kalman'")
     p.add_argument(
         "--policy", type=Path, help="JSON of PolicyConfig fields overriding each map's own"
     )
-    p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, help="worker processes (default: all cores)")
+    p.add_argument(
+        "--backend", choices=BACKENDS, default="local", help="rendered episodes: docs/cluster.md"
+    )
+    p.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
     p.add_argument(
         "--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS), help="smoothing off/on"
     )
@@ -100,6 +111,7 @@ def main(args: argparse.Namespace) -> int:
         kalman=args.kalman,
         policy=args.policy,
         workers=args.workers,
+        backend=make_backend(args.backend, args.address, args.workers),
         quick=args.quick,
         variants=args.variants,
         base_only=args.base_only,

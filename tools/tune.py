@@ -22,6 +22,8 @@ import argparse
 import json
 from pathlib import Path
 
+from sim_render.harness.arguments import nonnegative_int, positive_int
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``tune`` subcommand."""
@@ -31,8 +33,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     p.add_argument("--out", type=Path, required=True, help="tuned PerceptionConfig JSON to write")
-    p.add_argument("--frames", type=int, default=300, help="frames to render (default 300)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the frame set (default 0)")
+    p.add_argument(
+        "--frames", type=positive_int, default=300, help="frames to render (default 300)"
+    )
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=0, help="seed of the frame set (default 0)"
+    )
     p.add_argument(
         "--config", type=Path, help="PerceptionConfig JSON to start from (default: built-in)"
     )

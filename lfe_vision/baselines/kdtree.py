@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from lfe_vision import fileformat
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.control import FeatureSource, PolicyConfig, StatePolicy, VectorController
 from lfe_vision.errors import ActionError, ConfigError, FeatureError, StateMapError
@@ -310,6 +311,35 @@ class KdStates:
     def from_dict(cls, d: Any, source: str = "<dict>") -> KdStates:
         """Inverse of ``to_dict``, raising StateMapError naming what is wrong."""
         check_header(d, source, fmt=FORMAT, version=FORMAT_VERSION, what="kd state file")
+        for part, names in (
+            ("nodes", ("feature", "threshold", "left", "right", "leaf")),
+            ("states", ("level", "count", "purity", "lo", "hi")),
+        ):
+            sub = d.get(part)
+            if not isinstance(sub, dict):
+                raise StateMapError(f"{source}: {part} must be a JSON object, got {sub!r:.80}")
+            for name in names:
+                if name not in sub:
+                    raise StateMapError(f"{source}: {part}.{name} is missing")
+                fileformat.check_numbers(
+                    sub[name], f"{part}.{name}", error=StateMapError, source=source
+                )
+        for part, name in (
+            ("nodes", "feature"),
+            ("nodes", "left"),
+            ("nodes", "right"),
+            ("nodes", "leaf"),
+            ("states", "level"),
+            ("states", "count"),
+        ):
+            bad = [v for v in d[part][name] if not isinstance(v, int)]
+            if bad:
+                raise StateMapError(f"{source}: {part}.{name} holds {bad[0]!r}, not an int")
+        if any(v < 1 for v in d["states"]["level"]):
+            raise StateMapError(
+                f"{source}: states.level holds {min(d['states']['level'])!r}; levels are >= 1"
+            )
+        fileformat.check_object(d.get("metadata"), "metadata", error=StateMapError, source=source)
         try:
             nodes, states = d["nodes"], d["states"]
             obj = cls.__new__(cls)
@@ -318,7 +348,10 @@ class KdStates:
             obj.left = np.asarray(nodes["left"], dtype=np.int64)
             obj.right = np.asarray(nodes["right"], dtype=np.int64)
             obj.leaf = np.asarray(nodes["leaf"], dtype=np.int64)
-            obj.action = np.array([int(Action.parse(a)) for a in states["action"]], np.int64)
+            try:
+                obj.action = np.array([int(Action.parse(a)) for a in states["action"]], np.int64)
+            except ActionError as exc:
+                raise StateMapError(f"{source}: states.action: {exc}") from None
             obj.level = np.asarray(states["level"], dtype=np.int64)
             obj.count = np.asarray(states["count"], dtype=np.int64)
             obj.purity = np.asarray(states["purity"], dtype=np.float64)

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from lfe_vision import fileformat
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.control import VectorController
 from lfe_vision.errors import ConfigError, StateMapError
@@ -198,6 +199,24 @@ class PeerPolicy:
         missing = [k for k in ("learner", "observation", "model_zip_b64") if k not in d]
         if missing:
             raise PeerPolicyError(f"peer policy lacks {missing}")
+        for name in ("learner", "observation", "model_zip_b64"):
+            if not isinstance(d[name], str):
+                raise PeerPolicyError(f"peer policy's {name} must be a string, got {d[name]!r:.80}")
+        if d.get("obs_scale") is not None:
+            fileformat.check_numbers(d["obs_scale"], "obs_scale", error=PeerPolicyError)
+        shape = d.get("pixel_shape")
+        if shape is not None and (
+            not isinstance(shape, list)
+            or len(shape) != 2
+            or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in shape)
+        ):
+            raise PeerPolicyError(f"pixel_shape must be two ints >= 1, got {shape!r}")
+        if "action_repeat" in d:
+            fileformat.check_int(
+                d["action_repeat"], "action_repeat", error=PeerPolicyError, minimum=1
+            )
+        for name in ("config", "report", "versions"):
+            fileformat.check_object(d.get(name), name, error=PeerPolicyError)
         try:
             blob = base64.b64decode(d["model_zip_b64"], validate=True)
         except (TypeError, ValueError) as exc:

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import json
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -542,8 +543,11 @@ class QLearner:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
             meta = json.loads(arrays.pop("meta").tobytes().decode())
-        except (OSError, ValueError, KeyError, UnicodeDecodeError) as exc:
-            raise StateMapError(f"{path} is not a Q-learning checkpoint ({exc})") from None
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise StateMapError(
+                f"{path} is not a readable Q-learning checkpoint ({type(exc).__name__}: {exc}); "
+                "remove it or train without --resume"
+            ) from None
         check_header(
             meta,
             CHECKPOINT_FORMAT,

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from lfe_vision import fileformat
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.baselines import handmade
 from lfe_vision.baselines.qlearning import StateTracker
@@ -37,6 +38,13 @@ FORMAT_VERSION = 1
 
 class QTableError(StateMapError):
     """A saved Q-table policy is missing, corrupted, or of a foreign format or version."""
+
+
+def _flat(value: Any) -> list:
+    """The leaves of a nested list."""
+    if isinstance(value, list):
+        return [x for v in value for x in _flat(v)]
+    return [value]
 
 
 @dataclass
@@ -97,6 +105,15 @@ class QTablePolicy:
             raise QTableError(f"Q-table policy lacks {missing}")
         if d.get("n_states", handmade.N_STATES) != handmade.N_STATES:
             raise QTableError(f"n_states is {d.get('n_states')!r}, expected {handmade.N_STATES}")
+        if d.get("n_actions", N_ACTIONS) != N_ACTIONS:
+            raise QTableError(f"n_actions is {d.get('n_actions')!r}, expected {N_ACTIONS}")
+        fileformat.check_numbers(d["q"], "q", error=QTableError)
+        if d.get("visits") is not None:
+            fileformat.check_numbers(d["visits"], "visits", error=QTableError)
+            if any(not isinstance(v, int) or v < 0 for v in _flat(d["visits"])):
+                raise QTableError("visits must hold ints >= 0")
+        for name in ("config", "report"):
+            fileformat.check_object(d.get(name), name, error=QTableError)
         try:
             thresholds = handmade.Thresholds.from_dict(d["thresholds"])
         except (ConfigError, TypeError) as exc:

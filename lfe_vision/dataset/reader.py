@@ -393,6 +393,8 @@ class Dataset:
             DatasetError: naming the metadata file when it is missing, malformed, of another format
                 version, or the dataset is incomplete.
         """
+        if not isinstance(path, (str, Path)):
+            raise DatasetError(f"a dataset is opened from a folder path, got {path!r}")
         root = Path(path)
         if not root.is_dir():
             raise DatasetError(f"{root}: no such dataset folder")
@@ -443,7 +445,15 @@ class Dataset:
         return len(self._episodes)
 
     def __getitem__(self, i: int) -> Episode:
-        return self._episodes[i]
+        n = len(self._episodes)
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+            raise DatasetError(f"{self.root}: episode index must be an int, got {i!r}")
+        if not -n <= i < n:
+            raise DatasetError(
+                f"{self.root}: episode {int(i)} is out of range; the dataset has {n} episodes"
+                + (f" (0..{n - 1})" if n else "")
+            )
+        return self._episodes[int(i)]
 
     def __iter__(self) -> Iterator[Episode]:
         return iter(self._episodes)

@@ -29,6 +29,7 @@ from lfe_vision.dataset.format import (
 from lfe_vision.dataset.reader import check_metadata, read_steps_table
 from lfe_vision.errors import DatasetError
 from lfe_vision.features import FEATURE_NAMES
+from lfe_vision.outputs import DIR_LOCK
 
 
 @dataclass(frozen=True)
@@ -116,7 +117,8 @@ def verify_dataset(path: str | Path) -> VerifyReport:
     if (root / TMP_DIR).exists():
         out.add(TMP_DIR, "leftover of an interrupted make (run make again with --resume)")
     for child in sorted(root.iterdir()):
-        if child.name not in (METADATA_FILE, EPISODES_DIR, TMP_DIR):
+        # DIR_LOCK: the writer's advisory lock (``lfe_vision.outputs``), not data.
+        if child.name not in (METADATA_FILE, EPISODES_DIR, TMP_DIR, DIR_LOCK):
             out.add(child.name, "not part of the dataset format")
     return VerifyReport(
         root, tuple(out.problems), len(meta["episodes"]), frames, out.files, out.nbytes

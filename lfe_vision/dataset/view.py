@@ -64,8 +64,12 @@ def export_rerun(
         segmentation: log the segmentation track when the dataset has one.
 
     Raises:
-        DatasetError: naming the file of a broken frame or table.
+        DatasetError: naming the file of a broken frame or table, or an episode index beyond
+            the dataset.
     """
+    indices = list(range(len(ds)) if episodes is None else episodes)
+    for index in indices:
+        ds[index]  # DatasetError naming the dataset before anything is written
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("lfe_dataset", recording_id=f"{ds.name}-{ds.seed}")
@@ -77,7 +81,7 @@ def export_rerun(
     robot_len = float(ds.scene_config["robot_length"])
     cfg = ds.scene_config
     lines = field_lines(cfg["field_length"], cfg["field_width"], cfg["goal_width"])
-    for index in range(len(ds)) if episodes is None else episodes:
+    for index in indices:
         ep = ds[index]
         steps = ep.steps()
         seg = ep.segmentation if segmentation else None

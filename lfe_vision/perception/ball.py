@@ -41,6 +41,14 @@ from lfe_vision.perception.masks import CoarseGrid, classify
 
 #: Fewest edge points a fit accepts.
 MIN_FIT_POINTS = 5
+#: Smallest share of ball-coloured pixels inside the fitted outline (clipped to the image) for
+#: the ball to count as visible. A real ball fills its outline (0.95 and more, also under pixel
+#: noise of sigma 20 and blur of 3 px); an outline fitted to a blob of noise holds about the
+#: share of noise pixels that fall in the colour box by chance (under 0.2). See
+#: docs/perception.md, "Pure noise".
+MIN_BALL_FILL = 0.5
+#: Samples per axis of the fitted outline's bounding box for the fill test.
+_FILL_SAMPLES = 24
 
 
 @dataclass(frozen=True)
@@ -192,6 +200,7 @@ class BallMeasurement:
     used: np.ndarray  # (N,) bool: points kept by the final fit
     area: float  # px^2 of the blob inside the image (estimated from the grid when large)
     bbox: tuple[int, int, int, int] | None  # x, y, w, h (full resolution) of the region
+    fill: float = float("nan")  # share of ball-coloured pixels inside the fit (``ball_fill``)
 
     @classmethod
     def none(cls) -> BallMeasurement:
@@ -213,6 +222,38 @@ def largest_blob(mask: np.ndarray, max_components: int) -> np.ndarray | None:
     # Pixel count of a filled pixel polygon ~ area + perimeter / 2 + 1 (Pick's theorem).
     sizes = [cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 for c in contours]
     return contours[int(np.argmax(sizes))]
+
+
+def ball_fill(frame: np.ndarray, fit: BallFit, config: PerceptionConfig) -> float:
+    """Share of ball-coloured pixels inside the fitted outline, within the image.
+
+    Sampled on an evenly spaced grid of ``_FILL_SAMPLES`` x ``_FILL_SAMPLES`` points over the
+    part of the outline's bounding box inside the image; NaN when no sample falls inside.
+    """
+    height, width = frame.shape[:2]
+    r = fit.semi_major
+    cx, cy = fit.u + 0.5 * width, 0.5 * height - fit.v  # centre in pixel coordinates
+    # The grid covers the part of the outline's box inside the image (a ball cut by the
+    # border is tested on its visible part).
+    x_lo, x_hi = max(cx - r, 0.0), min(cx + r, width - 1e-6)
+    y_lo, y_hi = max(cy - r, 0.0), min(cy + r, height - 1e-6)
+    if x_lo > x_hi or y_lo > y_hi:
+        return float("nan")
+    gx, gy = np.meshgrid(
+        np.linspace(x_lo, x_hi, _FILL_SAMPLES), np.linspace(y_lo, y_hi, _FILL_SAMPLES)
+    )
+    ca, sa = math.cos(fit.angle), math.sin(fit.angle)
+    du, dv = gx - cx, cy - gy
+    x = (du * ca + dv * sa) / fit.semi_major
+    y = (-du * sa + dv * ca) / fit.semi_minor
+    q = x * x + y * y
+    inside = q <= 0.8  # a little inside the outline: blur and anti-aliasing
+    if inside.sum() < 8:  # a thin sliver of a ball at the border: the whole outline
+        inside = q <= 1.0
+    if not inside.any():
+        return float("nan")
+    px = frame[gy[inside].astype(np.intp), gx[inside].astype(np.intp)]
+    return float(np.count_nonzero(classify(px, config.ball_hsv))) / len(px)
 
 
 def measure_ball(
@@ -256,12 +297,19 @@ def measure_ball(
     if area < config.min_ball_area or len(points) < MIN_FIT_POINTS:
         return BallMeasurement(False, None, points, np.zeros(len(points), bool), area, bbox)
     fit, used = fit_ball(_to_centred(points, width, height), config)
-    return BallMeasurement(fit is not None, fit, points, used, area, bbox)
+    if fit is None:
+        return BallMeasurement(False, None, points, used, area, bbox)
+    # A blob of noise also gets an outline; a ball fills it (``MIN_BALL_FILL``).
+    fill = ball_fill(frame, fit, config)
+    visible = bool(np.isfinite(fill) and fill >= MIN_BALL_FILL)
+    return BallMeasurement(visible, fit, points, used, area, bbox, fill)
 
 
 __all__ = [
     "BallFit",
     "BallMeasurement",
+    "MIN_BALL_FILL",
+    "ball_fill",
     "fit_ball",
     "fit_circle",
     "fit_sphere",

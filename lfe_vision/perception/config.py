@@ -22,7 +22,7 @@ from typing import Any
 from lfe_vision.errors import ConfigError
 from lfe_vision.features import IMAGE_HEIGHT, IMAGE_WIDTH
 from lfe_vision.fileformat import check_header
-from lfe_vision.jsonfile import write_text_atomic
+from lfe_vision.jsonfile import read_json, write_text_atomic
 
 #: Focal length (px) of the default camera: ``0.5 * H / tan(fovy / 2)`` with fovy = 70 deg, H = 480.
 DEFAULT_FOCAL_PX = 0.5 * IMAGE_HEIGHT / math.tan(math.radians(70.0) / 2.0)
@@ -138,6 +138,29 @@ class SmoothingConfig:
             raise ConfigError(
                 f"smoothing.reset_gate must be a positive number or None, got {self.reset_gate!r}"
             )
+
+
+def load_smoothing(path: str | Path) -> dict[str, Any]:
+    """Read a JSON object of ``SmoothingConfig`` fields (``lfe robustness --kalman``).
+
+    Returns the fields as given, after checking them: ConfigError naming the file when it is
+    missing or not JSON, not an object, holds an unknown field or a bad value.
+    """
+    values = read_json(path, what="Kalman settings file", error=ConfigError)
+    if not isinstance(values, dict):
+        raise ConfigError(
+            f"{path}: Kalman settings must be a JSON object of SmoothingConfig fields, "
+            f"got {type(values).__name__}"
+        )
+    known = {f.name for f in dataclasses.fields(SmoothingConfig)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(f"{path}: unknown smoothing field(s) {unknown}; known: {sorted(known)}")
+    try:
+        SmoothingConfig(**values)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    return values
 
 
 def _default_ball() -> HsvRange:
@@ -277,11 +300,12 @@ class PerceptionConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> PerceptionConfig:
-        """Read a config written by ``save``."""
-        path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"perception config file {str(path)!r} does not exist")
-        return cls.from_json(path.read_text())
+        """Read a config written by ``save`` (ConfigError naming the file and the field)."""
+        values = read_json(path, what="perception config", error=ConfigError)
+        try:
+            return cls.from_dict(values)
+        except (ConfigError, TypeError) as exc:
+            raise ConfigError(f"{path}: {exc}") from None
 
     def replace(self, **changes: Any) -> PerceptionConfig:
         """A copy with ``changes`` applied (validated)."""

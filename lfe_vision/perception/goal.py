@@ -40,6 +40,12 @@ from lfe_vision.perception.config import PerceptionConfig
 from lfe_vision.perception.masks import CoarseGrid, classify
 
 NAN = float("nan")
+#: Smallest share of goal-coloured pixels along a pole's fitted axis (or through the middle of
+#: the crossbar's fitted band) for it to count as visible. A real pole or crossbar is solid
+#: (about 1, also under pixel noise of sigma 20 and blur of 3 px); a "pole" found in a blob of
+#: noise holds about the share of noise pixels in the colour box by chance. See
+#: docs/perception.md, "Pure noise".
+MIN_GOAL_FILL = 0.5
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,7 @@ class PoleMeasurement:
     top: float
     bottom: float
     visible: bool
+    fill: float = NAN  # share of goal-coloured pixels along the axis (``MIN_GOAL_FILL``)
 
     @property
     def height(self) -> float:
@@ -88,6 +95,7 @@ class CrossbarMeasurement:
     touches_right: bool
     left_height: float  # vertical extent (px) at u = -W/2 (NaN when unknown)
     right_height: float  # at u = +W/2
+    fill: float = NAN  # share of goal-coloured pixels through the band's middle
 
     @property
     def length(self) -> float:
@@ -323,13 +331,33 @@ def _measure_pole(
     y_mid = 0.5 * (y_top + y_bot)
     u = x0 + k * y_mid - 0.5 * W
     top, bottom = 0.5 * H - y_top, 0.5 * H - y_bot
-    # Visible: tall enough, clearly upright (a real pole is ~6 widths tall), axis in the image.
+    fill = _pole_fill(ctx, x0, k, y_top, y_bot, wexp) if math.isfinite(u) else NAN
+    # Visible: tall enough, clearly upright (a real pole is ~6 widths tall), axis in the image,
+    # and solid along its axis (not a chance column of noise pixels).
     visible = bool(
         math.isfinite(u)
         and top - bottom >= max(ctx.config.min_pole_height, 1.5 * wexp)
         and abs(u) <= 0.5 * W
+        and fill >= MIN_GOAL_FILL
     )
-    return PoleMeasurement(x0, k, y_top, y_bot, wexp, border, float(u), top, bottom, visible)
+    return PoleMeasurement(x0, k, y_top, y_bot, wexp, border, float(u), top, bottom, visible, fill)
+
+
+def _pole_fill(
+    ctx: _Context, x0: float, k: float, y_top: float, y_bot: float, width: float
+) -> float:
+    """Share of goal-coloured pixels on (at most) 16 rows x 3 points across the pole's axis."""
+    ys = np.linspace(y_top + 0.5, y_bot - 0.5, 16) if y_bot - y_top > 1 else np.array([y_top])
+    ys = ys[(ys >= 0) & (ys < ctx.height)]
+    if not len(ys):
+        return NAN
+    xs = (x0 + k * ys)[:, None] + np.array([-0.25, 0.0, 0.25]) * width
+    rows = np.broadcast_to(ys.astype(np.intp)[:, None], xs.shape)
+    ok = (xs >= 0) & (xs < ctx.width)
+    if not ok.any():
+        return NAN
+    hits = ctx.inside(rows[ok], np.floor(xs[ok]).astype(np.intp))
+    return float(np.count_nonzero(hits)) / int(ok.sum())
 
 
 def bar_cols_pick(n: int, k: int = 24) -> np.ndarray:
@@ -393,9 +421,24 @@ def _measure_crossbar(
 
     left_h = border_height(0, 0.0, touches_left, blocked_left)
     right_h = border_height(-1, float(W), touches_right, blocked_right)
-    visible = bool(x_max - x_min >= ctx.config.min_crossbar_length)
+    # Solid between its fitted edge lines (a chance run of noise pixels is not): the middle of
+    # the fitted band at every measured column (not the columns' own edges, which always
+    # enclose a goal pixel).
+    mid_line = 0.5 * (top_line[0] + bottom_line[0]) + 0.5 * (top_line[1] + bottom_line[1]) * xs
+    mid = np.floor(np.clip(mid_line, 0, H - 1)).astype(np.intp)
+    fill = float(np.count_nonzero(ctx.inside(mid, xc))) / n
+    visible = bool(x_max - x_min >= ctx.config.min_crossbar_length and fill >= MIN_GOAL_FILL)
     return CrossbarMeasurement(
-        visible, x_min, x_max, top_line, bottom_line, touches_left, touches_right, left_h, right_h
+        visible,
+        x_min,
+        x_max,
+        top_line,
+        bottom_line,
+        touches_left,
+        touches_right,
+        left_h,
+        right_h,
+        fill,
     )
 
 
@@ -531,7 +574,10 @@ def complete_poles(
         u = p.x0 + p.k * 0.5 * (p.y_top + y_bot) - 0.5 * W
         bottom = 0.5 * H - y_bot
         visible = bool(
-            math.isfinite(u) and abs(u) <= 0.5 * W and p.top - bottom >= config.min_pole_height
+            math.isfinite(u)
+            and abs(u) <= 0.5 * W
+            and p.top - bottom >= config.min_pole_height
+            and p.fill >= MIN_GOAL_FILL  # measured on the visible part
         )
         out.append(replace(p, y_bottom=y_bot, bottom=bottom, u=float(u), visible=visible))
     return out
@@ -575,6 +621,7 @@ __all__ = [
     "CrossbarMeasurement",
     "GoalEnd",
     "GoalMeasurement",
+    "MIN_GOAL_FILL",
     "PoleMeasurement",
     "complete_poles",
     "pole_aspect",

@@ -67,6 +67,7 @@ from __future__ import annotations
 
 import json
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -595,8 +596,11 @@ class StateSpaceBuilder:
             reports = [LevelReport(**r) for r in doc["levels"]]
             with np.load(path.with_suffix(".npz")) as z:
                 vec, act, lev, key = z["vectors"], z["actions"], z["levels"], z["keys"]
-        except (OSError, KeyError, TypeError, ValueError) as exc:
-            raise StateMapError(f"build checkpoint {path} is unreadable: {exc}") from exc
+        except (OSError, KeyError, TypeError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise StateMapError(
+                f"build checkpoint {path} (with {path.with_suffix('.npz').name}) is unreadable "
+                f"({type(exc).__name__}: {exc}); remove both files or build without --resume"
+            ) from None
         ours = {k: v for k, v in self.params().items() if k != "max_levels"}
         if ours != theirs:
             diff = sorted(k for k in ours if ours[k] != theirs.get(k))

@@ -29,7 +29,7 @@ import numpy as np
 
 from lfe_vision import fileformat
 from lfe_vision.actions import Action
-from lfe_vision.errors import StateMapError
+from lfe_vision.errors import ActionError, StateMapError
 from lfe_vision.features import Features
 from lfe_vision.jsonfile import read_json, write_json
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
@@ -137,46 +137,60 @@ class State:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> State:
-        """Inverse of ``to_dict`` (version 1 states, without a key, see both objects)."""
-        key = parse_key(d.get("key", "both"))
+    def from_dict(cls, d: Any, where: str = "state") -> State:
+        """Inverse of ``to_dict`` (version 1 states, without a key, see both objects).
+
+        Every field is checked (StateMapError naming ``where``, the field and the value): a
+        known key; mean and covariance finite numbers of the key's shape, the covariance
+        symmetric positive definite; a known action; level an int >= 1; boundary a finite
+        number > 0; stats an object.
+        """
+        if not isinstance(d, dict):
+            raise StateMapError(f"{where} must be a JSON object, got {d!r}")
+        missing = [k for k in ("mean", "covariance", "action", "level", "boundary") if k not in d]
+        if missing:
+            raise StateMapError(f"{where} lacks field(s) {missing}")
+        key_name = d.get("key", "both")
+        if not isinstance(key_name, str):
+            raise StateMapError(f"{where} key must be a view key name, got {key_name!r}")
+        try:
+            key = parse_key(key_name)
+        except StateMapError as exc:
+            raise StateMapError(f"{where} key: {exc}") from None
         m = len(dims_of_key(key))
         for name in ("mean", "covariance"):
-            _check_numbers(d[name], name)
-        mean = np.asarray(d["mean"], dtype=np.float64).reshape(-1)
-        cov = (
-            np.asarray(d["covariance"], dtype=np.float64).reshape(m, m)
-            if m == 0
-            else (np.asarray(d["covariance"], dtype=np.float64))
-        )
+            fileformat.check_numbers(d[name], f"{where} {name}", error=StateMapError)
+        mean = np.asarray(d["mean"], dtype=np.float64)
+        try:
+            cov = np.asarray(d["covariance"], dtype=np.float64)
+        except ValueError:  # ragged rows
+            cov = np.empty(0)
+        if m == 0 and cov.size == 0:
+            cov = cov.reshape(0, 0)
         if mean.shape != (m,) or cov.shape != (m, m):
             raise StateMapError(
-                f"state for view {KEY_NAMES[key]!r} has mean of shape {mean.shape} and "
+                f"{where} for view {KEY_NAMES[key]!r} has mean of shape {mean.shape} and "
                 f"covariance {cov.shape}; expected ({m},) and ({m}, {m})"
             )
-        if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
-            raise StateMapError(f"state for view {KEY_NAMES[key]!r} has non-finite numbers")
-        boundary = float(d["boundary"])
-        if not np.isfinite(boundary) or boundary <= 0:
-            raise StateMapError(f"state boundary must be a positive number, got {boundary!r}")
-        return cls(
-            mean,
-            cov,
-            int(Action.parse(d["action"])),
-            int(d["level"]),
-            boundary,
-            dict(d.get("stats", {})),
-            key,
-        )
-
-
-def _check_numbers(value: Any, name: str) -> None:
-    """Raise StateMapError unless ``value`` is a (nested) list of JSON numbers."""
-    if isinstance(value, list):
-        for v in value:
-            _check_numbers(v, name)
-    elif isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise StateMapError(f"state {name} holds {value!r}, not a number")
+        if m and not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12):
+            asym = float(np.abs(cov - cov.T).max())
+            raise StateMapError(f"{where} covariance is not symmetric (max |C - C^T| = {asym:g})")
+        if m and (np.linalg.eigvalsh(cov) <= 0).any():
+            raise StateMapError(
+                f"{where} covariance is not positive definite (eigenvalues "
+                f"{np.linalg.eigvalsh(cov).tolist()})"
+            )
+        try:
+            action = int(Action.parse(d["action"]))
+        except (ActionError, TypeError) as exc:
+            raise StateMapError(f"{where} action: {exc}") from None
+        level = fileformat.check_int(d["level"], f"{where} level", error=StateMapError, minimum=1)
+        boundary = d["boundary"]
+        fileformat.check_numbers(boundary, f"{where} boundary", error=StateMapError)
+        if isinstance(boundary, list) or boundary <= 0:
+            raise StateMapError(f"{where} boundary must be a number > 0, got {boundary!r}")
+        stats = fileformat.check_object(d.get("stats"), f"{where} stats", error=StateMapError)
+        return cls(mean, cov, action, level, float(boundary), dict(stats), key)
 
 
 class StateMap:
@@ -368,15 +382,25 @@ class StateMap:
 
     @classmethod
     def from_dict(cls, d: Any, source: str = "<dict>") -> StateMap:
-        """Build a map from ``to_dict`` output, raising StateMapError naming what is wrong."""
+        """Build a map from ``to_dict`` output, raising StateMapError naming what is wrong.
+
+        The message names ``source`` (the file), the state (``states[i]``), the field and
+        the value; see ``State.from_dict`` for the checks.
+        """
         check_header(d, source, fmt=FORMAT, version=READ_VERSIONS, what="state map")
-        try:
-            states = [State.from_dict(s) for s in d["states"]]
-        except StateMapError as exc:
-            raise StateMapError(f"{source}: {exc}") from exc
-        except (KeyError, TypeError, ValueError) as exc:
-            raise StateMapError(f"{source} has a malformed state: {exc!r}") from exc
-        return cls(states, d.get("metadata", {}))
+        states_in = d.get("states")
+        if not isinstance(states_in, list):
+            raise StateMapError(f"{source}: states must be a JSON list, got {states_in!r:.80}")
+        metadata = fileformat.check_object(
+            d.get("metadata"), "metadata", error=StateMapError, source=source
+        )
+        states = []
+        for i, s in enumerate(states_in):
+            try:
+                states.append(State.from_dict(s, where=f"states[{i}]"))
+            except StateMapError as exc:
+                raise StateMapError(f"{source}: {exc}") from exc
+        return cls(states, metadata)
 
     @classmethod
     def load(cls, path: str | Path) -> StateMap:

@@ -49,8 +49,13 @@ def bench_recipe(episodes: int, frames: int) -> Recipe:
 def run(settings: Any) -> dict[str, Any]:
     """Measure and return the benchmark's JSON object.
 
-    ``settings``: anything with ``repeats`` and ``quick`` (an ``argparse.Namespace``).
+    ``settings``: anything with ``repeats`` and ``quick`` (an ``argparse.Namespace``); with
+    ``backend="ray"`` the Ray-vs-local comparison instead (``bench_dataset_ray``).
     """
+    if getattr(settings, "backend", "local") == "ray":
+        from sim_render.harness.bench_dataset_ray import run as run_ray
+
+        return run_ray(settings, bench_recipe)
     workers = default_workers()
     quick = bool(getattr(settings, "quick", False))
     repeats = 1 if quick else max(1, int(getattr(settings, "repeats", 5)))

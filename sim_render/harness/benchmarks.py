@@ -21,15 +21,27 @@ TARGETS = {
 
 
 def run_benchmark(
-    target: str, *, repeats: int = 5, quick: bool = False, out: Path | None = None
+    target: str,
+    *,
+    repeats: int = 5,
+    quick: bool = False,
+    out: Path | None = None,
+    backend: str = "local",
 ) -> dict:
-    """Run one target (median of ``repeats`` runs); also write its JSON to ``out`` if given."""
+    """Run one target (median of ``repeats`` runs); also write its JSON to ``out`` if given.
+
+    ``backend``: ``ray`` compares the ray execution backend with the local one (``dataset``).
+    """
     from lfe_vision.errors import ConfigError
 
     if target not in TARGETS:
         raise ConfigError(f"unknown benchmark {target!r}; known: {sorted(TARGETS)}")
+    if repeats < 1:
+        raise ConfigError(f"repeats must be >= 1, got {repeats!r}")
     module = importlib.import_module(f"sim_render.harness.{TARGETS[target]}")
-    result = module.run(SimpleNamespace(repeats=repeats, quick=quick))
+    if backend != "local" and target != "dataset":
+        raise ConfigError(f"--backend {backend} applies to the dataset benchmark only")
+    result = module.run(SimpleNamespace(repeats=repeats, quick=quick, backend=backend))
     if out is not None:
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)

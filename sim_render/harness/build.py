@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from lfe_vision.outputs import locks_outputs
+
 #: Start kinds a schedule entry may name (``KIND:LO-HI``; a bare ``LO-HI`` is ``visible``).
 KINDS = ("visible", "turned", "orbit", "anywhere")
 
@@ -60,6 +62,7 @@ def checkpoint_path(out: Path) -> Path:
     return out.with_name(out.stem + ".partial.json")
 
 
+@locks_outputs(out="file")
 def build(
     out: Path,
     *,

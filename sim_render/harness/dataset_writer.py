@@ -1,7 +1,8 @@
 """Render a dataset from a recipe: parallel, resumable, byte-identical for any worker count.
 
 ``make_dataset(recipe, out, workers=N, resume=...)`` renders the recipe's episodes in ``N``
-spawned worker processes (each creates its own MuJoCo renderer; never fork after GL init) and
+spawned worker processes (each creates its own MuJoCo renderer; never fork after GL init;
+jobs of ``execution.run_jobs`` on its local backend, or Ray tasks with ``backend``) and
 writes each episode atomically: into ``out/.tmp/ep_NNNNN`` first, then one rename to
 ``out/episodes/ep_NNNNN``. A killed run therefore leaves only whole episodes (plus ``.tmp``,
 which the next run removes); ``resume=True`` renders the missing ones. ``dataset.json`` is written
@@ -25,15 +26,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing as mp
 import os
 import shutil
-import signal
 import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -73,10 +70,13 @@ from lfe_vision.dataset.format import (
 )
 from lfe_vision.errors import ConfigError, DatasetError, RenderError
 from lfe_vision.features import FEATURE_NAMES, SideTracker
+from lfe_vision.outputs import DIR_LOCK, locks_outputs
 from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.camera import CameraIntrinsics
 from sim_render.config import SceneConfig
 from sim_render.gl import mujoco
+from sim_render.harness.arguments import sigterm_as_interrupt
+from sim_render.harness.execution import Backend, JobError, default_workers, run_jobs
 from sim_render.harness.recipe import PolicySpec, Recipe
 from sim_render.placement import PlacementSampler
 from sim_render.sim import Outcome, SoccerSim
@@ -312,7 +312,7 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(recipe: dict[str, Any], root: str, parent_pid: int) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+    # After execution's own set-up: die with the parent (SIGKILL too), Ctrl-C left to it.
     _WORKER.update(
         recipe=Recipe.from_dict(recipe), root=Path(root), parent=parent_pid, renderer=None
     )
@@ -427,7 +427,7 @@ def _prepare(
                 f"({_first_difference(meta.get('recipe'), recipe.to_dict())}); "
                 "use another --out"
             )
-    elif out.exists() and any(out.iterdir()):
+    elif out.exists() and any(p.name != DIR_LOCK for p in out.iterdir()):
         raise DatasetError(
             f"{out} is not empty and holds no {METADATA_FILE}; refusing to write into it"
         )
@@ -459,14 +459,8 @@ def _prepare(
     return done
 
 
-def default_workers() -> int:
-    """All cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
-
-
+@sigterm_as_interrupt()  # SIGTERM stops like Ctrl-C: finished episodes kept, resume hint
+@locks_outputs(out="dir")  # before _prepare, which removes .tmp: one writer per folder
 def make_dataset(
     recipe: Recipe,
     out: str | Path,
@@ -474,6 +468,7 @@ def make_dataset(
     workers: int | None = None,
     resume: bool = False,
     progress: IO[str] | None = sys.stderr,
+    backend: Any = None,
 ) -> MakeResult:
     """Render ``recipe`` into the folder ``out``.
 
@@ -483,11 +478,16 @@ def make_dataset(
         workers: worker processes (default: all cores); 1 renders in this process.
         resume: keep the complete episodes already in ``out`` and render the rest.
         progress: stream for progress lines (None: quiet).
+        backend: an ``execution.Backend``; with ``name="ray"`` the episodes are Ray tasks that
+            return their files and this process writes them (same bytes; ``dataset_jobs``).
+            None or ``local``: the worker processes above (``run_jobs``' local backend; the
+            workers write the episodes themselves).
 
     Raises:
         DatasetError: ``out`` holds something else, or (with ``resume``) another recipe's data.
         RenderError: a worker process died (finished episodes stay; resume).
-        KeyboardInterrupt: on Ctrl-C, after stopping the workers; finished episodes stay.
+        KeyboardInterrupt: on Ctrl-C or SIGTERM, after stopping the workers; finished episodes
+            stay, half-written ones are removed.
     """
     out = Path(out)
     n_workers = default_workers() if workers is None else int(workers)
@@ -500,7 +500,18 @@ def make_dataset(
     bar = _Progress(progress, recipe.episodes, len(records), recipe.frames)
     frames = 0
     try:
-        if todo and n_workers == 1:
+        if todo and backend is not None and backend.name == "ray":
+            from sim_render.harness.dataset_jobs import make_episodes
+
+            def arrived(record: dict[str, Any]) -> None:
+                nonlocal frames
+                records[record["index"]] = record
+                frames += record["n_frames"]
+                bar.update(record["n_frames"])
+
+            on = dataclasses.replace(backend, workers=backend.workers or workers)
+            make_episodes(EpisodeRenderer, recipe, out, todo, on, arrived)
+        elif todo and n_workers == 1:
             renderer = EpisodeRenderer(recipe)
             try:
                 for index in todo:
@@ -510,35 +521,32 @@ def make_dataset(
             finally:
                 renderer.close()
         elif todo:
-            pool = ProcessPoolExecutor(
-                n_workers,
-                mp_context=mp.get_context("spawn"),
-                initializer=_init_worker,
-                initargs=(recipe.to_dict(), str(out), os.getpid()),
-            )
+            # Local workers write their episodes themselves (the Ray path returns the bytes).
+            # Ctrl-C or an error stops them at once; their half-written episodes stay in
+            # .tmp, which the next run removes.
+            def written(_: int, record: dict[str, Any]) -> None:
+                nonlocal frames
+                records[record["index"]] = record
+                frames += record["n_frames"]
+                bar.update(record["n_frames"])
+
             try:
-                futures = [pool.submit(_work, index) for index in todo]
-                for future in as_completed(futures):
-                    record = future.result()
-                    records[record["index"]] = record
-                    frames += record["n_frames"]
-                    bar.update(record["n_frames"])
-            except BrokenProcessPool as exc:
+                run_jobs(
+                    _work,
+                    todo,
+                    backend=Backend("local", workers=n_workers),
+                    names=[episode_name(i) for i in todo],
+                    on_result=written,
+                    initializer=_init_worker,
+                    initargs=(recipe.to_dict(), str(out), os.getpid()),
+                )
+            except JobError as exc:
                 raise RenderError(
-                    f"a worker process died while rendering ({exc}); the finished episodes are "
-                    f"kept in {out}: run the same command with --resume"
+                    f"{exc}; the finished episodes are kept in {out}: run the same command "
+                    "with --resume"
                 ) from None
-            except BaseException:
-                # Stop now (Ctrl-C or an error): drop queued episodes, end the running workers;
-                # their half-written episodes stay in .tmp, which the next run removes.
-                procs = list((getattr(pool, "_processes", None) or {}).values())
-                pool.shutdown(wait=False, cancel_futures=True)
-                for proc in procs:
-                    proc.terminate()
-                raise
-            finally:
-                pool.shutdown(wait=True)
     except KeyboardInterrupt:
+        shutil.rmtree(out / TMP_DIR, ignore_errors=True)  # the workers are stopped: no writer
         if progress is not None:
             print(
                 f"\nmake: interrupted; {len(records)}/{recipe.episodes} episodes are complete "

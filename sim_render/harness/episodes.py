@@ -4,23 +4,26 @@ Each episode: reset at a placement, then every control period render the onboard
 one ``sensor_delay`` periods old when the scene has latency), pass it through the optional
 frame hook (image disturbances: ``sim_render.harness.disturbances``), let the controller choose an
 action from it, and step the simulator, until the goal, a failure or the step limit. Episodes
-run in parallel worker processes (spawn: every worker builds its own GL context), and the
-result is the same whatever the number of workers (each episode is seeded by its index).
+run in chunks as jobs of the one execution interface (``sim_render.harness.execution``):
+spawned local worker processes (every worker builds its own GL context) or Ray tasks, and the
+result is the same whatever the backend and the number of workers (each episode is seeded by
+its index).
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from lfe_vision.errors import ConfigError
 from lfe_vision.evaluation import reason_shares, summarize_episodes
 from sim_render.config import SceneConfig
+from sim_render.harness.arguments import sigterm_as_interrupt
+from sim_render.harness.execution import Backend, default_workers, run_jobs
 from sim_render.placement import Placement
 
 
@@ -157,6 +160,11 @@ def _run_chunk(spec: EpisodeSpec, jobs: list[tuple[int, Placement, int]]) -> lis
     return out
 
 
+#: Episodes per job: a worker reuses one simulator, renderer and controller for a chunk.
+CHUNK = 10
+
+
+@sigterm_as_interrupt()  # SIGTERM stops the workers like Ctrl-C (KeyboardInterrupt)
 def run_episodes(
     spec: EpisodeSpec,
     placements: list[Placement],
@@ -164,28 +172,43 @@ def run_episodes(
     seed: int = 0,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    backend: Backend | None = None,
 ) -> dict[str, Any]:
-    """Run one rendered episode per placement (parallel); summarise success and failures."""
+    """Run one rendered episode per placement (parallel); summarise success and failures.
+
+    The episodes run in chunks of ``CHUNK`` as jobs of ``execution.run_jobs`` on ``backend``
+    (None: local worker processes, ``workers`` of them, default all cores; one local worker
+    runs them in this process). ``workers`` with a ray backend that gives none bounds the
+    tasks in flight. Episode ``i`` is seeded by ``seed`` and ``i``, so the results do not
+    depend on the backend or the number of workers. ``progress(done, total)`` after each chunk.
+    """
     n = len(placements)
     seeds = np.random.SeedSequence(seed).generate_state(max(n, 1))[:n]
     jobs = [(i, p, int(s)) for i, (p, s) in enumerate(zip(placements, seeds, strict=True))]
-    workers = max(1, min(workers or len(os.sched_getaffinity(0)), n or 1))
+    if workers is not None and workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers!r}")
+    backend = backend or Backend("local")
+    backend = replace(backend, workers=backend.workers or workers)
+    chunks = [jobs[k : k + CHUNK] for k in range(0, n, CHUNK)]
     results: list[EpisodeResult] = []
-    if workers == 1:
-        for k in range(0, n, 10):
-            results.extend(_run_chunk(spec, jobs[k : k + 10]))
-            if progress:
-                progress(len(results), n)
-    else:
-        ctx = mp.get_context("spawn")
-        chunks = [jobs[k : k + 10] for k in range(0, n, 10)]
-        with ctx.Pool(workers) as pool:
-            for part in (
-                pool.starmap(_run_chunk, [(spec, c) for c in chunks], chunksize=1)
-                if progress is None
-                else _imap(pool, spec, chunks, progress, n)
-            ):
-                results.extend(part)
+
+    def arrived(_: int, part: list[EpisodeResult]) -> None:
+        results.extend(part)
+        if progress:
+            progress(len(results), n)
+
+    local_workers = backend.workers or default_workers()
+    if backend.name == "local" and min(local_workers, n or 1) == 1:
+        for k, chunk in enumerate(chunks):
+            arrived(k, _run_chunk(spec, chunk))
+    elif chunks:
+        run_jobs(
+            _star,
+            [(spec, c) for c in chunks],
+            backend=backend,
+            names=[f"episodes {c[0][0]}-{c[-1][0]}" for c in chunks],
+            on_result=arrived,
+        )
     results.sort(key=lambda r: r.index)
     summary = summarize_episodes([r.outcome for r in results], [r.steps for r in results])
     summary["mean_states_visited"] = (
@@ -199,13 +222,6 @@ def run_episodes(
     return summary
 
 
-def _imap(pool, spec, chunks, progress, n):
-    done = 0
-    for part in pool.imap_unordered(_star, [(spec, c) for c in chunks]):
-        done += len(part)
-        progress(done, n)
-        yield part
-
-
-def _star(args):
-    return _run_chunk(*args)
+def _star(job: tuple[EpisodeSpec, list[tuple[int, Placement, int]]]) -> list[EpisodeResult]:
+    """One job of ``run_episodes``: a chunk of episodes (module level: workers import it)."""
+    return _run_chunk(*job)

@@ -12,9 +12,9 @@ def run_peer(
     steps: int = 1_500_000,
     observation: str = "features",
     seed: int = 0,
-    envs: int = 0,
+    envs: int | None = None,
     action_repeat: int | None = None,
-    eval_interval: int = 0,
+    eval_interval: int | None = None,
     eval_episodes: int = 100,
     resume: bool = False,
     test_episodes: int = 300,
@@ -30,9 +30,9 @@ def run_peer(
         steps=steps,
         observation=observation,
         seed=seed,
-        envs=envs,
+        envs=envs if envs is not None else 0,  # 0: PeerConfig's default
         action_repeat=action_repeat,
-        eval_interval=eval_interval,
+        eval_interval=eval_interval if eval_interval is not None else 0,  # 0: steps / 12
         eval_episodes=eval_episodes,
     )
     return train_peer(

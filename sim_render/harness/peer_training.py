@@ -58,6 +58,7 @@ from lfe_vision.baselines.qlearning import search_time
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.evaluation import summarize_episodes
 from lfe_vision.jsonfile import read_json, write_json
+from lfe_vision.outputs import locks_outputs
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
 from sim_render.harness.peer_envs import FeatureVecEnv, derived_seed, pixel_vec_env
@@ -517,6 +518,7 @@ def held_out(
     return out
 
 
+@locks_outputs(out="dir")
 def train_peer(
     config: PeerConfig,
     out: str | Path,
@@ -529,6 +531,10 @@ def train_peer(
     progress: Progress | None = None,
 ) -> dict:
     """Train one peer into ``out`` and return its report (also in ``out/report.json``).
+
+    A single training run, not a fan-out (``docs/cluster.md``): it does not go through
+    ``sim_render.harness.execution.run_jobs``; to train several peers on several nodes, run
+    several ``lfe peers`` commands there.
 
     Writes ``out/policy.json`` (format ``lfe-sb3-policy``), ``out/report.json`` and keeps
     ``out/checkpoint/`` for ``resume``.

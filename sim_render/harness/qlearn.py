@@ -5,6 +5,11 @@ validation placements (``protocol.VALIDATION_SEED``), keeps the best setting, te
 held-out ones and saves the greedy policy as an ``lfe-q-table`` file. ``run_qlearn`` takes
 ``lfe qlearn``'s settings (options left out keep ``QLearningConfig``'s defaults; the evaluation
 interval defaults to a twelfth of the steps) and ``format_qlearn`` prints its report.
+
+Not a fan-out (``docs/cluster.md``): the grid's settings run one after another in this
+process, each on batched physics (many worlds stepped together by NumPy), so there are no
+independent jobs for ``sim_render.harness.execution.run_jobs`` to spread. A single training
+run: to use several nodes, run several ``lfe qlearn`` commands (one setting each) on them.
 """
 
 from __future__ import annotations
@@ -12,9 +17,11 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+from lfe_vision.outputs import locks_outputs
 from sim_render.harness.protocol import HELD_OUT_SEED, VALIDATION_SEED
 
 
+@locks_outputs(out="file")
 def qlearn(
     out: Path,
     config,
@@ -30,9 +37,13 @@ def qlearn(
     from lfe_vision.baselines import handmade
     from lfe_vision.baselines.qlearning import QLearner, best_of, grid_configs
     from lfe_vision.baselines.qpolicy import QTablePolicy
+    from lfe_vision.errors import ConfigError
     from sim_render import PlacementSampler, SceneConfig
     from sim_render.harness.qlearning_env import BatchQEnv, QEvaluator, run_q_fast
 
+    for what, n in (("eval_episodes", eval_episodes), ("test_episodes", test_episodes)):
+        if n < 1:  # checked before training, which could take hours
+            raise ConfigError(f"{what} must be >= 1, got {n!r}")
     scene = SceneConfig()
     thresholds = handmade.Thresholds()
     configs = grid_configs(config) if grid else [config]

@@ -7,10 +7,13 @@ first ones to a Rerun file, and formats the summary the command prints.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
+from lfe_vision.outputs import locks_outputs
 from sim_render.harness.protocol import HELD_OUT_SEED
 
 
+@locks_outputs(rrd="file")
 def replay(
     state_map: Path,
     *,
@@ -20,6 +23,7 @@ def replay(
     perception: Path | None = None,
     policy_config: Path | dict | None = None,
     workers: int | None = None,
+    backend: Any = None,
     progress=None,
     rrd: Path | None = None,
     record: int = 3,
@@ -28,7 +32,8 @@ def replay(
 
     ``policy_config``: PolicyConfig fields (a dict, or a JSON file of them) overriding the
     map's own. ``rrd``: also record the first ``record`` episodes there (state maps only; checked
-    before any episode runs).
+    before any episode runs). ``backend``: an ``execution.Backend`` for the episodes (None:
+    local worker processes; ``run_episodes``), the same results on any.
     """
     from lfe_vision.control import map_policy_config
     from lfe_vision.errors import ConfigError, StateMapError
@@ -62,7 +67,9 @@ def replay(
     places = PlacementSampler(cfg, placements).sample(episodes, seed=seed)
     pcfg = PerceptionConfig.load(perception).to_dict() if perception else None
     spec = EpisodeSpec(cfg, policy, pcfg, policy=override)
-    summary = run_episodes(spec, places, seed=seed, workers=workers, progress=progress)
+    summary = run_episodes(
+        spec, places, seed=seed, workers=workers, progress=progress, backend=backend
+    )
     summary.update(
         {
             "n_states": _n_states(policy),

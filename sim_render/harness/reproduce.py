@@ -22,6 +22,7 @@ from typing import Any
 
 from lfe_vision.curves import builder_curve, learner_curve
 from lfe_vision.jsonfile import atomic_path, write_json, write_text_atomic
+from lfe_vision.outputs import locks_outputs
 from lfe_vision.policies import load_policy_dict, rule_from_dict
 from lfe_vision.states.builder import builder_defaults
 from sim_render.harness.cache import RunCache, json_default
@@ -365,12 +366,16 @@ def _scene(scale: Scale):
     return replace(cfg, max_steps=scale.episode_limit) if scale.episode_limit else cfg
 
 
-def _evaluate_rendered(policy_path: str, scale: Scale, say, policy: dict | None = None) -> dict:
+def _evaluate_rendered(
+    policy_path: str, scale: Scale, say, policy: dict | None = None, backend: Any = None
+) -> dict:
     """Rendered episodes from the held-out visible and anywhere placements (one worker pool).
 
     Returns ``{"visible": summary, "anywhere": summary, "wall_seconds": ...}``; the episodes
     are seeded by their index in the joined list (visible first), as ``run_episodes`` does.
     ``policy``: PolicyConfig fields overriding the map's own (the rule ablations).
+    ``backend``: where the episodes run (``execution.Backend``; None: local processes); the
+    results do not depend on it.
     """
     import numpy as np
 
@@ -394,6 +399,7 @@ def _evaluate_rendered(policy_path: str, scale: Scale, say, policy: dict | None 
         seed=HELD_OUT_SEED,
         workers=scale.workers,
         progress=lambda d, t: say(f"    {d}/{t} episodes"),
+        backend=backend,
     )
     detail = res["episodes_detail"]
     out: dict[str, Any] = {"wall_seconds": time.perf_counter() - t0}
@@ -434,6 +440,7 @@ def _evaluate_fast(policy_path: str, n: int, scale: Scale, policy: dict | None =
 
 
 # -- the run -------------------------------------------------------------------------------------
+@locks_outputs(out="dir")
 def reproduce(
     out: Path,
     *,
@@ -444,6 +451,7 @@ def reproduce(
     peers: bool | None = None,
     peers_from: Path | None = None,
     say: Callable[[str], None] = print,
+    backend: Any = None,
 ) -> dict:
     """Run every method into ``out`` (resumable); write and return Table 1 and Figure 5.
 
@@ -451,6 +459,9 @@ def reproduce(
     a run of other settings there raises ConfigError, or with ``restart`` is discarded.
     ``peers``: run the PPO and DQN rows (None: when the ``[peers]`` extra is installed;
     without it one line says how to add them); ``peers_from``: reuse trained ones.
+    ``backend``: an ``execution.Backend`` for the rendered evaluations (None: local processes);
+    like ``workers`` it is not part of the cached settings (the results do not depend on it).
+    The builds, the Q-learning and the peers' training run in this process.
     """
     from lfe_vision.curves import plot_learning_curves, steps_to_reach
     from lfe_vision.errors import ConfigError
@@ -527,7 +538,8 @@ def reproduce(
         say(f"[{i}/{len(methods)}] {LABELS[key]}: evaluating")
         pol = RULE_ROWS.get(key)
         seen = cache.get(
-            f"{key}.vision", lambda b=b, pol=pol: _evaluate_rendered(b["policy"], scale, say, pol)
+            f"{key}.vision",
+            lambda b=b, pol=pol: _evaluate_rendered(b["policy"], scale, say, pol, backend),
         )
         vis, anyw = seen["visible"], seen["anywhere"]
         fast = None

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from lfe_vision.jsonfile import atomic_path, write_json, write_text_atomic
+from lfe_vision.outputs import locks_outputs
 from sim_render.harness.cache import RunCache, json_default
 from sim_render.harness.provenance import provenance
 
@@ -93,11 +94,13 @@ def run_cell(
     seed: int,
     max_steps: int | None,
     workers: int | None,
+    backend: Any = None,
 ) -> dict:
     """Rendered episodes of one policy under one ``Disturbances`` from ``placements``.
 
     Returns the episodes' summary with per-episode outcomes and steps. Episode ``i`` is seeded
-    by ``seed`` and ``i`` alone, so a prefix of the placements gives a prefix of the episodes.
+    by ``seed`` and ``i`` alone, so a prefix of the placements gives a prefix of the episodes,
+    whatever ``backend`` (an ``execution.Backend``; None: local processes) runs them.
     """
     from sim_render import SceneConfig
     from sim_render.harness.episodes import EpisodeSpec, run_episodes
@@ -113,13 +116,14 @@ def run_cell(
         else None,
         frame_hook_config=disturbances.to_dict() if disturbances.affects_frames else None,
     )
-    summary = run_episodes(spec, placements, seed=seed, workers=workers)
+    summary = run_episodes(spec, placements, seed=seed, workers=workers, backend=backend)
     detail = summary.pop("episodes_detail")
     summary["outcomes"] = [d["outcome"] for d in detail]
     summary["steps"] = [d["steps"] for d in detail]
     return summary
 
 
+@locks_outputs(out="dir")
 def robustness(
     state_map: Path,
     *,
@@ -139,8 +143,13 @@ def robustness(
     variants: list[str] | None = None,
     base_only: bool = False,
     progress: Callable[[str], None] | None = None,
+    backend: Any = None,
 ) -> dict:
-    """Run (or resume) the sweep, write the table, JSON and plots under ``out``; return the JSON."""
+    """Run (or resume) the sweep, write the table, JSON and plots under ``out``; return the JSON.
+
+    ``backend``: an ``execution.Backend`` for each cell's rendered episodes (None: local
+    processes); like ``workers`` it is not part of a cell's cache key.
+    """
     from lfe_vision.errors import ConfigError
     from lfe_vision.perception import PerceptionConfig
     from lfe_vision.policies import load_policy_dict
@@ -157,12 +166,16 @@ def robustness(
     for name in names:
         if name not in SWEEPS:
             raise ConfigError(f"unknown disturbance {name!r}; known: {sorted(SWEEPS)}")
-    episodes = episodes or (QUICK_EPISODES if quick else 30)
-    base_episodes = base_episodes or (QUICK_EPISODES if quick else 200)
+    episodes = episodes if episodes is not None else (QUICK_EPISODES if quick else 30)
+    if base_episodes is None:
+        base_episodes = QUICK_EPISODES if quick else 200
+    for what, v in (("episodes", episodes), ("base_episodes", base_episodes)):
+        if v < 1:
+            raise ConfigError(f"{what} must be >= 1, got {v!r}")
     base_episodes = max(base_episodes, episodes)
-    if episodes < 1:
-        raise ConfigError(f"episodes must be >= 1, got {episodes!r}")
-    max_steps = max_steps or (QUICK_MAX_STEPS if quick else None)
+    max_steps = max_steps if max_steps is not None else (QUICK_MAX_STEPS if quick else None)
+    if max_steps is not None and max_steps < 1:
+        raise ConfigError(f"max_steps must be >= 1, got {max_steps!r}")
     seed = HELD_OUT_SEED if seed is None else seed
     base_d = DEFAULT if base == "default" else CLEAN
     all_methods = [Method("proposed", Path(state_map)), *(methods or [])]
@@ -170,7 +183,9 @@ def robustness(
         raise ConfigError(f"method names must be unique, got {[m.name for m in all_methods]}")
     policies = {m.name: load_policy_dict(m.path) for m in all_methods}
     pcfg = PerceptionConfig.load(perception).to_dict() if perception else None
-    kal = json.loads(Path(kalman).read_text()) if kalman else None
+    from lfe_vision.perception.config import load_smoothing
+
+    kal = load_smoothing(kalman) if kalman else None
     pol = json.loads(Path(policy).read_text()) if policy else None
     if kal is not None:
         _perception_dict(pcfg, "kalman", kal)  # validate early
@@ -224,6 +239,7 @@ def robustness(
                 seed=seed,
                 max_steps=max_steps,
                 workers=workers,
+                backend=backend,
             )
             summary["seconds"] = time.perf_counter() - t
             say(

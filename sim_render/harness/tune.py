@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from lfe_vision.outputs import locks_outputs
+
 
 def _evaluate(perception: Any, frames: np.ndarray, truth: np.ndarray) -> dict[str, Any]:
     from lfe_vision.perception.evaluate import error_table, visibility_agreement
@@ -51,6 +53,7 @@ def write_rrd(path: Path, frameset: Any, perception: Any) -> Path:
     return path
 
 
+@locks_outputs(out="file", rrd="file")
 def tune(
     *,
     out: Path,

@@ -1,0 +1,165 @@
+"""Every numeric ``lfe`` option is checked by its parser: a bad value is a one-line error, exit 2.
+
+Nothing runs: each subcommand's work function is replaced by one that fails the test, and the
+error must name the option and the value, with no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+import pytest
+from lfe_vision.tools import cli
+
+from sim_render.harness import arguments
+
+#: (argv, option named in the error). At least one per subcommand; the known bad cases of
+#: issue 16 (``--base-episodes 0``, ``--max-steps 0``, ``--seed -1``, ``replay --episodes 0``,
+#: ``qlearn --eval-episodes 0``, ``--workers 0``, ``--threads 0``, ``--repeats 0``) included.
+BAD = [
+    (["demo", "--episodes", "0"], "--episodes"),
+    (["demo", "--seed", "-1"], "--seed"),
+    (["demo", "--starts", "0"], "--starts"),
+    (["demo", "--levels", "0"], "--levels"),
+    (["demo", "--record", "-1"], "--record"),
+    (["build-states", "--out", "m.json", "--seed", "-1"], "--seed"),
+    (["build-states", "--out", "m.json", "--starts", "0"], "--starts"),
+    (["build-states", "--out", "m.json", "--max-levels", "0"], "--max-levels"),
+    (["build-states", "--out", "m.json", "--precision", "1.5"], "--precision"),
+    (["build-states", "--out", "m.json", "--partial-precision", "0"], "--partial-precision"),
+    (["build-states", "--out", "m.json", "--coverage-target", "nan"], "--coverage-target"),
+    (["build-states", "--out", "m.json", "--coverage-samples", "0"], "--coverage-samples"),
+    (["build-states", "--out", "m.json", "--max-split", "x"], "--max-split"),
+    (["replay", "--state-map", "m.json", "--episodes", "0"], "--episodes"),
+    (["replay", "--state-map", "m.json", "--seed", "-1"], "--seed"),
+    (["replay", "--state-map", "m.json", "--workers", "0"], "--workers"),
+    (["replay", "--state-map", "m.json", "--record", "-1"], "--record"),
+    (["qlearn", "--out", "q.json", "--eval-episodes", "0"], "--eval-episodes"),
+    (["qlearn", "--out", "q.json", "--test-episodes", "0"], "--test-episodes"),
+    (["qlearn", "--out", "q.json", "--steps", "0"], "--steps"),
+    (["qlearn", "--out", "q.json", "--seed", "-1"], "--seed"),
+    (["qlearn", "--out", "q.json", "--threads", "0"], "--threads"),
+    (["qlearn", "--out", "q.json", "--learning-rate", "0"], "--learning-rate"),
+    (["qlearn", "--out", "q.json", "--discount", "1.5"], "--discount"),
+    (["qlearn", "--out", "q.json", "--epsilon", "-0.1"], "--epsilon"),
+    (["qlearn", "--out", "q.json", "--persist", "0"], "--persist"),
+    (["qlearn", "--out", "q.json", "--batch", "0"], "--batch"),
+    (["qlearn", "--out", "q.json", "--eval-interval", "0"], "--eval-interval"),
+    (["peers", "ppo", "--out", "p", "--steps", "0"], "--steps"),
+    (["peers", "ppo", "--out", "p", "--seed", "-1"], "--seed"),
+    (["peers", "ppo", "--out", "p", "--envs", "0"], "--envs"),
+    (["peers", "ppo", "--out", "p", "--action-repeat", "0"], "--action-repeat"),
+    (["peers", "ppo", "--out", "p", "--eval-interval", "0"], "--eval-interval"),
+    (["peers", "ppo", "--out", "p", "--eval-episodes", "0"], "--eval-episodes"),
+    (["peers", "ppo", "--out", "p", "--test-episodes", "-1"], "--test-episodes"),
+    (["peers", "ppo", "--out", "p", "--threads", "0"], "--threads"),
+    (["robustness", "--state-map", "m.json", "--base-episodes", "0"], "--base-episodes"),
+    (["robustness", "--state-map", "m.json", "--max-steps", "0"], "--max-steps"),
+    (["robustness", "--state-map", "m.json", "--episodes", "0"], "--episodes"),
+    (["robustness", "--state-map", "m.json", "--seed", "-1"], "--seed"),
+    (["robustness", "--state-map", "m.json", "--workers", "0"], "--workers"),
+    (["reproduce", "--workers", "0"], "--workers"),
+    (["bench", "sim", "--repeats", "0"], "--repeats"),
+    (["dataset", "make", "r.toml", "--out", "d", "--workers", "0"], "--workers"),
+    (["dataset", "view", "d", "--rrd", "x.rrd", "--episodes", "0,-1"], "--episodes"),
+    (["tune", "--out", "p.json", "--seed", "-1"], "--seed"),
+    (["tune", "--out", "p.json", "--frames", "0"], "--frames"),
+]
+
+
+def test_every_subcommand_has_a_bad_case() -> None:
+    assert {argv[0] for argv, _ in BAD} == set(cli.SUBCOMMANDS)
+
+
+@pytest.fixture
+def nothing_runs(monkeypatch):
+    """Every subcommand's ``func`` fails the test if called."""
+    build = cli.build_parser
+
+    def guarded() -> argparse.ArgumentParser:
+        parser = build()
+        stack = [parser]
+        while stack:
+            p = stack.pop()
+            if p.get_default("func") is not None:
+                p.set_defaults(func=lambda args: pytest.fail(f"ran {args}"))
+            for action in p._actions:
+                if isinstance(action, argparse._SubParsersAction):
+                    stack.extend(action.choices.values())
+        return parser
+
+    monkeypatch.setattr(cli, "build_parser", guarded)
+
+
+@pytest.mark.parametrize(("argv", "option"), BAD, ids=[" ".join(a) for a, _ in BAD])
+def test_bad_numeric_argument_is_a_one_line_error(argv, option, nothing_runs, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    assert exc.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert "Traceback" not in err
+    errors = [line for line in err.splitlines() if ": error: " in line]
+    assert len(errors) == 1, err
+    value = argv[argv.index(option) + 1]
+    assert re.search(rf"lfe {argv[0]}.*: error: argument {option}: .*{re.escape(value)}", errors[0])
+
+
+@pytest.mark.parametrize(
+    ("func", "text", "value"),
+    [
+        (arguments.positive_int, "1", 1),
+        (arguments.nonnegative_int, "0", 0),
+        (arguments.positive_float, "0.5", 0.5),
+        (arguments.probability, "0", 0.0),
+        (arguments.probability, "1", 1.0),
+        (arguments.positive_probability, "1", 1.0),
+        (arguments.index_list, "0,3", [0, 3]),
+    ],
+)
+def test_good_values_pass(func, text, value) -> None:
+    assert func(text) == value
+
+
+@pytest.mark.parametrize(
+    ("func", "text"),
+    [
+        (arguments.positive_int, "0"),
+        (arguments.positive_int, "1.5"),
+        (arguments.nonnegative_int, "-1"),
+        (arguments.positive_float, "0"),
+        (arguments.positive_float, "inf"),
+        (arguments.probability, "1.01"),
+        (arguments.probability, "nan"),
+        (arguments.positive_probability, "0"),
+        (arguments.index_list, ""),
+        (arguments.index_list, "a"),
+    ],
+)
+def test_bad_values_raise_argument_type_error_naming_the_value(func, text) -> None:
+    with pytest.raises(argparse.ArgumentTypeError, match=re.escape(repr(text))):
+        func(text)
+
+
+def test_zero_is_not_replaced_by_a_default_in_the_harness(tmp_path) -> None:
+    """``--base-episodes 0`` used to run 200 episodes and ``--max-steps 0`` 120 steps."""
+    from lfe_vision.errors import ConfigError
+    from sim_render.harness.robustness import robustness
+
+    for kw, name in (({"base_episodes": 0}, "base_episodes"), ({"max_steps": 0}, "max_steps")):
+        with pytest.raises(ConfigError, match=name):
+            robustness(tmp_path / "missing.json", out=tmp_path / "rob", quick=True, **kw)
+    assert (
+        not (tmp_path / "rob" / "cells").exists()
+        and not (tmp_path / "rob/robustness.json").exists()
+    )
+
+
+def test_qlearn_checks_its_episode_counts_before_training(tmp_path) -> None:
+    from lfe_vision.errors import ConfigError
+    from sim_render.harness.qlearn import run_qlearn
+
+    with pytest.raises(ConfigError, match="eval_episodes must be >= 1"):
+        run_qlearn(tmp_path / "q.json", steps=10, eval_episodes=0)
+    assert not (tmp_path / "q.json").exists()

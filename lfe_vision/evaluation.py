@@ -57,3 +57,15 @@ def reason_shares(counts: Sequence[int]) -> dict[str, float]:
         "fallback_share": fallback,
         "unknown_share": hold + fallback,
     }
+
+
+def paired_ratio(values: Sequence[float]) -> float:
+    """Median over back-to-back pairs ``(values[0::2], values[1::2])`` of second / first.
+
+    Benchmarks alternate a baseline and a candidate run; the ratio of each pair cancels most of
+    a shared machine's slow drift in load. 0.0 when no pair has a positive baseline.
+    """
+    import statistics
+
+    pairs = [b / a for a, b in zip(values[0::2], values[1::2], strict=True) if a > 0]
+    return statistics.median(pairs) if pairs else 0.0

@@ -219,3 +219,10 @@ def test_build_states_and_replay_tools(tmp_path):
         "/states/slices",
     ):
         assert any(p.startswith(want) for p in paths), (want, sorted(paths)[:20])
+
+
+def test_paired_ratio_is_the_median_of_back_to_back_pairs():
+    from lfe_vision.evaluation import paired_ratio
+
+    assert paired_ratio([1.0, 2.0, 2.0, 6.0, 4.0, 4.0]) == 2.0  # pairs 2, 3, 1
+    assert paired_ratio([0.0, 5.0]) == 0.0 and paired_ratio([]) == 0.0

@@ -22,6 +22,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from lfe_vision.evaluation import paired_ratio
 from sim_render.harness.dataset_writer import default_workers, make_dataset
 from sim_render.harness.recipe import Recipe
 
@@ -79,12 +80,7 @@ def run(settings: Any) -> dict[str, Any]:
     every = statistics.median(x["frames_per_second"] for x in runs if x["workers"] == workers)
     # Speed-up: the median over repeats of each back-to-back pair's ratio, which cancels most of
     # the slow drift of a shared machine's load.
-    pairs = [
-        b["frames_per_second"] / a["frames_per_second"]
-        for a, b in zip(runs[0::2], runs[1::2], strict=True)
-        if a["frames_per_second"] > 0
-    ]
-    speedup = statistics.median(pairs) if pairs else 0.0
+    speedup = paired_ratio([r["frames_per_second"] for r in runs])
     return {
         "target": "dataset",
         "workers_all": workers,

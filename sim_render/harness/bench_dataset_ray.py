@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from lfe_vision.evaluation import paired_ratio
 from sim_render.harness.dataset_writer import EpisodeRenderer, default_workers, make_dataset
 from sim_render.harness.execution import Backend, import_ray, ray_init, run_jobs
 
@@ -83,12 +84,7 @@ def run(settings: Any, recipe_for) -> dict[str, Any]:
         name: statistics.median(x["frames_per_second"] for x in runs if x["backend"] == name)
         for name in ("local", "ray")
     }
-    pairs = [
-        b["frames_per_second"] / a["frames_per_second"]
-        for a, b in zip(runs[0::2], runs[1::2], strict=True)
-        if a["frames_per_second"] > 0
-    ]
-    ratio = statistics.median(pairs) if pairs else 0.0
+    ratio = paired_ratio([r["frames_per_second"] for r in runs])
     return {
         "target": "dataset",
         "backend": "ray",

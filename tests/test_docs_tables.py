@@ -57,3 +57,14 @@ def test_learning_curves_are_drawn_from_every_learned_row():
     img = cv2.imread(str(RESULTS / "learning_curves.png"))
     assert img is not None and img.shape[:2] == (605, 990)
     assert "results/learning_curves.png" in (ROOT / "docs" / "results.md").read_text()
+
+
+def test_robustness_tables_in_the_docs_are_the_generated_ones():
+    from sim_render.harness.robustness import markdown
+
+    report = json.loads((RESULTS / "robustness_base.json").read_text())
+    page = (ROOT / "docs" / "robustness.md").read_text()
+    for line in _block(markdown(report)):
+        assert line in page, line
+    assert set(report["lines"]) >= {"proposed/raw", "qlearn/raw", "ppo/raw"}
+    assert all(report["base_level"][ln]["episodes"] == 200 for ln in report["lines"])

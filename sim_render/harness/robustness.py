@@ -365,29 +365,39 @@ def markdown(report: dict) -> str:
         + ", ".join(f"{k}={v}" for k, v in report["base"].items())
         + ".",
         "",
-        "## Summary",
-        "",
-        "| disturbance | strengths | " + " | ".join(f"{ln}: base / worst" for ln in lines) + " |",
-        "|---|---|" + "---:|" * len(lines),
     ]
     base = report["base_level"]
-    for sw in report["sweeps"]:
-        cells = []
-        for ln in lines:
-            worst = min(sw["results"][ln], key=lambda c: c["success_rate"])
-            cells.append(
-                f"{100 * base[ln]['success_rate']:.0f} / {100 * worst['success_rate']:.0f} %"
-            )
-        strengths = ", ".join(f"{s:g}" for s in sw["strengths"])
-        out.append(f"| {sw['name']} | {strengths} | " + " | ".join(cells) + " |")
-    out += ["", "Base level: " + "; ".join(f"{ln} {_pct(base[ln])}" for ln in lines), ""]
     out += [
-        "Periods at the base level by what chose the action (state / map-derived hold / "
-        "hand-written rule): "
-        + "; ".join(f"{ln} {_shares(base[ln])}" for ln in lines)
-        + (f". Policy config: {report['policy_config']}." if report.get("policy_config") else "."),
-        "",
+        "| method / perception | success at the base level (95 % CI) | episodes | "
+        "periods state / hold / rule |",
+        "|---|---:|---:|---|",
     ]
+    for ln in lines:
+        out.append(f"| {ln} | {_pct(base[ln])} | {base[ln]['episodes']} | {_shares(base[ln])} |")
+    out += ["", "Periods: shares of control periods whose action a state, a map-derived hold or "
+            "a hand-written rule chose."]  # fmt: skip
+    if report.get("policy_config"):
+        out.append(f"Policy config: {report['policy_config']}.")
+    out.append("")
+    if report["sweeps"]:
+        out += [
+            "## Summary",
+            "",
+            "| disturbance | strengths | "
+            + " | ".join(f"{ln}: base / worst" for ln in lines)
+            + " |",
+            "|---|---|" + "---:|" * len(lines),
+        ]
+        for sw in report["sweeps"]:
+            cells = []
+            for ln in lines:
+                worst = min(sw["results"][ln], key=lambda c: c["success_rate"])
+                cells.append(
+                    f"{100 * base[ln]['success_rate']:.0f} / {100 * worst['success_rate']:.0f} %"
+                )
+            strengths = ", ".join(f"{s:g}" for s in sw["strengths"])
+            out.append(f"| {sw['name']} | {strengths} | " + " | ".join(cells) + " |")
+        out.append("")
     for sw in report["sweeps"]:
         out += [
             f"## {sw['name']}: {sw['label']}",

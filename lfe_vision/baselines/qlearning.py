@@ -49,9 +49,7 @@ never imports ``sim_render`` (DESIGN.md, dependency rule).
 
 from __future__ import annotations
 
-import json
 import time
-import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -61,9 +59,8 @@ import numpy as np
 
 from lfe_vision.actions import N_ACTIONS
 from lfe_vision.baselines import handmade
+from lfe_vision.checkpoint import Checkpoint
 from lfe_vision.errors import ConfigError, StateMapError
-from lfe_vision.fileformat import check_header
-from lfe_vision.jsonfile import atomic_path
 
 #: Stages of the default LEM schedule: (start fraction of total steps, difficulty lo, hi).
 DEFAULT_LEM = ((0.0, 0.0, 0.25), (0.1, 0.0, 0.5), (0.25, 0.0, 0.75), (0.4, 0.0, 1.0))
@@ -463,9 +460,7 @@ class QLearner:
             raise ConfigError(
                 f"environment has {env.n} worlds, config.batch_size is {cfg.batch_size}"
             )
-        if resume and checkpoint is not None and Path(checkpoint).exists():
-            self._load_checkpoint(Path(checkpoint), env)
-        else:
+        if not (resume and checkpoint is not None and self._load_checkpoint(Path(checkpoint), env)):
             self._init_state(env.n)
             self._restart(env, np.arange(env.n))
         t0 = time.perf_counter() - self.wall
@@ -507,6 +502,22 @@ class QLearner:
         )
 
     # -- checkpoints ----------------------------------------------------------------------------
+    def _checkpoint(self, path: Path) -> Checkpoint:
+        """The one-file checkpoint ``path`` (``OUT.ckpt.npz``); ``total_steps`` may change."""
+        return Checkpoint(
+            path,
+            format=CHECKPOINT_FORMAT,
+            version=CHECKPOINT_VERSION,
+            settings={
+                "config": cfg_without_total(self.config),
+                "thresholds": self.thresholds.to_dict(),
+            },
+            what="Q-learning checkpoint",
+            error=StateMapError,
+            unreadable_hint="remove it or train without --resume",
+            mismatch_hint="resume with the same ones (only total_steps may change)",
+        )
+
     def _save_checkpoint(self, path: Path, env: QEnvironment) -> None:
         env_arrays, env_meta = env.get_state()
         arrays = {
@@ -519,11 +530,7 @@ class QLearner:
             **{f"tracker.{k}": v for k, v in self.tracker.get_state().items()},
             **{f"env.{k}": v for k, v in env_arrays.items()},
         }
-        meta = {
-            "format": CHECKPOINT_FORMAT,
-            "version": CHECKPOINT_VERSION,
-            "config": cfg_without_total(self.config),
-            "thresholds": self.thresholds.to_dict(),
+        state = {
             "steps": self.steps,
             "episodes": self.episodes,
             "scored": self.scored,
@@ -534,35 +541,14 @@ class QLearner:
             "rng": self.rng.bit_generator.state,
             "env": env_meta,
         }
-        arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+        self._checkpoint(path).save(arrays, state)
 
-    def _load_checkpoint(self, path: Path, env: QEnvironment) -> None:
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
-            meta = json.loads(arrays.pop("meta").tobytes().decode())
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-            raise StateMapError(
-                f"{path} is not a readable Q-learning checkpoint ({type(exc).__name__}: {exc}); "
-                "remove it or train without --resume"
-            ) from None
-        check_header(
-            meta,
-            CHECKPOINT_FORMAT,
-            CHECKPOINT_VERSION,
-            what="Q-learning checkpoint",
-            error=StateMapError,
-            source=path,
-        )
-        if meta["config"] != cfg_without_total(self.config):
-            raise ConfigError(
-                f"{path} was written with other settings; resume with the same ones "
-                f"(only total_steps may change): {meta['config']}"
-            )
-        if meta["thresholds"] != self.thresholds.to_dict():
-            raise ConfigError(f"{path} was written with other thresholds: {meta['thresholds']}")
+    def _load_checkpoint(self, path: Path, env: QEnvironment) -> bool:
+        """Restore the run saved at ``path``; False when there is no checkpoint."""
+        loaded = self._checkpoint(path).load()
+        if loaded is None:
+            return False
+        arrays, meta = loaded
         self._init_state(env.n)
         self.q, self.visits = arrays["q"].copy(), arrays["visits"].copy()
         self.prev_state = arrays["prev_state"].copy()
@@ -579,6 +565,7 @@ class QLearner:
         self.eval_periods = int(meta.get("eval_periods", 0))
         self.wall = float(meta["wall"])
         self.rng.bit_generator.state = meta["rng"]
+        return True
 
 
 def cfg_without_total(config: QLearningConfig) -> dict:

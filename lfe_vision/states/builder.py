@@ -67,7 +67,6 @@ from __future__ import annotations
 
 import json
 import time
-import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -77,10 +76,9 @@ import numpy as np
 from scipy.cluster.vq import kmeans2
 
 from lfe_vision.actions import N_ACTIONS, Action
+from lfe_vision.checkpoint import READ_ERRORS, Checkpoint
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_FEATURES
-from lfe_vision.fileformat import check_header
-from lfe_vision.jsonfile import atomic_path, write_json
 from lfe_vision.states import runner as proto
 from lfe_vision.states.boundary import BOUNDARIES, full_boundary
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
@@ -358,8 +356,9 @@ class StateSpaceBuilder:
         score = -1.0  # pooled closed-loop success of the map so far (visible + anywhere)
         index = 0  # position in the schedule
         first, finished = 1, False
-        if checkpoint is not None and Path(checkpoint).exists():
-            smap, reports, total_steps, coverage, finished = self._resume(Path(checkpoint))
+        resumed = None if checkpoint is None else self._resume(Path(checkpoint))
+        if resumed is not None:
+            smap, reports, total_steps, coverage, finished = resumed
             first = len(reports) + 1
             kept_reports = [r for r in reports if r.kept and r.closed_loop_score is not None]
             score = kept_reports[-1].closed_loop_score if kept_reports else -1.0
@@ -511,8 +510,7 @@ class StateSpaceBuilder:
         self.coverage_steps_ = sum(r.coverage_steps for r in reports)
         self.positives_ = Positives.concat(self._kept)
         if checkpoint is not None:
-            for path in (Path(checkpoint), Path(checkpoint).with_suffix(".npz")):
-                path.unlink(missing_ok=True)
+            self._checkpoint(Path(checkpoint)).remove()
         return self
 
     @staticmethod
@@ -552,6 +550,21 @@ class StateSpaceBuilder:
         return "max_levels"
 
     # -- checkpoints ------------------------------------------------------------------------
+    def _checkpoint(self, path: Path) -> Checkpoint:
+        """The checkpoint pair ``path`` (JSON) + ``path.with_suffix(".npz")`` (kept positives)."""
+        return Checkpoint(
+            path,
+            format="lfe-build-checkpoint",
+            version=2,
+            settings={"builder": self.params()},
+            ignore=("max_levels",),
+            what="build checkpoint",
+            error=StateMapError,
+            layout="json+npz",
+            unreadable_hint="remove both files or build without --resume",
+            mismatch_hint="remove it or build with the same settings",
+        )
+
     def _save_checkpoint(
         self,
         path: Path,
@@ -563,55 +576,39 @@ class StateSpaceBuilder:
     ) -> None:
         """Progress after a level: JSON (map, reports, counters) + NPZ (kept positives)."""
         kept = Positives.concat(getattr(self, "_kept", []))
-        with atomic_path(path.with_suffix(".npz")) as tmp, open(tmp, "wb") as fh:
-            np.savez(
-                fh, vectors=kept.vectors, actions=kept.actions, levels=kept.levels, keys=kept.keys
-            )
-        doc = {
-            "format": "lfe-build-checkpoint",
-            "version": 2,
-            "builder": self.params(),
+        arrays = {
+            "vectors": kept.vectors,
+            "actions": kept.actions,
+            "levels": kept.levels,
+            "keys": kept.keys,
+        }
+        state = {
             "state_map": smap.to_dict(),
             "levels": [asdict(r) for r in reports],
             "search_steps": int(steps),
             "coverage": cov,
             "finished": bool(done),
         }
-        write_json(path, doc)
+        self._checkpoint(path).save(arrays, state)
 
     def _resume(self, path: Path):
-        """Read a checkpoint written with the same hyperparameters."""
+        """Read a checkpoint written with the same hyperparameters (None when there is none)."""
+        ckpt = self._checkpoint(path)
+        loaded = ckpt.load()
+        if loaded is None:
+            return None
+        arrays, doc = loaded
         try:
-            doc = json.loads(path.read_text())
-            check_header(
-                doc,
-                "lfe-build-checkpoint",
-                2,
-                what="build checkpoint",
-                error=StateMapError,
-                source=path,
-            )
-            theirs = {k: v for k, v in doc["builder"].items() if k != "max_levels"}
             smap = StateMap.from_dict(doc["state_map"], source=str(path))
             reports = [LevelReport(**r) for r in doc["levels"]]
-            with np.load(path.with_suffix(".npz")) as z:
-                vec, act, lev, key = z["vectors"], z["actions"], z["levels"], z["keys"]
-        except (OSError, KeyError, TypeError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-            raise StateMapError(
-                f"build checkpoint {path} (with {path.with_suffix('.npz').name}) is unreadable "
-                f"({type(exc).__name__}: {exc}); remove both files or build without --resume"
-            ) from None
-        ours = {k: v for k, v in self.params().items() if k != "max_levels"}
-        if ours != theirs:
-            diff = sorted(k for k in ours if ours[k] != theirs.get(k))
-            raise ConfigError(
-                f"checkpoint {path} was written with other builder settings ({diff}); "
-                "remove it or build with the same settings"
-            )
+            vec, act, lev, key = (arrays[k] for k in ("vectors", "actions", "levels", "keys"))
+            steps, cov, finished = int(doc["search_steps"]), float(doc["coverage"]), doc["finished"]
+        except READ_ERRORS as exc:
+            raise ckpt.unreadable(exc) from None
         self._kept = [
             (vec[lev == lv], act[lev == lv], int(lv), key[lev == lv]) for lv in np.unique(lev)
         ]
-        return smap, reports, int(doc["search_steps"]), float(doc["coverage"]), doc["finished"]
+        return smap, reports, steps, cov, finished
 
     def _starts(
         self,

@@ -63,6 +63,7 @@ def train(cfg, scene, evaluate, **kw):
         env.close()
 
 
+@pytest.mark.slow
 def test_training_is_deterministic_and_beats_a_random_policy(tiny):
     cfg = QLearningConfig(
         batch_size=16,

@@ -11,6 +11,10 @@ N_FRAMES = 300
 SEED = 2024
 
 
+#: Renders 300 frames first (about 9 s): make test-fast leaves the module out.
+pytestmark = pytest.mark.slow
+
+
 @pytest.fixture(scope="module")
 def frameset():
     from sim_render.frameset import render_frameset

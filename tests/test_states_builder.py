@@ -88,6 +88,7 @@ def test_the_learned_map_beats_the_best_rule_from_anywhere(default_build):
     )
 
 
+@pytest.mark.slow
 def test_closed_loop_equals_the_evaluation_loop(runner, small_build):
     """``runner.closed_loop`` is the same episode as ``run_map_fast`` with the same seed."""
     cfg = SceneConfig()
@@ -167,6 +168,7 @@ def test_map_round_trips(small_build, tmp_path):
     assert StateMap.load(path).to_dict() == small_build.state_map_.to_dict()
 
 
+@pytest.mark.slow
 def test_same_seed_same_map(runner):
     def content(m):
         d = m.to_dict()
@@ -231,6 +233,7 @@ class _Interrupt(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_interrupted_build_resumes_to_the_same_map(runner, small_build, tmp_path):
     """Ctrl-C after level 1, then resume: the map equals the uninterrupted build's."""
     ckpt = tmp_path / "map.partial.json"

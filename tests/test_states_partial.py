@@ -159,6 +159,7 @@ def _all_fail(res):
 
 
 # -- accounting and the recorded policy config --------------------------------------------------
+@pytest.mark.slow
 def test_search_steps_equal_a_recount_of_every_period_stepped():
     """Trials, verification and coverage checks: every world-period the simulator stepped."""
     from sim_render.harness.runners import FastTrialRunner

@@ -35,6 +35,7 @@ ground-truth features and the single-robot ``Controller`` on frames share one im
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
@@ -114,7 +115,7 @@ def map_policy_config(
     return PolicyConfig(), "default"
 
 
-class StatePolicy:
+class StatePolicy(ABC):
     """What every state-based decision rule shares, for ``n`` robots at once.
 
     Per-robot memory, holding an action through short unknown spells, and what acts in no
@@ -138,10 +139,11 @@ class StatePolicy:
         self.unknown_for = np.zeros(n, dtype=np.int64)
         self.fallback_for = np.zeros(n, dtype=np.int64)
 
+    @abstractmethod
     def _choose(
         self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        raise NotImplementedError
+        """(state, state_action) per vector, both (n,); state -1 where no state holds it."""
 
     def _nearest(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.full(len(rows), UNKNOWN), np.zeros(len(rows), dtype=np.int64)

@@ -21,7 +21,7 @@ import pytest
 
 from lfe_vision.dataset import Dataset
 from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
-from sim_render.harness import arguments
+from sim_render.harness import shutdown
 from sim_render.harness.dataset_writer import make_dataset
 from sim_render.harness.recipe import Recipe
 
@@ -174,23 +174,21 @@ def test_sigterm_is_ctrl_c_and_resume_equals_an_uninterrupted_run(tmp_path: Path
 
 def test_sigterm_as_interrupt_raises_keyboard_interrupt_and_restores_the_handler() -> None:
     before = signal.getsignal(signal.SIGTERM)
-    with pytest.raises(KeyboardInterrupt), arguments.sigterm_as_interrupt():
+    with pytest.raises(KeyboardInterrupt), shutdown.sigterm_as_interrupt():
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(1)
     assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_die_with_parent_exits_when_the_parent_is_already_gone() -> None:
-    code = (
-        "from sim_render.harness.arguments import die_with_parent; die_with_parent(1); print('x')"
-    )
+    code = "from sim_render.harness.shutdown import die_with_parent; die_with_parent(1); print('x')"
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 1 and res.stdout == ""
 
 
 POOL_SCRIPT = """
 import multiprocessing as mp, os, sys, time
-from sim_render.harness.arguments import die_with_parent
+from sim_render.harness.shutdown import die_with_parent
 
 def busy(_):  # a long task: an idle worker would also end on its queue's EOF
     sys.stdout.write(f"{os.getpid()}\\n")

@@ -47,6 +47,18 @@ def bench_recipe(episodes: int, frames: int) -> Recipe:
     )
 
 
+def workload(episodes: int, frames: int, repeats: int, quick: bool) -> dict[str, Any]:
+    """What a run of ``bench_recipe`` rendered (the JSON's ``workload``)."""
+    return {
+        "episodes": episodes,
+        "frames_per_episode": frames,
+        "segmentation": False,
+        "noise_sigma": 0.0,
+        "repeats": repeats,
+        "quick": quick,
+    }
+
+
 def run(settings: Any) -> dict[str, Any]:
     """Measure and return the benchmark's JSON object.
 
@@ -56,7 +68,7 @@ def run(settings: Any) -> dict[str, Any]:
     if getattr(settings, "backend", "local") == "ray":
         from sim_render.harness.bench_dataset_ray import run as run_ray
 
-        return run_ray(settings, bench_recipe)
+        return run_ray(settings, bench_recipe, workload)
     workers = default_workers()
     quick = bool(getattr(settings, "quick", False))
     repeats = 1 if quick else max(1, int(getattr(settings, "repeats", 5)))
@@ -84,14 +96,7 @@ def run(settings: Any) -> dict[str, Any]:
     return {
         "target": "dataset",
         "workers_all": workers,
-        "workload": {
-            "episodes": episodes,
-            "frames_per_episode": frames,
-            "segmentation": False,
-            "noise_sigma": 0.0,
-            "repeats": repeats,
-            "quick": quick,
-        },
+        "workload": workload(episodes, frames, repeats, quick),
         "one_worker_frames_per_second": round(one, 2),
         "all_workers_frames_per_second": round(every, 2),
         "speedup": round(speedup, 3),

@@ -40,8 +40,12 @@ def _startup_probe(recipe: dict[str, Any]) -> int:
     return os.getpid()
 
 
-def run(settings: Any, recipe_for) -> dict[str, Any]:
-    """Measure; ``recipe_for(episodes, frames)`` gives the workload (``bench_recipe``)."""
+def run(settings: Any, recipe_for, describe) -> dict[str, Any]:
+    """Measure the Ray-vs-local comparison and return its JSON object.
+
+    ``recipe_for(episodes, frames)`` gives the workload (``bench_dataset.bench_recipe``) and
+    ``describe(episodes, frames, repeats, quick)`` its JSON (``bench_dataset.workload``).
+    """
     ray = import_ray()
     workers = default_workers()
     quick = bool(getattr(settings, "quick", False))
@@ -90,14 +94,7 @@ def run(settings: Any, recipe_for) -> dict[str, Any]:
         "backend": "ray",
         "ray_version": ray.__version__,
         "workers_all": workers,
-        "workload": {
-            "episodes": episodes,
-            "frames_per_episode": frames,
-            "segmentation": False,
-            "noise_sigma": 0.0,
-            "repeats": repeats,
-            "quick": quick,
-        },
+        "workload": describe(episodes, frames, repeats, quick),
         "local_frames_per_second": round(fps["local"], 2),
         "ray_frames_per_second": round(fps["ray"], 2),
         "ray_vs_local": round(ratio, 3),

@@ -75,9 +75,9 @@ from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.camera import CameraIntrinsics
 from sim_render.config import SceneConfig
 from sim_render.gl import mujoco
-from sim_render.harness.arguments import sigterm_as_interrupt
 from sim_render.harness.execution import Backend, JobError, default_workers, run_jobs
 from sim_render.harness.recipe import PolicySpec, Recipe
+from sim_render.harness.shutdown import sigterm_as_interrupt
 from sim_render.placement import PlacementSampler
 from sim_render.sim import Outcome, SoccerSim
 

@@ -22,8 +22,8 @@ import numpy as np
 from lfe_vision.errors import ConfigError
 from lfe_vision.evaluation import reason_shares, summarize_episodes
 from sim_render.config import SceneConfig
-from sim_render.harness.arguments import sigterm_as_interrupt
 from sim_render.harness.execution import Backend, default_workers, run_jobs
+from sim_render.harness.shutdown import sigterm_as_interrupt
 from sim_render.placement import Placement
 
 

@@ -134,7 +134,7 @@ def _init_local(parent_pid: int, initializer: Callable[..., None] | None, initar
     """Local worker set-up: die with the driver, leave Ctrl-C to it, then ``initializer``."""
     import signal
 
-    from sim_render.harness.arguments import die_with_parent
+    from sim_render.harness.shutdown import die_with_parent
 
     die_with_parent(parent_pid)  # killed with the parent, whatever kills it (SIGKILL too)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver handles Ctrl-C, stops the pool

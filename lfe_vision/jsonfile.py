@@ -64,6 +64,17 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     return Path(path)
 
 
+def json_default(x: Any) -> Any:
+    """``json.dumps(default=...)`` for NumPy values: arrays as lists, scalars as numbers."""
+    import numpy as np
+
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
 def write_json(
     path: str | Path,
     obj: Any,

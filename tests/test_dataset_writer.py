@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -132,8 +133,17 @@ def test_worker_count_does_not_change_a_byte(made: Path, tmp_path: Path) -> None
 def test_refuses_to_overwrite_and_checks_the_recipe_on_resume(made: Path, tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="already holds a dataset; pass --resume"):
         make_dataset(small_recipe(), made, workers=1, progress=None)
-    with pytest.raises(DatasetError, match=r"different recipe \(episodes: 3 vs 4\)"):
+    with pytest.raises(DatasetError, match=r"different recipe \(episodes: saved 3, now 4\)"):
         make_dataset(small_recipe(episodes=4), made, workers=1, resume=True, progress=None)
+    meta = json.loads((made / "dataset.json").read_text())
+    (tmp_path / "v9").mkdir()
+    (tmp_path / "v9" / "dataset.json").write_text(json.dumps({**meta, "format_version": 9}))
+    with pytest.raises(
+        DatasetError,
+        match=r"dataset\.json: dataset metadata to resume format "
+        r"version 9 is not supported",
+    ):
+        make_dataset(small_recipe(), tmp_path / "v9", workers=1, resume=True, progress=None)
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("mine")
     with pytest.raises(DatasetError, match="is not empty and holds no dataset.json"):

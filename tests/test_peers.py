@@ -291,7 +291,13 @@ def test_resume_continues_the_run(sb3, tmp_path, capsys):
     # Other settings than the checkpoint's: a clear error naming them.
     code, _, err = _lfe([*common, "--steps", "8000", "--resume", "--seed", "3"], capsys)
     errors = [line for line in err.splitlines() if line.startswith("lfe peers: error: ")]
-    assert code == 2 and len(errors) == 1 and "seed differ" in errors[0]
+    assert code == 2 and len(errors) == 1 and "config.seed: saved 0, now 3" in errors[0]
+    # A damaged model in the checkpoint: the loader's one-line error naming the folder.
+    (out / "checkpoint" / "model.zip").write_bytes(b"not a zip")
+    code, _, err = _lfe([*common, "--steps", "12000", "--resume"], capsys)
+    errors = [line for line in err.splitlines() if line.startswith("lfe peers: error: ")]
+    assert code == 2 and len(errors) == 1, err
+    assert f"peer checkpoint {out / 'checkpoint'} is unreadable" in errors[0]
 
 
 @pytest.mark.parametrize(

@@ -135,6 +135,31 @@ def test_run_is_resumable(tiny_run):
         reproduce(out, scale="small", say=lines.append)
 
 
+def test_an_interrupted_build_resumes_inside_the_build(tiny_run, tmp_path):
+    """Ctrl-C during a build's second level: the next run goes on from its level-1 checkpoint."""
+    _, table, _ = tiny_run
+    out = tmp_path / "run"
+
+    def interrupt_at_level_2(line: str) -> None:
+        if "level 2: " in line and "trials from" in line:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(out, scale="tiny", peers=False, say=interrupt_at_level_2)
+    partial = sorted(p.name for p in (out / "policies").glob("*.partial.json"))
+    assert len(partial) == 1  # the build in progress left its checkpoint after level 1
+    key = partial[0].split(".")[0]
+    lines: list[str] = []
+    again = reproduce(out, scale="tiny", peers=False, say=lines.append)
+    assert any(f"resumed from {out / 'policies' / partial[0]} after level 1" in ln for ln in lines)
+    assert not list((out / "policies").glob("*.partial.*"))  # removed once the build is whole
+    # The resumed build is the uninterrupted one: same map, same search, same success.
+    ours = {r["method"]: r for r in again["rows"]}[key]
+    theirs = {r["method"]: r for r in table["rows"]}[key]
+    for field in ("n_states", "search_steps", "vision_visible", "exact_anywhere"):
+        assert ours[field] == theirs[field], field
+
+
 def test_figure5_written_by_reproduce(tiny_run):
     out, table, _ = tiny_run
     for lv in (1, 2):

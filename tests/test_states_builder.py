@@ -255,6 +255,21 @@ def test_interrupted_build_resumes_to_the_same_map(runner, small_build, tmp_path
     assert not ckpt.exists()  # removed once the build is complete
 
 
+def test_without_resume_a_checkpoint_is_discarded_not_read(runner, tmp_path):
+    """``resume=False`` starts afresh: even a checkpoint of other settings is removed, both files."""
+    ckpt = tmp_path / "m.partial.json"
+    StateSpaceBuilder(starts_per_level=20, max_levels=1, seed=1)._save_checkpoint(
+        ckpt, StateMap(), [], 0, 0.0, False
+    )
+    assert ckpt.with_suffix(".npz").exists()
+    lines: list[str] = []
+    StateSpaceBuilder(starts_per_level=12, max_levels=1, seed=1, progress=lines.append).fit(
+        runner, checkpoint=ckpt, resume=False
+    )
+    assert not any(x.startswith("resumed from") for x in lines) and lines[0].startswith("level 1")
+    assert not ckpt.exists() and not ckpt.with_suffix(".npz").exists()
+
+
 def test_resume_refuses_other_settings(runner, tmp_path):
     ckpt = tmp_path / "m.partial.json"
     StateSpaceBuilder(starts_per_level=20, max_levels=1, seed=1)._save_checkpoint(

@@ -55,8 +55,8 @@ import json
 import sys
 from pathlib import Path
 
+from lfe_vision.jsonfile import json_default
 from sim_render.harness.arguments import positive_int
-from sim_render.harness.cache import json_default
 from sim_render.harness.execution import BACKENDS, make_backend
 from sim_render.harness.reproduce import SCALES, reproduce
 from sim_render.harness.table1 import curves_from_json, markdown_from_json

@@ -30,8 +30,8 @@ import json
 import sys
 from pathlib import Path
 
+from lfe_vision.jsonfile import json_default
 from sim_render.harness.arguments import nonnegative_int, positive_int
-from sim_render.harness.cache import json_default
 from sim_render.harness.disturbances import SWEEPS
 from sim_render.harness.execution import BACKENDS, make_backend
 from sim_render.harness.robustness import VARIANTS, parse_method, robustness, summary

@@ -326,12 +326,17 @@ class StateSpaceBuilder:
 
     # -------------------------------------------------------------------------------------
     def fit(
-        self, runner: proto.TrialRunner, *, checkpoint: str | Path | None = None
+        self,
+        runner: proto.TrialRunner,
+        *,
+        checkpoint: str | Path | None = None,
+        resume: bool = True,
     ) -> StateSpaceBuilder:
         """Build the map by running trials through ``runner``.
 
-        ``checkpoint``: a file to save progress to after every level and to resume from when
-        it exists (see the module docstring); removed when the build is complete.
+        ``checkpoint``: a file to save progress to after every level and, with ``resume``, to
+        resume from when it exists (see the module docstring; without ``resume`` an existing
+        one is discarded first); removed when the build is complete.
         """
         self._validate()
         schedule = [schedule_entry(e) for e in self.difficulty_schedule]
@@ -356,6 +361,8 @@ class StateSpaceBuilder:
         score = -1.0  # pooled closed-loop success of the map so far (visible + anywhere)
         index = 0  # position in the schedule
         first, finished = 1, False
+        if checkpoint is not None and not resume:
+            self._checkpoint(Path(checkpoint)).remove()
         resumed = None if checkpoint is None else self._resume(Path(checkpoint))
         if resumed is not None:
             smap, reports, total_steps, coverage, finished = resumed

@@ -108,13 +108,10 @@ def build(
         trial_runner = RenderedTrialRunner(perception=p, policy=policy_config)
     else:
         trial_runner = FastTrialRunner(noise=noise, policy=policy_config)
-    checkpoint = checkpoint_path(out)
-    if not resume:
-        checkpoint.unlink(missing_ok=True)
     t0 = time.perf_counter()
     try:
         builder = StateSpaceBuilder(progress=progress, **kwargs).fit(
-            trial_runner, checkpoint=checkpoint
+            trial_runner, checkpoint=checkpoint_path(out), resume=resume
         )
     finally:
         trial_runner.close()

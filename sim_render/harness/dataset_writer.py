@@ -42,6 +42,7 @@ import pyarrow.parquet as pq
 
 import lfe_vision
 from lfe_vision.actions import Action
+from lfe_vision.checkpoint import differences
 from lfe_vision.dataset.format import (
     EPISODE_FILE,
     EPISODES_DIR,
@@ -70,6 +71,7 @@ from lfe_vision.dataset.format import (
 )
 from lfe_vision.errors import ConfigError, DatasetError, RenderError
 from lfe_vision.features import FEATURE_NAMES, SideTracker
+from lfe_vision.fileformat import check_header
 from lfe_vision.outputs import DIR_LOCK, locks_outputs
 from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.camera import CameraIntrinsics
@@ -381,14 +383,6 @@ class _Progress:
         print(("\r" if self.tty else "") + line, end=end, file=self.stream, flush=True)
 
 
-def _first_difference(a: Any, b: Any, prefix: str = "") -> str:
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in sorted(set(a) | set(b)):
-            if a.get(k) != b.get(k):
-                return _first_difference(a.get(k), b.get(k), f"{prefix}{k}.")
-    return f"{prefix.rstrip('.')}: {a!r} vs {b!r}"
-
-
 def _episode_intact(folder: Path, record: dict[str, Any]) -> bool:
     for rel, entry in record["files"].items():
         p = folder / rel
@@ -414,17 +408,19 @@ def _prepare(
                 f"{out} already holds a dataset; pass --resume to finish it or choose another --out"
             )
         meta = load_json(meta_path)
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
-            raise DatasetError(f"{meta_path}: not an {FORMAT_NAME} metadata file")
-        if meta.get("format_version") != FORMAT_VERSION:
-            raise DatasetError(
-                f"{meta_path}: format version {meta.get('format_version')!r}, "
-                f"cannot resume with version {FORMAT_VERSION}"
-            )
+        check_header(
+            meta,
+            FORMAT_NAME,
+            FORMAT_VERSION,
+            what="dataset metadata to resume",
+            error=DatasetError,
+            source=meta_path,
+            version_key="format_version",
+        )
         if meta.get("recipe") != recipe.to_dict():
             raise DatasetError(
                 f"{out} was made from a different recipe "
-                f"({_first_difference(meta.get('recipe'), recipe.to_dict())}); "
+                f"({'; '.join(differences(meta.get('recipe'), recipe.to_dict()))}); "
                 "use another --out"
             )
     elif out.exists() and any(p.name != DIR_LOCK for p in out.iterdir()):

@@ -24,7 +24,8 @@ rows of Table 1 are measured as that baseline's are:
   a little short of ``total_steps``; the report gives both counts.
 - **Checkpoints** (``--resume``): after every point, ``OUT/checkpoint/`` holds the SB3 model
   (``model.zip``), DQN's replay buffer (``replay_buffer.pkl``) and ``state.json`` (the curve,
-  counters, the start stream), replaced as a whole. A resumed run loads them and continues
+  counters, the start stream), replaced as a whole: the project's one checkpoint
+  (``lfe_vision.checkpoint.Checkpoint``, layout ``"dir"``). A resumed run loads them and continues
   the same curve and schedule; its worlds start new episodes (SB3 does not save the
   environment), from seeds derived from the run seed and the step count.
 - **Result**: ``OUT/policy.json`` (format ``lfe-sb3-policy``: the model, its settings and this
@@ -36,8 +37,6 @@ torch runs on the CPU with one thread (``peers.require_sb3``); everything is see
 
 from __future__ import annotations
 
-import os
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -55,9 +54,10 @@ from lfe_vision.baselines.peers import (
     require_sb3,
 )
 from lfe_vision.baselines.qlearning import search_time
-from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.checkpoint import READ_ERRORS, Checkpoint
+from lfe_vision.errors import ConfigError, LfeError, StateMapError
 from lfe_vision.evaluation import summarize_episodes
-from lfe_vision.jsonfile import read_json, write_json
+from lfe_vision.jsonfile import write_json
 from lfe_vision.outputs import locks_outputs
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
@@ -68,6 +68,7 @@ from sim_render.placement import Placement, PlacementSampler
 
 CHECKPOINT_FORMAT = "lfe-peer-checkpoint"
 CHECKPOINT_VERSION = 1
+MODEL_FILE, BUFFER_FILE = "model.zip", "replay_buffer.pkl"  # in the checkpoint folder
 
 Progress = Callable[[str], None]
 
@@ -303,22 +304,29 @@ class PeerRun:
         return self._counter.episodes, self._counter.goals
 
     # -- checkpoints -----------------------------------------------------------------------------
+    def checkpoint(self) -> Checkpoint:
+        """``OUT/checkpoint/``: the project's one checkpoint, a folder replaced as a whole."""
+        return Checkpoint(
+            self.checkpoint_dir,
+            format=CHECKPOINT_FORMAT,
+            version=CHECKPOINT_VERSION,
+            settings={"config": self.config.resumable_dict()},
+            what="peer checkpoint",
+            error=PeerCheckpointError,
+            layout="dir",
+            unreadable_hint="remove it or train without --resume",
+            mismatch_hint="resume with the same ones (only --steps and the validation interval "
+            "may change)",
+        )
+
     def save_checkpoint(self) -> Path:
-        """Write ``OUT/checkpoint/`` as a whole (a new directory renamed over the old one)."""
-        final = self.checkpoint_dir
-        new = final.with_name(final.name + ".new")
-        old = final.with_name(final.name + ".old")
-        shutil.rmtree(new, ignore_errors=True)
-        new.mkdir(parents=True)
-        self.model.save(new / "model.zip")
+        """Write ``OUT/checkpoint/``: the SB3 model, DQN's replay buffer and the run's state."""
+        files: dict[str, Callable[[Path], Any]] = {MODEL_FILE: self.model.save}
         if self.config.learner == "dqn":
-            self.model.save_replay_buffer(new / "replay_buffer.pkl")
+            files[BUFFER_FILE] = self.model.save_replay_buffer
         env = self.env
         episodes, goals = self._episodes()
         state = {
-            "format": CHECKPOINT_FORMAT,
-            "version": CHECKPOINT_VERSION,
-            "config": self.config.resumable_dict(),
             "steps": self.steps,
             "decisions": self.decisions,
             "next_eval": self.next_eval,
@@ -330,65 +338,49 @@ class PeerRun:
             "goals": goals,
             "start_rng": (env.rng.bit_generator.state if isinstance(env, FeatureVecEnv) else None),
         }
-        write_json(new / "state.json", state)
-        if final.exists():
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(final, old)
-        os.replace(new, final)
-        shutil.rmtree(old, ignore_errors=True)
-        return final
+        ckpt = self.checkpoint()
+        ckpt.save({}, state, files=files)
+        return ckpt.path
 
     def load_checkpoint(self) -> None:
         """Restore the model, buffer, curve and counters from ``OUT/checkpoint/``."""
         cfg = self.config
-        where = self.checkpoint_dir
-        if not where.exists() and where.with_name(where.name + ".old").exists():
-            where = where.with_name(where.name + ".old")  # interrupted between the renames
-        state = read_json(where / "state.json", what="peer checkpoint", error=PeerCheckpointError)
-        if (
-            not isinstance(state, dict)
-            or state.get("format") != CHECKPOINT_FORMAT
-            or state.get("version") != CHECKPOINT_VERSION
-        ):
-            raise PeerCheckpointError(
-                f"{where / 'state.json'} is not a {CHECKPOINT_FORMAT} version "
-                f"{CHECKPOINT_VERSION} file"
-            )
-        if state["config"] != cfg.resumable_dict():
-            diff = sorted(
-                k
-                for k in set(state["config"]) | set(cfg.resumable_dict())
-                if state["config"].get(k) != cfg.resumable_dict().get(k)
-            )
-            raise ConfigError(
-                f"{where} was written with other settings ({', '.join(diff)} differ); resume "
-                "with the same ones (only --steps and the validation interval may change)"
-            )
-        steps = int(state["steps"])
-        self._make_env(steps)
-        cls = learner_class(cfg.learner)
+        ckpt = self.checkpoint()
+        loaded = ckpt.load()
+        if loaded is None:
+            raise PeerCheckpointError(f"no peer checkpoint in {ckpt.path} to resume")
+        _, state = loaded
+        reading = ckpt.file(MODEL_FILE)
         try:
-            self.model = cls.load(where / "model.zip", env=self.env, device="cpu")
+            steps = int(state["steps"])
+            self._make_env(steps)
+            cls = learner_class(cfg.learner)
+            self.model = cls.load(reading, env=self.env, device="cpu")
             if cfg.learner == "dqn":
-                self.model.load_replay_buffer(where / "replay_buffer.pkl")
-        except (OSError, ValueError, KeyError) as exc:
-            raise PeerCheckpointError(f"cannot load the checkpoint in {where}: {exc}") from None
-        # SB3's load re-seeds everything with the run seed; a resumed run is seeded from the
-        # run seed and its step count instead, so it does not replay the first run's draws.
-        self.model.set_random_seed(derived_seed(cfg.seed, steps))
-        if self.decisions != int(state["decisions"]):
-            raise PeerCheckpointError(
-                f"{where}: the model has made {self.decisions} decisions, state.json says "
-                f"{state['decisions']}"
-            )
-        self.curve = [(int(s), float(r), int(p)) for s, r, p in state["curve"]]
-        self.eval_periods = int(state["eval_periods"])
-        self.next_eval = int(state["next_eval"])
-        self.wall = float(state["wall"])
-        self.train_seconds = float(state["train_seconds"])
-        self._counter.episodes, self._counter.goals = int(state["episodes"]), int(state["goals"])
-        if isinstance(self.env, FeatureVecEnv) and state.get("start_rng"):
-            self.env.rng.bit_generator.state = state["start_rng"]
+                reading = ckpt.file(BUFFER_FILE)
+                self.model.load_replay_buffer(reading)
+            reading = ckpt.file("state.json")
+            # SB3's load re-seeds everything with the run seed; a resumed run is seeded from the
+            # run seed and its step count instead, so it does not replay the first run's draws.
+            self.model.set_random_seed(derived_seed(cfg.seed, steps))
+            if self.decisions != int(state["decisions"]):
+                raise PeerCheckpointError(
+                    f"{ckpt.folder}: the model has made {self.decisions} decisions, its state "
+                    f"says {state['decisions']}"
+                )
+            self.curve = [(int(s), float(r), int(p)) for s, r, p in state["curve"]]
+            self.eval_periods = int(state["eval_periods"])
+            self.next_eval = int(state["next_eval"])
+            self.wall = float(state["wall"])
+            self.train_seconds = float(state["train_seconds"])
+            self._counter.episodes = int(state["episodes"])
+            self._counter.goals = int(state["goals"])
+            if isinstance(self.env, FeatureVecEnv) and state.get("start_rng"):
+                self.env.rng.bit_generator.state = state["start_rng"]
+        except LfeError:
+            raise
+        except READ_ERRORS as exc:  # a damaged model, buffer or state
+            raise ckpt.unreadable(exc, reading) from None
 
     # -- the whole run ---------------------------------------------------------------------------
     def fit(self, *, resume: bool = False) -> dict:
@@ -397,10 +389,7 @@ class PeerRun:
 
         require_sb3()
         cfg = self.config
-        resumed = resume and (
-            self.checkpoint_dir.exists()
-            or self.checkpoint_dir.with_name(self.checkpoint_dir.name + ".old").exists()
-        )
+        resumed = resume and self.checkpoint().exists()
         if resumed:
             self.load_checkpoint()
             if self.progress:

@@ -6,29 +6,40 @@ on exact features, from the same seeded held-out placements
 (``sim_render.harness.protocol.HELD_OUT_SEED``): ``visible`` ones and ``anywhere`` ones. The
 rows, scales and output files are described in ``lfe reproduce --help`` and docs/results.md.
 
-``reproduce(out, scale=...)`` runs every step into ``out`` through one ``RunCache``
-(``sim_render.harness.cache``): one file per finished build and evaluation under ``out/rows/``,
-the policies under ``out/policies/``; an interrupted run continues where it stopped. The
-Markdown rendering is ``sim_render.harness.table1``.
+``reproduce(out, scale=...)`` runs every step into ``out`` through the project's one
+cache/resume mechanism (``lfe_vision.checkpoint.RunCache``): one file per finished build and
+evaluation under ``out/rows/``, the policies under ``out/policies/``; an interrupted run
+continues where it stopped, inside a build or a training too (their checkpoints). The scales
+are ``sim_render.harness.table1_scales``, the steps that make each row's policy
+``sim_render.harness.table1_policies``, the Markdown rendering ``sim_render.harness.table1``.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from lfe_vision.curves import builder_curve, learner_curve
-from lfe_vision.jsonfile import atomic_path, write_json, write_text_atomic
+from lfe_vision.checkpoint import RunCache
+from lfe_vision.curves import builder_curve
+from lfe_vision.jsonfile import json_default, write_json, write_text_atomic
 from lfe_vision.outputs import locks_outputs
 from lfe_vision.policies import load_policy_dict, rule_from_dict
-from lfe_vision.states.builder import builder_defaults
-from sim_render.harness.cache import RunCache, json_default
 from sim_render.harness.protocol import HELD_OUT_SEED
 from sim_render.harness.provenance import provenance
 from sim_render.harness.table1 import PAPER, failures_markdown, markdown_from_json, table_markdown
+from sim_render.harness.table1_policies import (
+    build_kd,
+    build_map,
+    build_paper,
+    peers_available,
+    rule_alone,
+    train_peer_row,
+    train_previous_work,
+)
+from sim_render.harness.table1_scales import SCALES, Scale, scale_scene
 
 __all__ = [
     "LABELS",
@@ -79,293 +90,8 @@ LABELS = {
 #: Rows whose controller a hand-written rule helps (PolicyConfig fields they run with).
 RULE_ROWS = {"rule": {"fallback": "line_up"}, "default_rule": {"fallback": "line_up"}}
 
-#: The builder's own defaults (the full scale takes them, never re-declares them).
-BUILDER_DEFAULTS = builder_defaults()
-
-
-@dataclass(frozen=True)
-class Scale:
-    """How much work each method gets (see the module docstring)."""
-
-    name: str
-    starts: int  # builder start placements per level (paper, gaussian)
-    split_starts: int  # the same for split mode
-    max_levels: int
-    min_points: int  # builder minimum points per state (and kd minimum leaf size)
-    min_trials: int
-    max_trial_steps: int  # builder trial step limit (its default: 150)
-    q_steps: int  # Q-learning search steps (per grid setting)
-    q_grid: bool
-    q_batch: int
-    q_eval_episodes: int  # validation placements of the Q-learning curve
-    q_evals: int  # evaluations over the run (the learning curve's points)
-    episodes: int  # rendered held-out episodes per method from visible placements
-    episodes_anywhere: int  # ... and from anywhere placements
-    fast_episodes: int  # exact-feature episodes (visible and anywhere) per method, 0 = skip
-    episode_limit: int | None = None  # step limit of evaluation episodes (None: the scene's)
-    workers: int | None = None  # rendering processes (None: all cores)
-    lean_starts: int = 30  # start placements per level of the ``lean`` row
-    coverage_samples: int = 200  # feasible starts of the builder's coverage checks
-    figure_grid: int = 36  # Figure 5 grid points per axis
-    peer_steps: int = 1_500_000  # training steps of each peer (PPO, DQN)
-    peer_eval_episodes: int = 100  # the peers' validation placements (Q-learning's)
-
-
-SCALES = {
-    "tiny": Scale(
-        "tiny", starts=16, split_starts=16, max_levels=2, min_points=10, min_trials=2,
-        max_trial_steps=150, q_steps=4_096, q_grid=False, q_batch=32, q_eval_episodes=4,
-        q_evals=2, episodes=1, episodes_anywhere=1, fast_episodes=4, episode_limit=30,
-        workers=1, figure_grid=12, lean_starts=12, coverage_samples=30, peer_steps=2_048,
-        peer_eval_episodes=4,
-    ),
-    "small": Scale(
-        "small", starts=40, split_starts=40, max_levels=4, min_points=20, min_trials=5,
-        max_trial_steps=150, q_steps=150_000, q_grid=False, q_batch=128, q_eval_episodes=40,
-        q_evals=6, episodes=10, episodes_anywhere=10, fast_episodes=100, lean_starts=20,
-        coverage_samples=100, peer_steps=40_000, peer_eval_episodes=40,
-    ),
-    "full": Scale(
-        "full", starts=BUILDER_DEFAULTS["starts_per_level"],
-        split_starts=2 * BUILDER_DEFAULTS["starts_per_level"],
-        max_levels=BUILDER_DEFAULTS["max_levels"], min_points=BUILDER_DEFAULTS["min_points"],
-        min_trials=BUILDER_DEFAULTS["min_trials"],
-        max_trial_steps=BUILDER_DEFAULTS["max_trial_steps"], q_steps=5_000_000, q_grid=True,
-        q_batch=128, q_eval_episodes=100, q_evals=20, episodes=300, episodes_anywhere=300,
-        fast_episodes=300, coverage_samples=BUILDER_DEFAULTS["coverage_samples"],
-    ),
-}  # fmt: skip
-
-
-# -- building / learning -------------------------------------------------------------------------
-def _build(
-    runner: Any,
-    scale: Scale,
-    mode: str,
-    boundary: str,
-    policy_path: Path,
-    say,
-    coverage: str = "states",
-) -> tuple[dict, Any]:
-    """Run the ellipsoid builder on ``runner``, save its map; return (row info, builder)."""
-    from lfe_vision.states.builder import StateSpaceBuilder
-
-    t0 = time.perf_counter()
-    builder = StateSpaceBuilder(
-        mode=mode,
-        boundary=boundary,
-        starts_per_level=scale.split_starts if mode == "split" else scale.starts,
-        max_levels=scale.max_levels,
-        min_points=scale.min_points,
-        min_trials=scale.min_trials,
-        max_trial_steps=scale.max_trial_steps,
-        coverage=coverage,
-        coverage_samples=scale.coverage_samples,
-        seed=0,
-        progress=lambda s: say("    " + s),
-    ).fit(runner)
-    wall = time.perf_counter() - t0
-    builder.state_map_.save(policy_path)
-    smap = builder.state_map_
-    info = {
-        "policy": str(policy_path),
-        "n_states": len(smap),
-        "views": smap.view_counts(),
-        "search_steps": builder.search_steps_,
-        "coverage": builder.coverage_,
-        "coverage_measure": coverage,
-        "state_coverage": builder.state_coverage_,
-        "view_coverage": builder.view_coverage_,
-        "coverage_steps": builder.coverage_steps_,
-        "stopped_because": builder.stopped_because_,
-        "levels": len(builder.report_),
-        "level_reports": [asdict(r) for r in builder.report_],
-        "states": [
-            {"key": k, "action": st["action"], "level": st["level"], **st["stats"]}
-            for k, st in zip(_key_names(smap), smap.to_dict()["states"], strict=True)
-        ],
-        "wall_seconds": wall,
-    }
-    return info, builder
-
-
-def _key_names(smap: Any) -> list[str]:
-    from lfe_vision.states.views import KEY_NAMES
-
-    return [KEY_NAMES[s.key] for s in smap.states]
-
-
-def _build_paper(runner: Any, scale: Scale, out: Path, say) -> dict:
-    import numpy as np
-
-    path = out / "policies" / "paper.json"
-    info, builder = _build(runner, scale, "paper", "concentration", path, say)
-    pos = builder.positives_
-    with atomic_path(out / "policies" / "paper.positives.npz") as tmp, tmp.open("wb") as f:
-        np.savez(f, **asdict(pos))
-    info["positives"] = int(len(pos.actions))
-    return info
-
-
-def _build_kd(scale: Scale, out: Path, paper: dict, say) -> dict:
-    import numpy as np
-
-    from lfe_vision.baselines.kdtree import KdConfig, KdStates
-
-    t0 = time.perf_counter()
-    with np.load(out / "policies" / "paper.positives.npz") as pos:
-        both = pos["keys"] == 0  # kd leaves partition the both-in-view vectors
-        kd = KdStates.fit(
-            pos["vectors"][both],
-            pos["actions"][both],
-            pos["levels"][both],
-            KdConfig(min_leaf=scale.min_points),
-        )
-    fit = time.perf_counter() - t0
-    kd.metadata.update({"search_steps": paper["search_steps"], "source": paper["policy"]})
-    path = kd.save(out / "policies" / "kd.json")
-    say(f"    {len(kd)} leaves from {kd.metadata['points']:,} kept vectors in {fit:.1f} s")
-    return {
-        "policy": str(path),
-        "n_states": len(kd),
-        "search_steps": paper["search_steps"],
-        "wall_seconds": paper["wall_seconds"] + fit,
-        "fit_seconds": fit,
-        "points": kd.metadata["points"],
-    }
-
-
-def _rule_alone(out: Path) -> dict:
-    """The ``rule`` ablation's policy: a state map with no states, so the rule drives alone."""
-    from lfe_vision.states.statemap import StateMap
-
-    path = StateMap([], {"note": "empty map: the line_up rule alone (ablation)"}).save(
-        out / "policies" / "rule.json"
-    )
-    return {"policy": str(path), "n_states": 0, "search_steps": 0, "wall_seconds": 0.0}
-
-
-def train_previous_work(scale: Scale, out: Path, say, q_table: Path | None = None) -> dict:
-    """Q-learning on the 319 hand-made states (``lfe qlearn``), or a given trained table."""
-    from lfe_vision.baselines.qpolicy import QTablePolicy
-    from sim_render.harness.qlearn import qlearn
-
-    if q_table is not None:
-        pol = QTablePolicy.load(q_table)
-        rep = pol.report
-        if "search_steps" not in rep:
-            from lfe_vision.errors import ConfigError
-
-            raise ConfigError(f"{q_table} has no training report (search_steps); train it again")
-        say(f"    reusing {q_table}: {rep['search_steps']:,} search steps to the plateau")
-        return {
-            "policy": str(q_table),
-            "n_states": int(rep.get("n_states", 319)),
-            "search_steps": int(rep["search_steps"]),
-            "wall_seconds": float(rep.get("wall_seconds", float("nan"))),
-            "reused": True,
-            "report": {k: v for k, v in rep.items() if k != "curve"},
-            "curve": learner_curve(rep.get("curve") or []),
-        }
-    from lfe_vision.baselines.qlearning import QLearningConfig
-
-    cfg = QLearningConfig(
-        total_steps=scale.q_steps,
-        batch_size=scale.q_batch,
-        eval_interval=max(scale.q_batch, scale.q_steps // scale.q_evals),
-        seed=0,
-    )
-    path = out / "policies" / "previous.json"
-    t0 = time.perf_counter()
-    rep = qlearn(
-        path,
-        cfg,
-        grid=scale.q_grid,
-        resume=True,
-        eval_episodes=scale.q_eval_episodes,
-        test_episodes=max(1, scale.fast_episodes),
-        progress=lambda s: say("    " + s),
-    )
-    return {
-        "policy": str(path),
-        "n_states": int(rep["n_states"]),
-        "search_steps": int(rep["search_steps"]),
-        "wall_seconds": time.perf_counter() - t0,
-        "states_visited": rep["states_visited"],
-        "plateau": rep["plateau"],
-        "best": rep["best"],
-        "grid": rep["grid"],
-        "curve": learner_curve(rep["curve"]),
-    }
-
-
-def peers_available() -> str | None:
-    """None when the ``[peers]`` extra is installed, else the one line saying how to add it."""
-    from lfe_vision.baselines.peers import PeerPolicyError, require_sb3
-
-    try:
-        require_sb3()
-    except PeerPolicyError:
-        from lfe_vision.baselines.peers import INSTALL_HINT
-
-        return f"PPO and DQN rows left out: Stable-Baselines3 is not installed; {INSTALL_HINT}"
-    return None
-
-
-def train_peer_row(
-    learner: str, scale: Scale, out: Path, say, peers_from: Path | None = None
-) -> dict:
-    """One peer (``lfe peers``) at the scale's budget, or a given trained one (``peers_from``).
-
-    Trains into ``out/policies/LEARNER/`` and resumes from its checkpoint after an interrupt.
-    """
-    from lfe_vision.baselines.peers import PeerPolicy
-
-    if peers_from is not None:
-        path = Path(peers_from) / learner / "policy.json"
-        rep = PeerPolicy.load(path).report
-        say(f"    reusing {path}: {rep['search_steps']:,} search steps to the plateau")
-        reused = True
-    else:
-        from lfe_vision.baselines.peer_config import peer_config
-        from sim_render.harness.peer_training import train_peer
-
-        cfg = peer_config(
-            learner,
-            steps=scale.peer_steps,
-            eval_episodes=scale.peer_eval_episodes,
-            eval_interval=max(1, scale.peer_steps // 12),
-        )
-        folder = out / "policies" / learner
-        rep = train_peer(
-            cfg,
-            folder,
-            resume=(folder / "checkpoint").exists(),
-            test_episodes=0,  # Table 1 measures every row on the same held-out placements
-            progress=lambda line: say("    " + line.strip()),
-        )
-        path, reused = folder / "policy.json", False
-    return {
-        "policy": str(path),
-        "n_states": 0,
-        "states_note": "none (a network)",
-        "search_steps": int(rep["search_steps"]),
-        "wall_seconds": float(rep["wall_seconds"]),
-        "reused": reused,
-        "training_steps": int(rep["steps"]),
-        "plateau": rep["plateau"],
-        "curve": learner_curve(rep["curve"]),
-    }
-
 
 # -- evaluation ----------------------------------------------------------------------------------
-def _scene(scale: Scale):
-    from sim_render import SceneConfig
-
-    cfg = SceneConfig()
-    return replace(cfg, max_steps=scale.episode_limit) if scale.episode_limit else cfg
-
-
 def _evaluate_rendered(
     policy_path: str, scale: Scale, say, policy: dict | None = None, backend: Any = None
 ) -> dict:
@@ -383,7 +109,7 @@ def _evaluate_rendered(
     from sim_render import PlacementSampler
     from sim_render.harness.episodes import EpisodeSpec, run_episodes
 
-    cfg = _scene(scale)
+    cfg = scale_scene(scale)
     sets = {
         "visible": PlacementSampler(cfg, "visible").sample(scale.episodes, seed=HELD_OUT_SEED),
         "anywhere": PlacementSampler(cfg, "anywhere").sample(
@@ -423,7 +149,7 @@ def _evaluate_fast(policy_path: str, n: int, scale: Scale, policy: dict | None =
     from sim_render import PlacementSampler
     from sim_render.harness.policy_eval import run_policy_fast
 
-    cfg = _scene(scale)
+    cfg = scale_scene(scale)
     out: dict[str, Any] = {}
     t0 = time.perf_counter()
     for kind in ("visible", "anywhere"):
@@ -503,11 +229,11 @@ def reproduce(
         if key == "previous":
             return train_previous_work(scale, out, say, q_table)
         if key == "paper":
-            return _build_paper(runner(), scale, out, say)
+            return build_paper(runner(), scale, out, say)
         if key == "kd":
-            return _build_kd(scale, out, built["paper"], say)
+            return build_kd(scale, out, built["paper"], say)
         if key == "rule":
-            return _rule_alone(out)
+            return rule_alone(out)
         if key == "default_rule":
             return {**built["default"], "wall_seconds": built["default"]["wall_seconds"]}
         if key in PEER_METHODS:
@@ -515,9 +241,9 @@ def reproduce(
         if key in ("default", "lean"):
             sc = replace(scale, starts=scale.lean_starts) if key == "lean" else scale
             path = out / "policies" / f"{key}.json"
-            return _build(runner(), sc, "paper", "concentration", path, say, "closed_loop")[0]
+            return build_map(runner(), sc, "paper", "concentration", path, say, "closed_loop")[0]
         mode, boundary = ("split", "concentration") if key == "split" else ("paper", "gaussian")
-        return _build(runner(), scale, mode, boundary, out / "policies" / f"{key}.json", say)[0]
+        return build_map(runner(), scale, mode, boundary, out / "policies" / f"{key}.json", say)[0]
 
     # The paper-mode build comes before kd, which partitions its trials.
     try:
@@ -569,7 +295,7 @@ def reproduce(
         "version": 1,
         "scale": asdict(scale),
         "held_out_seed": HELD_OUT_SEED,
-        "episode_limit": _scene(scale).max_steps,
+        "episode_limit": scale_scene(scale).max_steps,
         "rows": rows,
         "paper": [
             {"method": k, "n_states": s, "search_steps": st, "success_rate": r / 100}
@@ -596,7 +322,7 @@ def _failures(built: dict, scale: Scale) -> dict:
     from sim_render import PlacementSampler
     from sim_render.harness.failures import failure_breakdown
 
-    cfg = _scene(scale)
+    cfg = scale_scene(scale)
     n = max(scale.fast_episodes, 1)
     out: dict[str, Any] = {}
     for key in ("default", "rule"):

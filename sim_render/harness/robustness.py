@@ -24,9 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lfe_vision.jsonfile import atomic_path, write_json, write_text_atomic
+from lfe_vision.checkpoint import RunCache
+from lfe_vision.jsonfile import atomic_path, json_default, write_json, write_text_atomic
 from lfe_vision.outputs import locks_outputs
-from sim_render.harness.cache import RunCache, json_default
 from sim_render.harness.provenance import provenance
 
 #: Variants of every method: perception without and with Kalman smoothing.

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from lfe_vision.jsonfile import write_figure
+
 #: Rows drawn as lines of points (learners) and as level markers (builders).
 LEARNER_ROWS = ("previous", "ppo", "dqn")
 
@@ -158,8 +160,7 @@ def plot_learning_curves(table: dict, path: str | Path) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
+    path = write_figure(fig, path)
     plt.close(fig)
     return path
 

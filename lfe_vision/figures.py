@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from lfe_vision.actions import N_ACTIONS, Action
-from lfe_vision.jsonfile import write_json
+from lfe_vision.jsonfile import write_figure, write_json
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 
 #: One colour (RGB 0..255) per action, in action-id order: FF FS FB SF SS SB BF BS BB.
@@ -122,7 +122,7 @@ def plot_figure5(
     if counts:
         ax.legend(loc="upper left", fontsize=8, markerscale=3)
     fig.tight_layout()
-    fig.savefig(path)
+    write_figure(fig, path)
     plt.close(fig)
     return {
         "path": str(path),
@@ -152,18 +152,14 @@ def write_figure5(
 
 def log_figure5(state_map: StateMap, path: str | Path, *, levels: tuple[int, ...] = (1, 2)):
     """A Rerun recording with ``figure5/level_L`` = the states of levels <= L as Ellipsoids3D."""
-    import rerun as rr
-
+    from lfe_vision.rrd import rrd_file
     from lfe_vision.viz import state_slices
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream("lfe_figure5", recording_id="figure5")
-    rec.save(path)
-    for lv in levels:
-        sub = StateMap([s for s in state_map.states if s.level <= lv])
-        slices = state_slices(sub) if len(sub) else None
-        if slices is not None:
-            rec.log(f"figure5/level_{lv}", slices, static=True)
-    rec.flush(timeout_sec=10.0)
+    with rrd_file(path, "lfe_figure5", recording_id="figure5") as rec:
+        for lv in levels:
+            sub = StateMap([s for s in state_map.states if s.level <= lv])
+            slices = state_slices(sub) if len(sub) else None
+            if slices is not None:
+                rec.log(f"figure5/level_{lv}", slices, static=True)
     return path

@@ -1,7 +1,8 @@
 """Saved files: the project's one atomic writer, and JSON reads whose errors name the file.
 
 Every file the project writes goes through ``atomic_path`` (or ``write_text_atomic``,
-``write_bytes_atomic``, ``write_json`` on top of it): the content goes to a unique temporary
+``write_bytes_atomic``, ``write_json``, ``write_figure`` on top of it; Rerun recordings through
+``lfe_vision.rrd.rrd_file``): the content goes to a unique temporary
 name beside the target (``.NAME.XXXXXX.tmp``, so two processes never share one) and is renamed
 over ``NAME`` in one step, so an interrupted save never leaves a half-written file in place of a
 good one, and a failed write leaves no temporary file behind.
@@ -62,6 +63,15 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     return Path(path)
+
+
+def write_figure(fig: Any, path: str | Path, **savefig: Any) -> Path:
+    """Save the Matplotlib figure ``fig`` to ``path`` atomically (format from the suffix)."""
+    path = Path(path)
+    fmt = savefig.pop("format", path.suffix.lstrip(".") or "png")
+    with atomic_path(path) as tmp, tmp.open("wb") as fh:
+        fig.savefig(fh, format=fmt, **savefig)
+    return path
 
 
 def json_default(x: Any) -> Any:

@@ -67,3 +67,49 @@ def test_two_temporary_names_differ(tmp_path):
         b.write_text("b")
     assert target.read_text() == "a"  # the outer block renames last
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]
+
+
+# -- figures and Rerun recordings go through the same writer -------------------------------------
+def test_write_figure_is_atomic(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lfe_vision.jsonfile import write_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [1, 0])
+    path = write_figure(fig, tmp_path / "plot.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    before = path.read_bytes()
+
+    class Broken:
+        def savefig(self, fh, **kwargs):
+            fh.write(b"half a png")
+            raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError, match="No space left"):
+        write_figure(Broken(), path)
+    assert path.read_bytes() == before and sorted(tmp_path.iterdir()) == [path]
+    plt.close(fig)
+
+
+def test_a_recording_is_whole_or_the_old_file_stays(tmp_path):
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    from lfe_vision.rrd import rrd_file
+
+    path = tmp_path / "r.rrd"
+    with rrd_file(path, "lfe_test", recording_id="one") as rec:
+        for i in range(20):
+            rec.set_time("step", sequence=i)
+            rec.log("value", rr.Scalars(float(i)))
+    paths = {c.entity_path for c in RrdReader(str(path)).stream().to_chunks()}
+    assert "/value" in paths
+    before = path.read_bytes()
+    with pytest.raises(KeyboardInterrupt), rrd_file(path, "lfe_test", recording_id="two") as rec:
+        rec.log("value", rr.Scalars(1.0))
+        raise KeyboardInterrupt  # Ctrl-C half way: the old recording stays, no partial file
+    assert path.read_bytes() == before and sorted(tmp_path.iterdir()) == [path]

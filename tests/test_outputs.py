@@ -329,3 +329,35 @@ def test_a_truncated_checkpoint_is_the_loaders_error(tmp_path: Path, make, keep)
     with pytest.raises(StateMapError, match=r"without --resume") as info:
         load()
     assert npz.name in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("argv", "target", "kind"),
+    [
+        (["bench", "sim", "--quick", "--repeats", "1", "--out", "{t}"], "bench.json", "file"),
+        (["demo", "--out", "{t}"], "demo", "dir"),
+        (
+            ["dataset", "view", str(ROOT / "datasets/reference/reference_clean"), "--rrd", "{t}"],
+            "view.rrd",
+            "file",
+        ),
+    ],
+    ids=["bench", "demo", "dataset-view"],
+)
+def test_every_other_writer_is_locked_too(tmp_path, capsys, monkeypatch, argv, target, kind):
+    """``lfe bench --out``, ``lfe demo --out`` and ``lfe dataset view --rrd`` take the lock."""
+    from lfe_vision.tools import cli
+
+    path = tmp_path / target
+    holder = _hold(tmp_path, path, "lfe holder", kind)
+    try:
+        monkeypatch.setattr(cli, "SUBCOMMANDS", (argv[0],))
+        t0 = time.perf_counter()
+        assert cli.main([a.format(t=path) for a in argv]) == 2
+        assert time.perf_counter() - t0 < 5.0  # refused before any long work
+    finally:
+        holder.kill()
+        holder.wait()
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"lfe {argv[0]}: error: ")
+    assert f"{path} is being written by pid {holder.pid} (lfe holder)" in err

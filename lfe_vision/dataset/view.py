@@ -24,6 +24,8 @@ import rerun as rr
 from lfe_vision.dataset.format import SEGMENTATION_LABELS
 from lfe_vision.dataset.reader import Dataset
 from lfe_vision.features import FEATURE_NAMES, Features
+from lfe_vision.outputs import output_lock
+from lfe_vision.rrd import rrd_file
 from lfe_vision.viz import field_lines
 
 #: Colours of the segmentation labels in the viewer.
@@ -71,9 +73,21 @@ def export_rerun(
     for index in indices:
         ds[index]  # DatasetError naming the dataset before anything is written
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream("lfe_dataset", recording_id=f"{ds.name}-{ds.seed}")
-    rec.save(path)
+    recording = rrd_file(path, "lfe_dataset", recording_id=f"{ds.name}-{ds.seed}")
+    with output_lock(path, kind="file", option="--rrd"), recording as rec:
+        _log_dataset(rec, ds, indices, perception, jpeg_quality, segmentation)
+    return path
+
+
+def _log_dataset(
+    rec: rr.RecordingStream,
+    ds: Dataset,
+    indices: list[int],
+    perception: FeatureExtractor | None,
+    jpeg_quality: int | None,
+    segmentation: bool,
+) -> None:
+    """Log each episode's frames, segmentation, true and perceived features and field map."""
     labels = [
         (k, name, LABEL_COLOURS.get(k, (255, 255, 255))) for k, name in SEGMENTATION_LABELS.items()
     ]
@@ -126,5 +140,3 @@ def export_rerun(
                 ),
             )
         rec.log(f"{base}/events", rr.TextLog(f"{ep.name}: {ep.outcome} after {len(ep)} frames"))
-    rec.flush(timeout_sec=30.0)
-    return path

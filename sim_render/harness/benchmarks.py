@@ -11,6 +11,9 @@ import json
 from pathlib import Path
 from types import SimpleNamespace
 
+from lfe_vision.jsonfile import write_text_atomic
+from lfe_vision.outputs import locks_outputs
+
 #: Benchmark targets: name -> module in ``sim_render.harness`` providing ``run(settings)``.
 TARGETS = {
     "sim": "bench_sim",
@@ -20,6 +23,7 @@ TARGETS = {
 }
 
 
+@locks_outputs(out="file")
 def run_benchmark(
     target: str,
     *,
@@ -43,9 +47,7 @@ def run_benchmark(
         raise ConfigError(f"--backend {backend} applies to the dataset benchmark only")
     result = module.run(SimpleNamespace(repeats=repeats, quick=quick, backend=backend))
     if out is not None:
-        out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+        write_text_atomic(out, json.dumps(result, indent=2, sort_keys=True) + "\n")
     return result
 
 

@@ -11,7 +11,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from lfe_vision.outputs import locks_outputs
 
+
+@locks_outputs(out="dir")
 def run_demo(
     out: Path,
     *,
@@ -87,6 +90,7 @@ def write_onboard_frames(smap, folder: Path, *, seed: int) -> int:
     """One ``visible`` episode's onboard frames as lossless PNGs in ``folder``; returns how many."""
     import cv2
 
+    from lfe_vision.jsonfile import write_bytes_atomic
     from sim_render import PlacementSampler, SceneConfig
     from sim_render.harness.episodes import EpisodeSpec, episode_steps
 
@@ -97,10 +101,8 @@ def write_onboard_frames(smap, folder: Path, *, seed: int) -> int:
     place = PlacementSampler(cfg, "visible").sample(1, seed=seed)[0]
     n_frames = 0
     for rec in episode_steps(EpisodeSpec(cfg, smap.to_dict()), place, 0):
-        cv2.imwrite(
-            str(folder / f"onboard_{rec['step']:04d}.png"),
-            cv2.cvtColor(rec["frame"], cv2.COLOR_RGB2BGR),
-        )
+        _, png = cv2.imencode(".png", cv2.cvtColor(rec["frame"], cv2.COLOR_RGB2BGR))
+        write_bytes_atomic(folder / f"onboard_{rec['step']:04d}.png", png.tobytes())
         n_frames += 1
     return n_frames
 

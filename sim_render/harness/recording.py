@@ -16,6 +16,7 @@ import numpy as np
 import rerun as rr
 
 from lfe_vision.features import FEATURE_NAMES
+from lfe_vision.rrd import rrd_file
 from lfe_vision.states.statemap import StateMap
 from lfe_vision.viz import field_lines, state_slices
 from sim_render.config import SceneConfig
@@ -39,16 +40,29 @@ def record_episodes(
     ``policy``: PolicyConfig fields overriding the map's own.
     """
     from lfe_vision.perception import PerceptionConfig
-    from sim_render.render import Renderer
-    from sim_render.sim import SoccerSim
 
     cfg = config or SceneConfig()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     pcfg = PerceptionConfig.load(perception).to_dict() if perception else None
     spec = EpisodeSpec(cfg, state_map.to_dict(), pcfg, policy=policy)
-    rec = rr.RecordingStream("lfe_replay", recording_id=f"replay-{seed}")
-    rec.save(path)
+    with rrd_file(path, "lfe_replay", recording_id=f"replay-{seed}") as rec:
+        _log_episodes(rec, state_map, spec, placements, episodes, seed)
+    return path
+
+
+def _log_episodes(
+    rec: rr.RecordingStream,
+    state_map: StateMap,
+    spec: EpisodeSpec,
+    placements: str,
+    episodes: int,
+    seed: int,
+) -> None:
+    """Run the episodes and log each step: camera, features, state, action, the field map."""
+    from sim_render.render import Renderer
+    from sim_render.sim import SoccerSim
+
+    cfg = spec.config
     slices = state_slices(state_map)
     if slices is not None:
         rec.log("states/slices", slices, static=True)
@@ -102,5 +116,3 @@ def record_episodes(
                 f"{base}/events",
                 rr.TextLog(f"{last['outcome'].name} after {int(last['step']) + 1} steps"),
             )
-    rec.flush(timeout_sec=60.0)
-    return path

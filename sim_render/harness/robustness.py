@@ -25,7 +25,12 @@ from pathlib import Path
 from typing import Any
 
 from lfe_vision.checkpoint import RunCache
-from lfe_vision.jsonfile import atomic_path, json_default, write_json, write_text_atomic
+from lfe_vision.jsonfile import (
+    json_default,
+    write_figure,
+    write_json,
+    write_text_atomic,
+)
 from lfe_vision.outputs import locks_outputs
 from sim_render.harness.provenance import provenance
 
@@ -450,8 +455,7 @@ def plot(report: dict, out: Path) -> list[str]:
         ax.legend(fontsize=8, loc="lower left")
         fig.tight_layout()
         path = out / f"{sw['name']}.png"
-        with atomic_path(path) as tmp, tmp.open("wb") as f:
-            fig.savefig(f, format="png")
+        write_figure(fig, path)
         plt.close(fig)
         paths.append(str(path))
     return paths

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from lfe_vision.outputs import locks_outputs
+from lfe_vision.rrd import rrd_file
 
 
 def _evaluate(perception: Any, frames: np.ndarray, truth: np.ndarray) -> dict[str, Any]:
@@ -32,24 +33,20 @@ def write_rrd(path: Path, frameset: Any, perception: Any) -> Path:
     from lfe_vision.perception.viz import log_debug
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream("lfe_tune", recording_id=f"tune-{frameset.seed}")
-    rec.save(str(path))
-    rec.log(
-        "perception/image/ball_mask",
-        rr.AnnotationContext([(1, "ball", (255, 40, 40))]),
-        static=True,
-    )
-    rec.log(
-        "perception/image/goal_mask",
-        rr.AnnotationContext([(2, "goal", (40, 80, 255))]),
-        static=True,
-    )
-    for i, frame in enumerate(frameset.frames):
-        rec.set_time("frame", sequence=i)
-        log_debug(rec, frame, perception.debug(frame), truth=frameset.truth[i])
-    rec.flush(timeout_sec=30.0)
-    rec.disconnect()
+    with rrd_file(path, "lfe_tune", recording_id=f"tune-{frameset.seed}") as rec:
+        rec.log(
+            "perception/image/ball_mask",
+            rr.AnnotationContext([(1, "ball", (255, 40, 40))]),
+            static=True,
+        )
+        rec.log(
+            "perception/image/goal_mask",
+            rr.AnnotationContext([(2, "goal", (40, 80, 255))]),
+            static=True,
+        )
+        for i, frame in enumerate(frameset.frames):
+            rec.set_time("frame", sequence=i)
+            log_debug(rec, frame, perception.debug(frame), truth=frameset.truth[i])
     return path
 
 

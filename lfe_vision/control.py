@@ -42,7 +42,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from lfe_vision.actions import Action
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, check_keys
 from lfe_vision.features import Features, is_right
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 
@@ -89,10 +89,7 @@ class PolicyConfig:
         """Fields from a dict, with a ConfigError naming unknown or bad ones."""
         if not isinstance(d, dict):
             raise ConfigError(f"{source} must be a JSON object of PolicyConfig fields, got {d!r}")
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{source} has unknown fields {unknown}; known: {sorted(known)}")
+        check_keys(d, cls.__dataclass_fields__, what="PolicyConfig", source=source)
         return cls(**d)
 
 

@@ -5,6 +5,9 @@ Every error names the value that was wrong, so a user can fix the input without 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import Any
+
 
 class LfeError(Exception):
     """Base class of every error raised on purpose by lfe-vision or sim_render."""
@@ -52,3 +55,29 @@ class OutputError(LfeError):
 
 class OutputLockedError(OutputError):
     """Another live ``lfe`` process is writing the same output (it holds the output's lock)."""
+
+
+def check_keys(
+    given: Iterable[Any],
+    known: Iterable[Any],
+    *,
+    what: str = "",
+    source: str | None = None,
+    error: type[Exception] = ConfigError,
+) -> None:
+    """Refuse keys of ``given`` (a mapping or any iterable of keys) that are not in ``known``.
+
+    The one wording of the check, everywhere a settings mapping is read::
+
+        [<source>: ]unknown <what> key(s) ['bad', ...]; known: ['a', 'b', ...]
+
+    Both lists are sorted (by ``str``, so mixed key types do not fail). ``what`` names the kind
+    of settings (``"SceneConfig"``; empty for plain "key(s)"), ``source`` where they came from
+    (a file, an option), ``error`` the error class to raise.
+    """
+    known_set = set(known)
+    unknown = sorted(set(given) - known_set, key=str)
+    if unknown:
+        noun = f"{what} key(s)" if what else "key(s)"
+        where = f"{source}: " if source else ""
+        raise error(f"{where}unknown {noun} {unknown}; known: {sorted(known_set, key=str)}")

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, check_keys
 from lfe_vision.features import IMAGE_HEIGHT, IMAGE_WIDTH
 
 RGB = tuple[float, float, float]
@@ -148,9 +148,6 @@ class SceneConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> SceneConfig:
         """Build a config from a dict, naming any unknown key."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ConfigError(f"unknown SceneConfig key(s) {unknown}; known keys: {sorted(known)}")
+        check_keys(values, (f.name for f in dataclasses.fields(cls)), what="SceneConfig")
         clean = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
         return cls(**clean)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, check_keys
 from lfe_vision.features import Features, stack
 from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.camera import GroundTruth
@@ -102,9 +102,7 @@ class FrameSet:
 
 
 def _check_mix(mix: Mapping[str, float]) -> dict[str, float]:
-    unknown = sorted(set(mix) - set(KINDS))
-    if unknown:
-        raise ConfigError(f"unknown frame kind(s) {unknown}; known kinds: {list(KINDS)}")
+    check_keys(mix, KINDS, what="frame kind")
     if any(not math.isfinite(v) or v < 0 for v in mix.values()) or sum(mix.values()) <= 0:
         raise ConfigError(f"mix fractions must be >= 0 with a positive sum, got {dict(mix)!r}")
     total = float(sum(mix.values()))

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, check_keys
 from sim_render.config import SceneConfig
 from sim_render.placement import Placement, PlacementSampler
 
@@ -68,9 +68,7 @@ class StartOptions:
             return self
         if not isinstance(options, dict):
             raise ConfigError(f"options must be a dict or None, got {type(options).__name__}")
-        unknown = sorted(set(options) - set(OPTION_KEYS))
-        if unknown:
-            raise ConfigError(f"unknown reset option(s) {unknown}; expected some of {OPTION_KEYS}")
+        check_keys(options, OPTION_KEYS, what="reset option")
         return StartOptions(
             kind=options.get("kind", self.kind),
             difficulty=options.get("difficulty", self.difficulty),

@@ -171,7 +171,7 @@ def test_bad_thresholds_are_named(kwargs, match):
 def test_thresholds_round_trip_and_unknown_field():
     th = Thresholds(ball_pos=50.0, goal_size=(30.0, 70.0))
     assert Thresholds.from_dict(th.to_dict()) == th
-    with pytest.raises(ConfigError, match="unknown threshold fields"):
+    with pytest.raises(ConfigError, match=r"unknown Thresholds key\(s\) \['bogus'\]; known: \["):
         Thresholds.from_dict({"ball_pos": 50.0, "bogus": 1})
 
 

@@ -48,7 +48,9 @@ def test_left_out_options_take_the_builders_defaults(tmp_path):
 
 
 def test_unknown_build_settings_are_refused(tmp_path):
-    with pytest.raises(ConfigError, match="unknown build settings"):
+    with pytest.raises(
+        ConfigError, match=r"unknown build key\(s\) \['strats'\]; known: \[.*'starts'"
+    ):
         build(tmp_path / "x.json", strats=3)
 
 

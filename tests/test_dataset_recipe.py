@@ -45,9 +45,9 @@ def test_toml_and_json_give_the_same_recipe(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("change", "match"),
     [
-        ({"episdes": 3}, r"unknown key 'episdes'"),
-        ({"policy": {"kind": "random", "hld": 2}}, r"unknown key 'policy.hld'"),
-        ({"randomise": {"nois": 1.0}}, r"unknown key 'randomise.nois'"),
+        ({"episdes": 3}, r"unknown key\(s\) \['episdes'\]"),
+        ({"policy": {"kind": "random", "hld": 2}}, r"unknown key\(s\) \['policy\.hld'\]"),
+        ({"randomise": {"nois": 1.0}}, r"unknown key\(s\) \['randomise\.nois'\]"),
         ({"scene": {"ball_radus": 0.1}}, r"scene: unknown SceneConfig key.*ball_radus"),
         ({"scene": {"ball_radius": -1.0}}, r"scene: ball_radius must be a positive"),
         ({"episodes": 0}, r"episodes must be an int in \[1, 100000\], got 0"),

@@ -50,7 +50,7 @@ def test_border_kinds_put_objects_at_the_border():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"mix": {"sideways": 1.0}}, r"unknown frame kind\(s\) \['sideways'\]"),
+        ({"mix": {"sideways": 1.0}}, r"unknown frame kind key\(s\) \['sideways'\]; known: "),
         ({"mix": {"visible": -1.0}}, "mix fractions must be >= 0 with a positive sum"),
     ],
 )

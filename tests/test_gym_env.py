@@ -166,7 +166,7 @@ def test_options_kind_placement_and_difficulty(env):
         ({"difficulty": (0.8, 0.2)}, r"difficulty must lie in \[0, 1\]"),
         ({"difficulty": "hard"}, "difficulty must be a number"),
         ({"placement": (0.0, 0.0, 0.0, 1.0, 0.0)}, "placement must be a sim_render.Placement"),
-        ({"speed": 2.0}, r"unknown reset option\(s\) \['speed'\]"),
+        ({"speed": 2.0}, r"unknown reset option key\(s\) \['speed'\]; known: "),
     ],
 )
 def test_bad_reset_options_raise_config_error(env, options, match):

@@ -139,7 +139,9 @@ def test_bad_step_and_reset_inputs(config):
             vec.step(np.zeros(2, dtype=int))
         with pytest.raises(ConfigError, match="expected 2 seeds"):
             vec.reset(seed=[1, 2, 3])
-        with pytest.raises(ConfigError, match=r"unknown reset option\(s\) \['speed'\]"):
+        with pytest.raises(
+            ConfigError, match=r"unknown reset option key\(s\) \['speed'\]; known: "
+        ):
             vec.reset(seed=0, options={"speed": 1})
         vec.reset(seed=0)
         with pytest.raises(ConfigError, match="expected 2 actions"):

@@ -71,7 +71,7 @@ def test_round_trip_and_resumable_settings():
 def test_bad_settings_are_named(over, match):
     with pytest.raises(ConfigError, match=match):
         PeerConfig(**over)
-    with pytest.raises(ConfigError, match="unknown PeerConfig fields"):
+    with pytest.raises(ConfigError, match=r"unknown PeerConfig key\(s\) \['speed'\]"):
         PeerConfig.from_dict({"speed": 3})
 
 

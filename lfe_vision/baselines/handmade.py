@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from lfe_vision.errors import ConfigError, FeatureError
+from lfe_vision.errors import ConfigError, FeatureError, check_keys
 from lfe_vision.features import BALL_SLICE, GOAL_SLICE, N_FEATURES, is_right
 
 N_BALL_SUB = 9
@@ -97,9 +97,7 @@ class Thresholds:
         """Inverse of ``to_dict`` (ConfigError on unknown or bad fields)."""
         if not isinstance(d, dict):
             raise ConfigError(f"thresholds must be a dict, got {type(d).__name__}")
-        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ConfigError(f"unknown threshold fields {unknown}")
+        check_keys(d, cls.__dataclass_fields__, what="Thresholds")
         d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         return cls(**d)
 

@@ -32,11 +32,15 @@ from typing import Any
 import numpy as np
 
 from lfe_vision.baselines.qlearning import DEFAULT_LEM, QLearningConfig
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, check_keys
 
 LEARNERS = ("ppo", "dqn")
 OBSERVATIONS = ("features", "pixels")
 _Q = QLearningConfig()
+
+
+#: Worlds stepped together when ``n_envs`` is 0: many cheap feature worlds, few rendering ones.
+DEFAULT_ENVS = {"features": 16, "pixels": 4}
 
 
 @dataclass(frozen=True)
@@ -46,7 +50,7 @@ class PeerConfig:
     learner: str = "ppo"
     observation: str = "features"
     total_steps: int = 1_500_000  # the Q-learning baseline's measured budget
-    n_envs: int = 0  # worlds stepped together; 0 = 16 on features, 4 on pixels
+    n_envs: int = 0  # worlds stepped together; 0 = DEFAULT_ENVS of the observation
     seed: int = 0
     eval_interval: int = 0  # training steps between validations; 0 = total_steps // 12
     eval_episodes: int = 100
@@ -138,7 +142,7 @@ class PeerConfig:
             raise ConfigError(str(exc).replace("QLearningConfig.", "PeerConfig.")) from None
         object.__setattr__(self, "lem_stages", stages)
         if self.n_envs == 0:
-            object.__setattr__(self, "n_envs", 4 if self.observation == "pixels" else 16)
+            object.__setattr__(self, "n_envs", DEFAULT_ENVS[self.observation])
         if self.eval_interval == 0:
             object.__setattr__(self, "eval_interval", max(1, self.total_steps // 12))
 
@@ -230,9 +234,7 @@ class PeerConfig:
         """Inverse of ``to_dict`` (ConfigError on unknown fields)."""
         if not isinstance(d, dict):
             raise ConfigError(f"PeerConfig must be a JSON object, got {type(d).__name__}")
-        unknown = sorted(set(d) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ConfigError(f"unknown PeerConfig fields {unknown}")
+        check_keys(d, (f.name for f in fields(cls)), what="PeerConfig")
         d = dict(d)
         for key in ("lem_stages", "net_arch", "pixel_shape"):
             if key in d:

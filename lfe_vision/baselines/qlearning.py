@@ -44,7 +44,7 @@ learned nothing in 30M steps in a feasibility study):
 
 The learner is written against the small ``QEnvironment`` protocol (batched worlds, exact or
 perceived features), which ``sim_render.harness.qlearning_env.BatchQEnv`` implements, so this module
-never imports ``sim_render`` (DESIGN.md, dependency rule).
+never imports ``sim_render`` (docs/architecture.md, the rooms).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ import numpy as np
 from lfe_vision.actions import N_ACTIONS
 from lfe_vision.baselines import handmade
 from lfe_vision.checkpoint import Checkpoint
-from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.errors import ConfigError, StateMapError, check_keys
 
 #: Stages of the default LEM schedule: (start fraction of total steps, difficulty lo, hi).
 DEFAULT_LEM = ((0.0, 0.0, 0.25), (0.1, 0.0, 0.5), (0.25, 0.0, 0.75), (0.4, 0.0, 1.0))
@@ -140,9 +140,7 @@ class QLearningConfig:
     @classmethod
     def from_dict(cls, d: dict) -> QLearningConfig:
         """Inverse of ``to_dict`` (ConfigError on unknown fields)."""
-        unknown = sorted(set(d) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ConfigError(f"unknown QLearningConfig fields {unknown}")
+        check_keys(d, (f.name for f in fields(cls)), what="QLearningConfig")
         return cls(**d)
 
     def epsilon_at(self, steps: int) -> float:
@@ -285,7 +283,7 @@ def search_time(curve: list[tuple], *, window: int, tolerance: float) -> tuple[f
     return plateau, int(last[0]) + (int(last[2]) if len(last) > 2 else 0)
 
 
-@dataclass
+@dataclass(eq=False)  # holds arrays: compare by identity, not elementwise
 class TrainingResult:
     """What ``QLearner.fit`` produced."""
 

@@ -19,7 +19,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, check_keys
 from lfe_vision.features import IMAGE_HEIGHT, IMAGE_WIDTH
 from lfe_vision.fileformat import check_header
 from lfe_vision.jsonfile import read_json, write_text_atomic
@@ -152,10 +152,8 @@ def load_smoothing(path: str | Path) -> dict[str, Any]:
             f"{path}: Kalman settings must be a JSON object of SmoothingConfig fields, "
             f"got {type(values).__name__}"
         )
-    known = {f.name for f in dataclasses.fields(SmoothingConfig)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ConfigError(f"{path}: unknown smoothing field(s) {unknown}; known: {sorted(known)}")
+    known = (f.name for f in dataclasses.fields(SmoothingConfig))
+    check_keys(values, known, what="SmoothingConfig", source=str(path))
     try:
         SmoothingConfig(**values)
     except ConfigError as exc:
@@ -260,24 +258,14 @@ class PerceptionConfig:
         values = {"format": FORMAT, "version": FORMAT_VERSION, **values}  # both optional
         check_header(values, FORMAT, FORMAT_VERSION, what="perception config", error=ConfigError)
         del values["format"], values["version"]
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ConfigError(
-                f"unknown PerceptionConfig key(s) {unknown}; known keys: {sorted(known)}"
-            )
+        check_keys(values, (f.name for f in dataclasses.fields(cls)), what="PerceptionConfig")
         nested = {"ball_hsv": HsvRange, "goal_hsv": HsvRange, "smoothing": SmoothingConfig}
         for key, kind in nested.items():
             if key in values:
                 sub = values[key]
                 if not isinstance(sub, dict):
                     raise ConfigError(f"{key} must be a JSON object, got {sub!r}")
-                sub_known = {f.name for f in dataclasses.fields(kind)}
-                bad = sorted(set(sub) - sub_known)
-                if bad:
-                    raise ConfigError(
-                        f"unknown {key} key(s) {bad}; known keys: {sorted(sub_known)}"
-                    )
+                check_keys(sub, (f.name for f in dataclasses.fields(kind)), what=key)
                 values[key] = kind(**sub)
         return cls(**values)
 

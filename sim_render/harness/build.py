@@ -80,15 +80,13 @@ def build(
     ``difficulty``, ...; see ``PARAMS``); a missing or None one takes the builder's default.
     """
     from lfe_vision.control import PolicyConfig
-    from lfe_vision.errors import ConfigError
+    from lfe_vision.errors import ConfigError, check_keys
     from lfe_vision.jsonfile import read_json
     from lfe_vision.states.builder import StateSpaceBuilder
     from sim_render.harness.feature_noise import FeatureNoise
     from sim_render.harness.runners import FastTrialRunner, RenderedTrialRunner
 
-    unknown = sorted(set(params) - set(PARAMS))
-    if unknown:
-        raise ConfigError(f"unknown build settings {unknown}; known: {sorted(PARAMS)}")
+    check_keys(params, PARAMS, what="build")
     kwargs = {PARAMS[k]: v for k, v in params.items() if v is not None}
     if isinstance(policy, Path):
         policy = read_json(policy, what="PolicyConfig file", error=ConfigError)

@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from lfe_vision.errors import ConfigError
+from lfe_vision.errors import ConfigError, check_keys
 from sim_render.config import SceneConfig
 
 #: Colour of the robot's body painted by ``body_rows`` (the chassis material as lit, 8-bit RGB).
@@ -152,10 +152,7 @@ class Disturbances:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> Disturbances:
         """Build from a dict, naming any unknown key."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ConfigError(f"unknown Disturbances key(s) {unknown}; known keys: {sorted(known)}")
+        check_keys(values, (f.name for f in dataclasses.fields(cls)), what="Disturbances")
         return cls(**values)
 
 

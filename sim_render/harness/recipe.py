@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from lfe_vision.actions import Action
-from lfe_vision.errors import ActionError, ConfigError
+from lfe_vision.errors import ActionError, ConfigError, check_keys
 from sim_render.config import SceneConfig
 
 #: Policies a recipe can name. ``state_map`` needs the state map of a later issue.
@@ -282,10 +282,8 @@ class Recipe:
 
 
 def _no_unknown(prefix: str, values: dict[str, Any], known: set[str]) -> None:
-    unknown = sorted(set(values) - known)
-    if unknown:
-        names = ", ".join(repr(prefix + k) for k in unknown)
-        raise ConfigError(f"unknown key {names}; known keys: {sorted(prefix + k for k in known)}")
+    """``check_keys`` on one table, naming its keys by their dotted path (``policy.hold``)."""
+    check_keys((prefix + k for k in values), (prefix + k for k in known))
 
 
 def load_recipe(path: str | Path) -> Recipe:

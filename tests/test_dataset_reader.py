@@ -16,6 +16,8 @@ from lfe_vision.dataset.format import (
     decode_png,
     encode_frame,
     encode_labels,
+    file_problem,
+    sha256_bytes,
     sha256_file,
 )
 from lfe_vision.errors import DatasetError
@@ -190,14 +192,46 @@ def test_bad_metadata_is_named(ds_dir: Path, edit, match: str) -> None:
 
 def test_unreadable_metadata(ds_dir: Path) -> None:
     (ds_dir / "dataset.json").write_text("{not json")
-    with pytest.raises(DatasetError, match=r"dataset.json: not valid JSON"):
+    with pytest.raises(
+        DatasetError, match=r"dataset metadata .*dataset.json is corrupted \(not JSON"
+    ):
         Dataset.open(ds_dir)
-    assert problems(ds_dir)[0].startswith("dataset.json: not valid JSON")
+    assert problems(ds_dir) == [
+        "dataset.json: dataset metadata is corrupted (not JSON: "
+        "Expecting property name enclosed in double quotes: line 1 column 2 (char 1))"
+    ]
     (ds_dir / "dataset.json").unlink()
-    with pytest.raises(DatasetError, match=r"dataset.json: missing"):
+    with pytest.raises(DatasetError, match=r"cannot read dataset metadata .*dataset.json: no such"):
         Dataset.open(ds_dir)
+    assert problems(ds_dir) == ["dataset.json: cannot read dataset metadata: no such file"]
     with pytest.raises(DatasetError, match=r"no such dataset folder"):
         Dataset.open(ds_dir / "nope")
+
+
+def test_file_problem_checks_bytes_or_a_path(tmp_path: Path) -> None:
+    data = b"episode bytes"
+    entry = {"bytes": len(data), "sha256": sha256_bytes(data)}
+    path = tmp_path / "f.bin"
+    path.write_bytes(data)
+    assert file_problem(data, entry) is None and file_problem(path, entry) is None
+    assert (
+        file_problem(data[:-1], entry)
+        == f"{len(data) - 1} bytes, expected {len(data)} (truncated?)"
+    )
+    flipped = b"E" + data[1:]
+    assert file_problem(flipped, entry) == "checksum mismatch (corrupted)"
+    path.write_bytes(flipped)
+    assert file_problem(path, entry) == "checksum mismatch (corrupted)"
+    assert file_problem(tmp_path / "nope", entry) == "missing"
+    assert file_problem(tmp_path, entry) == "not a file"
+
+
+def test_unreadable_episode_record(ds_dir: Path) -> None:
+    (ds_dir / "episodes/ep_00001/episode.json").write_text("")
+    assert problems(ds_dir) == [
+        "episodes/ep_00001/episode.json: episode record is corrupted "
+        "(not JSON: Expecting value: line 1 column 1 (char 0))"
+    ]
 
 
 def test_every_problem_is_reported_at_once(ds_dir: Path) -> None:

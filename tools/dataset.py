@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from sim_render.harness.arguments import index_list, positive_int
+from sim_render.harness.execution import BACKENDS, make_backend
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--out", type=Path, required=True, help="dataset folder to write")
     m.add_argument("--workers", type=positive_int, help="worker processes (default: all cores)")
     m.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
-    m.add_argument("--backend", choices=("local", "ray"), default="local", help="docs/cluster.md")
+    m.add_argument("--backend", choices=BACKENDS, default="local", help="docs/cluster.md")
     m.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
     m.add_argument("--quiet", action="store_true", help="no progress lines")
     m.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -78,8 +79,7 @@ def _perception(config: Path | None) -> Any:
 
 def cmd_make(args: argparse.Namespace) -> int:
     """Validate the recipe (before any rendering), then render the dataset."""
-    from sim_render.harness.dataset_writer import make_dataset
-    from sim_render.harness.execution import Backend
+    from sim_render.harness.dataset_writer import format_make, make_dataset
     from sim_render.harness.recipe import load_recipe
 
     result = make_dataset(
@@ -88,16 +88,9 @@ def cmd_make(args: argparse.Namespace) -> int:
         workers=args.workers,
         resume=args.resume,
         progress=None if args.quiet else sys.stderr,
-        backend=Backend(args.backend, address=args.address),
+        backend=make_backend(args.backend, args.address),
     )
-    r = result
-    print(
-        json.dumps(r.to_dict(), indent=2)
-        if args.json
-        else f"{r.path}: {r.episodes} episodes ({r.written} rendered, {r.skipped} already "
-        f"complete), {r.frames_written} frames in {r.seconds:.1f} s ({r.frames_per_second:.1f} "
-        f"frames/s, {r.workers} workers)"
-    )
+    print(json.dumps(result.to_dict(), indent=2) if args.json else format_make(result))
     return 0
 
 

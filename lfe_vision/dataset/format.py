@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,10 @@ import pyarrow as pa
 
 from lfe_vision.errors import DatasetError
 from lfe_vision.features import FEATURE_NAMES
-from lfe_vision.jsonfile import write_bytes_atomic  # noqa: F401  (the dataset writer's import)
+from lfe_vision.jsonfile import (
+    read_json,
+    write_bytes_atomic,  # noqa: F401  (the dataset writer's import)
+)
 
 FORMAT_NAME = "lfe-dataset"
 FORMAT_VERSION = 1
@@ -188,14 +192,42 @@ def dump_json(obj: Any) -> bytes:
     return (json.dumps(obj, indent=1, allow_nan=False) + "\n").encode()
 
 
-def load_json(path: Path) -> Any:
-    """Read a JSON file, raising DatasetError naming it when it is missing or malformed."""
+def load_json(path: Path, what: str = "dataset file") -> Any:
+    """Read a JSON file of a dataset; ``DatasetError`` names it when missing or malformed.
+
+    The one JSON reader, ``lfe_vision.jsonfile.read_json``: ``cannot read WHAT PATH: no such
+    file``, ``WHAT PATH is corrupted (not JSON: ...)``.
+    """
+    return read_json(path, what=what, error=DatasetError)
+
+
+def file_problem(data_or_path: bytes | Path, entry: Mapping[str, Any]) -> str | None:
+    """What is wrong with a file against its recorded size and SHA-256, or None when intact.
+
+    ``entry``: the file's record in an episode (``{"bytes": N, "sha256": HEX}``).
+    ``data_or_path``: the file's bytes, or its path (then read here: ``missing`` when absent).
+    The size is checked first (a cheap sign of a truncated file), then the checksum.
+    """
+    if isinstance(data_or_path, (bytes, bytearray, memoryview)):
+        data: bytes | None = bytes(data_or_path)
+        size = len(data)
+    else:
+        data, path = None, Path(data_or_path)
+        try:
+            size = path.stat().st_size
+        except FileNotFoundError:
+            return "missing"
+        except OSError as exc:
+            return f"cannot be read ({exc})"
+        if not path.is_file():
+            return "not a file"
+    if size != entry["bytes"]:
+        return f"{size} bytes, expected {entry['bytes']} (truncated?)"
     try:
-        return json.loads(Path(path).read_bytes())
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: missing") from None
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: not valid JSON ({exc})") from None
+        digest = sha256_bytes(data) if data is not None else sha256_file(path)
+    except OSError as exc:
+        return f"cannot be read ({exc})"
+    return None if digest == entry["sha256"] else "checksum mismatch (corrupted)"
 
 
 def steps_to_numpy(table: pa.Table) -> np.ndarray:

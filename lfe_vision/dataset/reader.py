@@ -40,9 +40,9 @@ from lfe_vision.dataset.format import (
     STEPS_FILE,
     decode_png,
     episode_name,
+    file_problem,
     frame_name,
     load_json,
-    sha256_bytes,
     steps_to_numpy,
 )
 from lfe_vision.errors import DatasetError
@@ -320,13 +320,8 @@ class Episode:
             raise DatasetError(f"{path}: missing") from None
         except OSError as exc:
             raise DatasetError(f"{path}: cannot be read ({exc})") from None
-        if self.check:
-            if len(data) != entry["bytes"]:
-                raise DatasetError(
-                    f"{path}: {len(data)} bytes, expected {entry['bytes']} (truncated?)"
-                )
-            if sha256_bytes(data) != entry["sha256"]:
-                raise DatasetError(f"{path}: checksum mismatch (corrupted)")
+        if self.check and (problem := file_problem(data, entry)) is not None:
+            raise DatasetError(f"{path}: {problem}")
         return data
 
     @property
@@ -399,7 +394,7 @@ class Dataset:
         if not root.is_dir():
             raise DatasetError(f"{root}: no such dataset folder")
         meta_path = root / METADATA_FILE
-        meta = load_json(meta_path)
+        meta = load_json(meta_path, "dataset metadata")
         found = check_metadata(meta)
         if found.problems:
             raise DatasetError(f"{meta_path}: {'; '.join(found.problems)}")

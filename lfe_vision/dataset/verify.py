@@ -23,8 +23,8 @@ from lfe_vision.dataset.format import (
     STEPS_FILE,
     TMP_DIR,
     decode_png,
+    file_problem,
     load_json,
-    sha256_bytes,
 )
 from lfe_vision.dataset.reader import check_metadata, read_steps_table
 from lfe_vision.errors import DatasetError
@@ -89,9 +89,9 @@ def verify_dataset(path: str | Path) -> VerifyReport:
     if not root.is_dir():
         return VerifyReport(root, (Problem(str(root), "no such dataset folder"),))
     try:
-        meta = load_json(root / METADATA_FILE)
+        meta = load_json(root / METADATA_FILE, "dataset metadata")
     except DatasetError as exc:
-        return VerifyReport(root, (Problem(METADATA_FILE, str(exc).split(": ", 1)[-1]),))
+        return VerifyReport(root, (Problem(METADATA_FILE, _unnamed(exc, root / METADATA_FILE)),))
     found = check_metadata(meta)
     for msg in found.problems:
         out.add(METADATA_FILE, msg)
@@ -125,6 +125,11 @@ def verify_dataset(path: str | Path) -> VerifyReport:
     )
 
 
+def _unnamed(exc: DatasetError, path: Path) -> str:
+    """The message of ``load_json``'s error without the path (a ``Problem`` names the file)."""
+    return str(exc).replace(f" {path}", "", 1)
+
+
 def _verify_episode(root: Path, rec: dict, shape: tuple[int, int], out: _Collector) -> None:
     name = rec["name"]
     folder = root / EPISODES_DIR / name
@@ -134,11 +139,11 @@ def _verify_episode(root: Path, rec: dict, shape: tuple[int, int], out: _Collect
         return
     ep_json = f"{rel_folder}/{EPISODE_FILE}"
     try:
-        own = load_json(folder / EPISODE_FILE)
+        own = load_json(folder / EPISODE_FILE, "episode record")
         if own != rec:
             out.add(ep_json, "differs from the episode's record in dataset.json")
     except DatasetError as exc:
-        out.add(ep_json, str(exc).split(": ", 1)[-1])
+        out.add(ep_json, _unnamed(exc, folder / EPISODE_FILE))
     files = rec["files"]
     for rel in sorted(files):
         entry = files[rel]
@@ -153,11 +158,8 @@ def _verify_episode(root: Path, rec: dict, shape: tuple[int, int], out: _Collect
             continue
         out.files += 1
         out.nbytes += len(data)
-        bad = []
-        if len(data) != entry["bytes"]:
-            bad.append(f"{len(data)} bytes, expected {entry['bytes']} (truncated?)")
-        if sha256_bytes(data) != entry["sha256"]:
-            bad.append("checksum mismatch (corrupted)")
+        problem = file_problem(data, entry)
+        bad = [] if problem is None else [problem]
         if rel.endswith(".png"):
             try:
                 decode_png(data, shown, labels=rel.startswith(SEGMENTATION_DIR), shape=shape)

@@ -2,11 +2,12 @@
 
 ``lfe dataset make --backend ray`` renders each episode in a job (``render_episode_files``) that
 returns the episode's encoded files (PNG bytes, the step table) instead of writing them into the
-dataset folder, and the driver publishes them (``publish_episode``) the way local workers do:
-into ``out/.tmp/ep_NNNNN``, then one rename to ``out/episodes/ep_NNNNN``. The bytes are those of
-``EpisodeRenderer.render`` itself (the job renders into a private temporary folder on its own
-machine and reads the files back), so the dataset is byte-identical to the local backend's and
-needs no shared filesystem. Each worker process keeps one ``EpisodeRenderer`` per recipe.
+dataset folder, and the driver publishes them (``publish_episode``) the way local workers do,
+through the one ``publish_folder``: into ``out/.tmp/ep_NNNNN``, then one rename to
+``out/episodes/ep_NNNNN``. The bytes are those of ``EpisodeRenderer.render`` itself (the job
+renders into a private temporary folder on its own machine and reads the files back), so the
+dataset is byte-identical to the local backend's and needs no shared filesystem. Each worker
+process keeps one ``EpisodeRenderer`` per recipe.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from lfe_vision.dataset.format import (
     TMP_DIR,
     dump_json,
     episode_name,
-    sha256_bytes,
+    file_problem,
 )
 from lfe_vision.errors import DatasetError
 from sim_render.harness.execution import Backend, JobError, run_jobs
@@ -61,23 +62,40 @@ def render_episode_files(job: EpisodeJob) -> tuple[dict[str, Any], dict[str, byt
     return record, files
 
 
+def publish_folder(root: Path, name: str, fill: Callable[[Path], dict[str, Any]]) -> dict[str, Any]:
+    """Publish episode ``name`` in the dataset folder ``root``: the one way an episode appears.
+
+    Leftovers in ``root/.tmp/NAME`` are removed, ``fill(folder)`` writes the episode's files into
+    that fresh folder and returns its record, the record is written beside them
+    (``episode.json``), and the folder is renamed to ``root/episodes/NAME`` in one step. When
+    ``fill`` raises, nothing is published (the leftovers stay in ``.tmp`` for the next run).
+    """
+    tmp = root / TMP_DIR / name
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    record = fill(tmp)
+    (tmp / EPISODE_FILE).write_bytes(dump_json(record))
+    os.rename(tmp, root / EPISODES_DIR / name)
+    return record
+
+
 def publish_episode(root: Path, record: dict[str, Any], files: dict[str, bytes]) -> dict[str, Any]:
     """Write one episode's files atomically under ``root`` (checked against its record)."""
     name = record["name"]
     if set(files) != set(record["files"]):
         raise DatasetError(f"{name}: the files received are not those of its record")
     for rel, data in files.items():
-        if sha256_bytes(data) != record["files"][rel]["sha256"]:
-            raise DatasetError(f"{name}/{rel}: checksum of the received bytes does not match")
-    tmp = root / TMP_DIR / name
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    for rel, data in sorted(files.items()):
-        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-        (tmp / rel).write_bytes(data)
-    (tmp / EPISODE_FILE).write_bytes(dump_json(record))
-    os.rename(tmp, root / EPISODES_DIR / name)
-    return record
+        if (problem := file_problem(data, record["files"][rel])) is not None:
+            raise DatasetError(f"{name}/{rel}: the received bytes do not match: {problem}")
+
+    def fill(tmp: Path) -> dict[str, Any]:
+        for rel, data in sorted(files.items()):
+            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / rel).write_bytes(data)
+        return record
+
+    return publish_folder(root, name, fill)
 
 
 def make_episodes(

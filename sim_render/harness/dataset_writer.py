@@ -63,6 +63,7 @@ from lfe_vision.dataset.format import (
     encode_frame,
     encode_labels,
     episode_name,
+    file_problem,
     frame_name,
     load_json,
     sha256_bytes,
@@ -77,6 +78,7 @@ from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.camera import CameraIntrinsics
 from sim_render.config import SceneConfig
 from sim_render.gl import mujoco
+from sim_render.harness.dataset_jobs import make_episodes, publish_folder
 from sim_render.harness.execution import Backend, JobError, default_workers, run_jobs
 from sim_render.harness.recipe import PolicySpec, Recipe
 from sim_render.harness.shutdown import sigterm_as_interrupt
@@ -297,16 +299,14 @@ def write_episode(
     gone (the run was killed) the episode is left in ``.tmp`` instead of being published.
     """
     name = episode_name(index)
-    tmp = root / TMP_DIR / name
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.parent.mkdir(parents=True, exist_ok=True)
-    record = renderer.render(index, tmp)
-    (tmp / EPISODE_FILE).write_bytes(dump_json(record))
-    if parent_pid is not None and os.getppid() != parent_pid:
-        raise SystemExit(f"parent {parent_pid} is gone; {name} left unpublished")
-    os.rename(tmp, root / EPISODES_DIR / name)
-    return record
+
+    def fill(tmp: Path) -> dict[str, Any]:
+        record = renderer.render(index, tmp)
+        if parent_pid is not None and os.getppid() != parent_pid:
+            raise SystemExit(f"parent {parent_pid} is gone; {name} left unpublished")
+        return record
+
+    return publish_folder(root, name, fill)
 
 
 # Worker processes ---------------------------------------------------------------------------
@@ -352,6 +352,16 @@ class MakeResult:
         return d
 
 
+def format_make(result: MakeResult) -> str:
+    """The one-line summary ``lfe dataset make`` prints."""
+    r = result
+    return (
+        f"{r.path}: {r.episodes} episodes ({r.written} rendered, {r.skipped} already "
+        f"complete), {r.frames_written} frames in {r.seconds:.1f} s ({r.frames_per_second:.1f} "
+        f"frames/s, {r.workers} workers)"
+    )
+
+
 class _Progress:
     """Progress on a stream: an updating line on a terminal, a line every few seconds otherwise."""
 
@@ -384,15 +394,7 @@ class _Progress:
 
 
 def _episode_intact(folder: Path, record: dict[str, Any]) -> bool:
-    for rel, entry in record["files"].items():
-        p = folder / rel
-        if (
-            not p.is_file()
-            or p.stat().st_size != entry["bytes"]
-            or sha256_file(p) != entry["sha256"]
-        ):
-            return False
-    return True
+    return all(file_problem(folder / rel, entry) is None for rel, entry in record["files"].items())
 
 
 def _prepare(
@@ -407,7 +409,7 @@ def _prepare(
             raise DatasetError(
                 f"{out} already holds a dataset; pass --resume to finish it or choose another --out"
             )
-        meta = load_json(meta_path)
+        meta = load_json(meta_path, "dataset metadata to resume")
         check_header(
             meta,
             FORMAT_NAME,
@@ -436,7 +438,7 @@ def _prepare(
         if not folder.exists():
             continue
         try:
-            record = load_json(folder / EPISODE_FILE)
+            record = load_json(folder / EPISODE_FILE, "episode record")
             ok = (
                 isinstance(record, dict)
                 and record.get("index") == index
@@ -497,7 +499,6 @@ def make_dataset(
     frames = 0
     try:
         if todo and backend is not None and backend.name == "ray":
-            from sim_render.harness.dataset_jobs import make_episodes
 
             def arrived(record: dict[str, Any]) -> None:
                 nonlocal frames

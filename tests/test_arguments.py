@@ -7,7 +7,10 @@ error must name the option and the value, with no traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
+import inspect
 import re
+from dataclasses import dataclass
 
 import pytest
 from lfe_vision.tools import cli
@@ -163,3 +166,81 @@ def test_qlearn_checks_its_episode_counts_before_training(tmp_path) -> None:
     with pytest.raises(ConfigError, match="eval_episodes must be >= 1"):
         run_qlearn(tmp_path / "q.json", steps=10, eval_episodes=0)
     assert not (tmp_path / "q.json").exists()
+
+
+# -- defaults: one place per default ------------------------------------------------------------
+
+#: Each subcommand's harness function (the one its ``main`` calls) and the options whose
+#: ``dest`` is another of its parameters' names. ``dataset`` has several functions (not here).
+HARNESS = {
+    "demo": ("sim_render.harness.demo", "run_demo", {}),
+    "build-states": ("sim_render.harness.build", "build", {}),
+    "replay": ("sim_render.harness.replay", "replay", {"policy": "policy_config"}),
+    "qlearn": ("sim_render.harness.qlearn", "run_qlearn", {}),
+    "peers": ("sim_render.harness.peer_run", "run_peer", {}),
+    "robustness": ("sim_render.harness.robustness", "robustness", {}),
+    "reproduce": ("sim_render.harness.reproduce", "reproduce", {}),
+    "bench": ("sim_render.harness.benchmarks", "run_benchmark", {}),
+    "tune": ("sim_render.harness.tune", "tune", {}),
+}
+#: Options whose default only the command has (the harness function requires the value).
+CLI_ONLY = {("demo", "out"), ("reproduce", "out")}
+
+
+def _subparsers() -> dict[str, argparse.ArgumentParser]:
+    parser = cli.build_parser()
+    return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+
+
+def test_every_subcommand_but_dataset_has_its_harness_function() -> None:
+    assert set(HARNESS) == set(cli.SUBCOMMANDS) - {"dataset"}
+
+
+@pytest.mark.parametrize("command", sorted(HARNESS))
+def test_option_defaults_are_the_harness_defaults(command) -> None:
+    """A default re-typed in a command (and drifted from the harness's) fails here."""
+    from sim_render.harness.execution import make_backend
+
+    module, name, renamed = HARNESS[command]
+    params = inspect.signature(getattr(importlib.import_module(module), name)).parameters
+    compared = 0
+    for action in _subparsers()[command]._actions:
+        if action.dest == "help" or (command, action.dest) in CLI_ONLY:
+            continue
+        param = params.get(renamed.get(action.dest, action.dest))
+        if action.dest == "backend" and (param is None or param.default is None):
+            want = arguments.default_of(make_backend, "name")  # main: make_backend(args.backend)
+        elif param is not None and param.kind is not param.VAR_KEYWORD:
+            want = None if param.default is param.empty else param.default
+        else:  # not the function's: only "absent" may be the default (None, a flag's False)
+            want = False if isinstance(action, argparse._StoreTrueAction) else None
+        assert action.default == want, f"lfe {command} --{action.dest}: {action.default!r}"
+        compared += want is not None and want is not False
+    assert compared > 0 or command == "build-states"
+
+
+def test_default_of_reads_through_decorators_and_dataclasses() -> None:
+    from sim_render.harness.qlearn import qlearn
+
+    @dataclass(frozen=True)
+    class Config:
+        steps: int = 7
+
+    assert hasattr(qlearn, "__wrapped__")  # locks_outputs
+    assert arguments.default_of(qlearn, "test_episodes") == 300
+    assert arguments.default_of(Config, "steps") == 7
+    with pytest.raises(TypeError, match="no parameter 'stpes'"):
+        arguments.default_of(Config, "stpes")
+    with pytest.raises(TypeError, match="no default for 'out'"):
+        arguments.default_of(qlearn, "out")
+
+
+def test_the_held_out_count_has_one_home() -> None:
+    from sim_render.harness import peer_run, peer_training, protocol, qlearn, table1_scales
+
+    for func in (qlearn.qlearn, qlearn.run_qlearn, peer_run.run_peer, peer_training.train_peer):
+        assert arguments.default_of(func, "test_episodes") is protocol.HELD_OUT_EPISODES
+    for func in (qlearn.qlearn, qlearn.run_qlearn):
+        assert arguments.default_of(func, "eval_episodes") is protocol.VALIDATION_EPISODES
+    full = table1_scales.SCALES["full"]
+    assert full.episodes == full.episodes_anywhere == protocol.HELD_OUT_EPISODES

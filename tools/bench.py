@@ -17,8 +17,9 @@ import argparse
 import json
 from pathlib import Path
 
-from sim_render.harness.arguments import positive_int
+from sim_render.harness.arguments import default_of, positive_int
 from sim_render.harness.benchmarks import TARGETS, format_benchmark, run_benchmark
+from sim_render.harness.execution import BACKENDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,11 +29,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
     p.add_argument("--out", type=Path, help="also write the JSON to this file")
     p.add_argument(
-        "--repeats", type=positive_int, default=5, help="repeated runs; the median is reported"
+        "--repeats",
+        type=positive_int,
+        default=default_of(run_benchmark, "repeats"),
+        help="repeated runs; the median is reported",
     )
     p.add_argument("--quick", action="store_true", help="smaller workloads (for tests)")
     p.add_argument(
-        "--backend", choices=("local", "ray"), default="local", help="dataset: ray vs local"
+        "--backend",
+        choices=BACKENDS,
+        default=default_of(run_benchmark, "backend"),
+        help="dataset: ray vs local",
     )
     p.set_defaults(func=main)
 

@@ -29,7 +29,13 @@ import json
 import sys
 from pathlib import Path
 
-from sim_render.harness.arguments import nonnegative_int, positive_int, positive_probability
+from sim_render.harness import build as building  # the module: where the defaults are
+from sim_render.harness.arguments import (
+    default_of,
+    nonnegative_int,
+    positive_int,
+    positive_probability,
+)
 from sim_render.harness.build import PARAMS, build, format_build, parse_difficulty
 
 
@@ -43,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--runner",
         choices=("fast", "rendered"),
-        default="fast",
+        default=default_of(building.build, "runner"),
         help="fast: batched trials on exact features; rendered: frames through perception",
     )
     p.add_argument(

@@ -25,7 +25,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from sim_render.harness.arguments import nonnegative_int, positive_int
+from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
+from sim_render.harness.demo import format_demo, run_demo
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,23 +35,31 @@ def register(sub: argparse._SubParsersAction) -> None:
         "demo", help="the whole pipeline, small", description=__doc__.splitlines()[0]
     )
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="builder seed")
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=default_of(run_demo, "seed"), help="builder seed"
+    )
     p.add_argument(
         "--starts", type=positive_int, help="start placements per level (builder default)"
     )
     p.add_argument("--levels", type=positive_int, help="levels at most (builder default)")
     p.add_argument(
-        "--episodes", type=positive_int, default=40, help="closed-loop episodes with vision"
+        "--episodes",
+        type=positive_int,
+        default=default_of(run_demo, "episodes"),
+        help="closed-loop episodes with vision",
     )
-    p.add_argument("--record", type=nonnegative_int, default=2, help="episodes to record")
+    p.add_argument(
+        "--record",
+        type=nonnegative_int,
+        default=default_of(run_demo, "record"),
+        help="episodes to record",
+    )
     p.add_argument("--no-table", action="store_true", help="skip step 4 (Table 1, small)")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     """Run the demo and print the summary."""
-    from sim_render.harness.demo import format_demo, run_demo
-
     res = run_demo(
         args.out,
         seed=args.seed,

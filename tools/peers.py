@@ -27,7 +27,9 @@ import json
 import sys
 from pathlib import Path
 
-from sim_render.harness.arguments import nonnegative_int, positive_int
+from lfe_vision.baselines.peer_config import DEFAULT_ENVS, PeerConfig
+from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
+from sim_render.harness.peer_run import format_peer, run_peer
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,16 +40,43 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     p.add_argument("learner", help="ppo or dqn")
-    p.add_argument("--steps", type=positive_int, default=1_500_000, help="training steps (periods)")
+    p.add_argument(
+        "--steps",
+        type=positive_int,
+        default=default_of(run_peer, "steps"),
+        help="training steps (periods)",
+    )
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint/")
-    p.add_argument("--observation", default="features", help="features (default) or pixels")
-    p.add_argument("--seed", type=nonnegative_int, default=0)
-    p.add_argument("--envs", type=positive_int, help="worlds (default 16; pixels 4)")
-    p.add_argument("--action-repeat", type=positive_int, help="periods per decision (4)")
+    p.add_argument(
+        "--observation",
+        default=default_of(run_peer, "observation"),
+        help="%(default)s (default) or pixels",
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=default_of(run_peer, "seed"))
+    p.add_argument(
+        "--envs",
+        type=positive_int,
+        help="worlds (default " + "; ".join(f"{k} {v}" for k, v in DEFAULT_ENVS.items()) + ")",
+    )
+    p.add_argument(
+        "--action-repeat",
+        type=positive_int,
+        help=f"periods per decision ({default_of(PeerConfig, 'action_repeat')})",
+    )
     p.add_argument("--eval-interval", type=positive_int, help="default: steps / 12")
-    p.add_argument("--eval-episodes", type=positive_int, default=100, help="validation placements")
-    p.add_argument("--test-episodes", type=nonnegative_int, default=300, help="held-out placements")
+    p.add_argument(
+        "--eval-episodes",
+        type=positive_int,
+        default=default_of(run_peer, "eval_episodes"),
+        help="validation placements",
+    )
+    p.add_argument(
+        "--test-episodes",
+        type=nonnegative_int,
+        default=default_of(run_peer, "test_episodes"),
+        help="held-out placements",
+    )
     p.add_argument("--threads", type=positive_int, help="physics threads (default: all)")
     p.add_argument("--json", action="store_true", help="print the report as JSON at the end")
     p.set_defaults(func=main)
@@ -55,8 +84,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Train and print a summary line (and the report with ``--json``)."""
-    from sim_render.harness.peer_run import format_peer, run_peer
-
     report = run_peer(
         args.learner,
         args.out,

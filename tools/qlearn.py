@@ -25,7 +25,9 @@ import json
 import sys
 from pathlib import Path
 
+from lfe_vision.jsonfile import json_default
 from sim_render.harness.arguments import (
+    default_of,
     nonnegative_int,
     positive_int,
     positive_probability,
@@ -43,11 +45,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, required=True, help="where to write the policy (JSON)")
     p.add_argument(
-        "--steps", type=positive_int, default=2_000_000, help="search steps (per grid setting)"
+        "--steps",
+        type=positive_int,
+        default=default_of(run_qlearn, "steps"),
+        help="search steps (per grid setting)",
     )
     p.add_argument("--full", action="store_true", help=f"train {FULL_STEPS:,} steps")
     p.add_argument("--grid", action="store_true", help="grid over learning rate, discount, eps")
-    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, default=default_of(run_qlearn, "seed"))
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt.npz")
     p.add_argument("--learning-rate", type=positive_probability)
     p.add_argument("--discount", type=positive_probability, help="per control period")
@@ -55,8 +60,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--persist", type=positive_int, help="hysteresis periods")
     p.add_argument("--batch", type=positive_int, help="worlds stepped together")
     p.add_argument("--eval-interval", type=positive_int, help="steps between evaluations")
-    p.add_argument("--eval-episodes", type=positive_int, default=100, help="validation placements")
-    p.add_argument("--test-episodes", type=positive_int, default=300, help="held-out placements")
+    p.add_argument(
+        "--eval-episodes",
+        type=positive_int,
+        default=default_of(run_qlearn, "eval_episodes"),
+        help="validation placements",
+    )
+    p.add_argument(
+        "--test-episodes",
+        type=positive_int,
+        default=default_of(run_qlearn, "test_episodes"),
+        help="held-out placements",
+    )
     p.add_argument("--threads", type=positive_int, help="physics threads (default: all)")
     p.add_argument("--json", action="store_true", help="print the report as JSON at the end")
     p.set_defaults(func=main)
@@ -84,5 +99,5 @@ def main(args: argparse.Namespace) -> int:
     )
     print(format_qlearn(report))
     if args.json:
-        print(json.dumps(report, indent=2, default=float))
+        print(json.dumps(report, indent=2, default=json_default))
     return 0

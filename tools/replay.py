@@ -31,9 +31,9 @@ import json
 import sys
 from pathlib import Path
 
-from sim_render.harness.arguments import nonnegative_int, positive_int
+from lfe_vision.jsonfile import json_default
+from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
 from sim_render.harness.execution import BACKENDS, make_backend
-from sim_render.harness.protocol import HELD_OUT_SEED
 from sim_render.harness.replay import format_replay, replay
 
 
@@ -45,12 +45,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     p.add_argument("--state-map", type=Path, required=True)
-    p.add_argument("--episodes", type=positive_int, default=100)
-    p.add_argument("--placements", choices=("visible", "anywhere"), default="visible")
+    p.add_argument("--episodes", type=positive_int, default=default_of(replay, "episodes"))
+    p.add_argument(
+        "--placements",
+        choices=("visible", "anywhere"),
+        default=default_of(replay, "placements"),
+    )
     p.add_argument(
         "--seed",
         type=nonnegative_int,
-        default=HELD_OUT_SEED,
+        default=default_of(replay, "seed"),
         help="placement seed (held out by default)",
     )
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON")
@@ -59,12 +63,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--workers", type=positive_int, help="worker processes (default: all cores)")
     p.add_argument(
-        "--backend", choices=BACKENDS, default="local", help="rendered episodes: docs/cluster.md"
+        "--backend",
+        choices=BACKENDS,
+        default=default_of(make_backend, "name"),
+        help="rendered episodes: docs/cluster.md",
     )
     p.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
     p.add_argument("--rrd", type=Path, help="record the first episodes to this Rerun file")
     p.add_argument(
-        "--record", type=nonnegative_int, default=3, help="episodes to record with --rrd"
+        "--record",
+        type=nonnegative_int,
+        default=default_of(replay, "record"),
+        help="episodes to record with --rrd",
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=main)
@@ -88,5 +98,7 @@ def main(args: argparse.Namespace) -> int:
         record=args.record,
     )
     summary.pop("episodes_detail")
-    print(json.dumps(summary, indent=2, default=float) if args.json else format_replay(summary))
+    print(
+        json.dumps(summary, indent=2, default=json_default) if args.json else format_replay(summary)
+    )
     return 0

@@ -56,7 +56,7 @@ import sys
 from pathlib import Path
 
 from lfe_vision.jsonfile import json_default
-from sim_render.harness.arguments import positive_int
+from sim_render.harness.arguments import default_of, positive_int
 from sim_render.harness.execution import BACKENDS, make_backend
 from sim_render.harness.reproduce import SCALES, reproduce
 from sim_render.harness.table1 import curves_from_json, markdown_from_json
@@ -70,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output folder DIR")
-    p.add_argument("--scale", choices=tuple(SCALES), default="small")
+    p.add_argument("--scale", choices=tuple(SCALES), default=default_of(reproduce, "scale"))
     p.add_argument("--full", action="store_true", help="the complete run (same as --scale full)")
     p.add_argument("--q-table", type=Path, help="reuse a trained lfe-q-table file (lfe qlearn)")
     p.add_argument(
@@ -82,7 +82,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-peers", action="store_true", help="leave out the PPO and DQN rows")
     p.add_argument("--workers", type=positive_int, help="rendering processes (default: all cores)")
     p.add_argument(
-        "--backend", choices=BACKENDS, default="local", help="rendered episodes: docs/cluster.md"
+        "--backend",
+        choices=BACKENDS,
+        default=default_of(make_backend, "name"),
+        help="rendered episodes: docs/cluster.md",
     )
     p.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
     p.add_argument(

@@ -31,10 +31,18 @@ import sys
 from pathlib import Path
 
 from lfe_vision.jsonfile import json_default
-from sim_render.harness.arguments import nonnegative_int, positive_int
+from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
 from sim_render.harness.disturbances import SWEEPS
 from sim_render.harness.execution import BACKENDS, make_backend
-from sim_render.harness.robustness import VARIANTS, parse_method, robustness, summary
+from sim_render.harness.robustness import (
+    BASE_EPISODES,
+    CELL_EPISODES,
+    QUICK_EPISODES,
+    VARIANTS,
+    parse_method,
+    robustness,
+    summary,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,7 +57,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--methods",
         nargs="+",
         type=parse_method,
-        default=[],
         metavar="NAME=PATH",
         help="further saved policies to compare (e.g. qlearn=out/q.json)",
     )
@@ -60,16 +67,24 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help=f"sweeps to run (default: all of {', '.join(SWEEPS)})",
     )
-    p.add_argument("--episodes", type=positive_int, help="episodes per cell (default 30; quick: 3)")
+    p.add_argument(
+        "--episodes",
+        type=positive_int,
+        help=f"episodes per cell (default {CELL_EPISODES}; quick: {QUICK_EPISODES})",
+    )
     p.add_argument(
         "--base-episodes",
         type=positive_int,
-        help="episodes of the base-level cell, which every sweep shares (default 200; quick: 3)",
+        help="episodes of the base-level cell, which every sweep shares "
+        f"(default {BASE_EPISODES}; quick: {QUICK_EPISODES})",
     )
     p.add_argument(
-        "--base", choices=("default", "clean"), default="default", help="level of the others"
+        "--base",
+        choices=("default", "clean"),
+        default=default_of(robustness, "base"),
+        help="level of the others",
     )
-    p.add_argument("--out", type=Path, default=Path("out/robustness"))
+    p.add_argument("--out", type=Path, default=default_of(robustness, "out"))
     p.add_argument(
         "--seed", type=nonnegative_int, help="placement and noise seed (default: held out)"
     )
@@ -83,12 +98,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--workers", type=positive_int, help="worker processes (default: all cores)")
     p.add_argument(
-        "--backend", choices=BACKENDS, default="local", help="rendered episodes: docs/cluster.md"
+        "--backend",
+        choices=BACKENDS,
+        default=default_of(make_backend, "name"),
+        help="rendered episodes: docs/cluster.md",
     )
     p.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
-    p.add_argument(
-        "--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS), help="smoothing off/on"
-    )
+    p.add_argument("--variants", nargs="+", choices=VARIANTS, help="smoothing off/on")
     p.add_argument("--base-only", action="store_true", help="only the base level, no sweeps")
     p.add_argument("--quick", action="store_true", help="two strengths, 3 short episodes a cell")
     p.add_argument("--json", action="store_true", help="print the results JSON")

@@ -22,7 +22,8 @@ import argparse
 import json
 from pathlib import Path
 
-from sim_render.harness.arguments import nonnegative_int, positive_int
+from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
+from sim_render.harness.tune import format_result, tune
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,10 +35,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, required=True, help="tuned PerceptionConfig JSON to write")
     p.add_argument(
-        "--frames", type=positive_int, default=300, help="frames to render (default 300)"
+        "--frames",
+        type=positive_int,
+        default=default_of(tune, "frames"),
+        help="frames to render (default %(default)s)",
     )
     p.add_argument(
-        "--seed", type=nonnegative_int, default=0, help="seed of the frame set (default 0)"
+        "--seed",
+        type=nonnegative_int,
+        default=default_of(tune, "seed"),
+        help="seed of the frame set (default %(default)s)",
     )
     p.add_argument(
         "--config", type=Path, help="PerceptionConfig JSON to start from (default: built-in)"
@@ -56,8 +63,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Run ``lfe tune``."""
-    from sim_render.harness.tune import format_result, tune
-
     result = tune(
         out=args.out,
         frames=args.frames,

@@ -5,15 +5,34 @@ Every numeric option of every ``lfe`` subcommand is parsed by one of the type fu
 argument --x: must be an integer >= 1, got '0'``, exit status 2) before anything runs. Options
 whose default depends on something else default to None in the parser, and the harness
 functions they feed use ``x if x is not None else default``, so a 0 is never silently replaced
-by a default. How the harness's processes end is ``sim_render.harness.shutdown``.
+by a default. An option's default lives in one place, the harness or library function it
+feeds: the parser reads it with ``default_of(func, "param")``. How the harness's processes end
+is ``sim_render.harness.shutdown``.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import math
+from collections.abc import Callable
+from typing import Any
 
 _INT_WORDS = {1: "an integer >= 1", 0: "an integer >= 0"}
+
+
+def default_of(func: Callable[..., Any], name: str) -> Any:
+    """The default of ``func``'s parameter ``name``, for ``add_argument(default=...)``.
+
+    Read from ``inspect.signature``, which looks through decorators that use
+    ``functools.wraps`` (``locks_outputs``) and gives a dataclass's fields. A parameter that
+    does not exist or has no default is a ``TypeError`` (a wrong name fails at once).
+    """
+    param = inspect.signature(func).parameters.get(name)
+    if param is None or param.default is inspect.Parameter.empty:
+        what = "no parameter" if param is None else "no default for"
+        raise TypeError(f"{getattr(func, '__qualname__', func)} has {what} {name!r}")
+    return param.default
 
 
 def _int(text: str, lo: int) -> int:

@@ -1,23 +1,29 @@
-"""``lfe peers`` settings -> ``PeerConfig`` -> ``peer_training.train_peer``; and its report."""
+"""``lfe peers`` settings -> ``PeerConfig`` -> ``peer_training.train_peer``; and its report.
+
+``run_peer``'s defaults are ``PeerConfig``'s (the library's) and the protocol's held-out count.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+
+from lfe_vision.baselines.peer_config import PeerConfig
+from sim_render.harness.protocol import HELD_OUT_EPISODES
 
 
 def run_peer(
     learner: str,
     out: Path,
     *,
-    steps: int = 1_500_000,
-    observation: str = "features",
-    seed: int = 0,
+    steps: int = PeerConfig.total_steps,
+    observation: str = PeerConfig.observation,
+    seed: int = PeerConfig.seed,
     envs: int | None = None,
     action_repeat: int | None = None,
     eval_interval: int | None = None,
-    eval_episodes: int = 100,
+    eval_episodes: int = PeerConfig.eval_episodes,
     resume: bool = False,
-    test_episodes: int = 300,
+    test_episodes: int = HELD_OUT_EPISODES,
     threads: int | None = None,
     progress=None,
 ) -> dict:

@@ -63,7 +63,7 @@ from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
 from sim_render.harness.peer_envs import FeatureVecEnv, derived_seed, pixel_vec_env
 from sim_render.harness.policy_eval import run_policy_fast
-from sim_render.harness.protocol import HELD_OUT_SEED, VALIDATION_SEED
+from sim_render.harness.protocol import HELD_OUT_EPISODES, HELD_OUT_SEED, VALIDATION_SEED
 from sim_render.placement import Placement, PlacementSampler
 
 CHECKPOINT_FORMAT = "lfe-peer-checkpoint"
@@ -515,7 +515,7 @@ def train_peer(
     resume: bool = False,
     scene: SceneConfig | None = None,
     validation_seed: int = VALIDATION_SEED,
-    test_episodes: int = 300,
+    test_episodes: int = HELD_OUT_EPISODES,
     threads: int | None = None,
     progress: Progress | None = None,
 ) -> dict:

@@ -16,5 +16,9 @@ HELD_OUT_SEED = 20_261_215
 DEVELOPMENT_SEEDS = (20_240_601, 1, 2)
 #: Seed of the fixed validation placements of the learning curves (Q-learning and the peers).
 VALIDATION_SEED = 777
-#: Held-out placements per kind in the full-scale measurements (Table 1, the peers' test).
+#: Held-out placements per kind in the full-scale measurements (Table 1, the Q-learning and
+#: the peers' tests): the one default of every ``test_episodes``.
 HELD_OUT_EPISODES = 300
+#: Validation placements of the Q-learning curve (the peers' ``PeerConfig.eval_episodes``, in
+#: the library, is the same number).
+VALIDATION_EPISODES = 100

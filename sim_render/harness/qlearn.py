@@ -18,7 +18,12 @@ from dataclasses import replace
 from pathlib import Path
 
 from lfe_vision.outputs import locks_outputs
-from sim_render.harness.protocol import HELD_OUT_SEED, VALIDATION_SEED
+from sim_render.harness.protocol import (
+    HELD_OUT_EPISODES,
+    HELD_OUT_SEED,
+    VALIDATION_EPISODES,
+    VALIDATION_SEED,
+)
 
 
 @locks_outputs(out="file")
@@ -28,8 +33,8 @@ def qlearn(
     *,
     grid: bool = False,
     resume: bool = False,
-    eval_episodes: int = 100,
-    test_episodes: int = 300,
+    eval_episodes: int = VALIDATION_EPISODES,
+    test_episodes: int = HELD_OUT_EPISODES,
     threads: int | None = None,
     progress=None,
 ) -> dict:
@@ -150,8 +155,8 @@ def run_qlearn(
     persist: int | None = None,
     batch: int | None = None,
     eval_interval: int | None = None,
-    eval_episodes: int = 100,
-    test_episodes: int = 300,
+    eval_episodes: int = VALIDATION_EPISODES,
+    test_episodes: int = HELD_OUT_EPISODES,
     threads: int | None = None,
     progress=None,
 ) -> dict:

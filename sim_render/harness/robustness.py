@@ -7,7 +7,7 @@ smoothing. ``robustness(state_map, ...)`` writes ``robustness.json``, ``robustne
 ``<disturbance>.png`` per sweep under ``out``.
 
 Every (method, variant, disturbances) cell is de-duplicated (the base level, which every sweep
-shares, runs once) and cached through the one ``RunCache`` (``sim_render.harness.cache``) in
+shares, runs once) and cached through the one ``RunCache`` (``lfe_vision.checkpoint``) in
 ``out/cells/``, keyed by everything that determines it: an interrupted run continues where it
 stopped, and runs of other settings share the cells they have in common.
 """
@@ -38,6 +38,7 @@ from sim_render.harness.provenance import provenance
 VARIANTS = ("raw", "kalman")
 #: ``--quick``: few episodes and a short step limit (an end-to-end check, not a measurement).
 QUICK_EPISODES, QUICK_MAX_STEPS = 3, 120
+CELL_EPISODES, BASE_EPISODES = 30, 200  # episodes per sweep cell; of the shared base-level cell
 
 
 @dataclass(frozen=True)
@@ -171,9 +172,9 @@ def robustness(
     for name in names:
         if name not in SWEEPS:
             raise ConfigError(f"unknown disturbance {name!r}; known: {sorted(SWEEPS)}")
-    episodes = episodes if episodes is not None else (QUICK_EPISODES if quick else 30)
+    episodes = episodes if episodes is not None else (QUICK_EPISODES if quick else CELL_EPISODES)
     if base_episodes is None:
-        base_episodes = QUICK_EPISODES if quick else 200
+        base_episodes = QUICK_EPISODES if quick else BASE_EPISODES
     for what, v in (("episodes", episodes), ("base_episodes", base_episodes)):
         if v < 1:
             raise ConfigError(f"{what} must be >= 1, got {v!r}")

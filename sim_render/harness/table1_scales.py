@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 
 from lfe_vision.states.builder import builder_defaults
 from sim_render.config import SceneConfig
+from sim_render.harness.protocol import HELD_OUT_EPISODES, VALIDATION_EPISODES
 
 #: The builder's own defaults (the full scale takes them, never re-declares them).
 BUILDER_DEFAULTS = builder_defaults()
@@ -41,7 +42,7 @@ class Scale:
     coverage_samples: int = 200  # feasible starts of the builder's coverage checks
     figure_grid: int = 36  # Figure 5 grid points per axis
     peer_steps: int = 1_500_000  # training steps of each peer (PPO, DQN)
-    peer_eval_episodes: int = 100  # the peers' validation placements (Q-learning's)
+    peer_eval_episodes: int = VALIDATION_EPISODES  # the peers' validation placements (Q-learning's)
 
 
 SCALES = {
@@ -64,8 +65,9 @@ SCALES = {
         max_levels=BUILDER_DEFAULTS["max_levels"], min_points=BUILDER_DEFAULTS["min_points"],
         min_trials=BUILDER_DEFAULTS["min_trials"],
         max_trial_steps=BUILDER_DEFAULTS["max_trial_steps"], q_steps=5_000_000, q_grid=True,
-        q_batch=128, q_eval_episodes=100, q_evals=20, episodes=300, episodes_anywhere=300,
-        fast_episodes=300, coverage_samples=BUILDER_DEFAULTS["coverage_samples"],
+        q_batch=128, q_eval_episodes=VALIDATION_EPISODES, q_evals=20, episodes=HELD_OUT_EPISODES,
+        episodes_anywhere=HELD_OUT_EPISODES, fast_episodes=HELD_OUT_EPISODES,
+        coverage_samples=BUILDER_DEFAULTS["coverage_samples"],
     ),
 }  # fmt: skip
 

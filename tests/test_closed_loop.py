@@ -8,14 +8,16 @@ import numpy as np
 import pytest
 
 from lfe_vision.actions import Action
+from lfe_vision.baselines.reference import AlwaysForward
 from lfe_vision.evaluation import summarize_episodes, wilson_interval
 from lfe_vision.states.builder import StateSpaceBuilder
-from lfe_vision.states.statemap import StateMap
+from lfe_vision.states.statemap import State, StateMap
 from sim_render import PlacementSampler, SceneConfig
 from sim_render.harness.closed_loop import run_map_fast
 from sim_render.harness.episodes import EpisodeSpec, run_episodes
 from sim_render.harness.policy_eval import run_policy_fast
 from sim_render.harness.runners import FastTrialRunner, RenderedTrialRunner
+from sim_render.sim import Outcome
 
 
 @pytest.fixture(scope="module")
@@ -42,27 +44,12 @@ def test_wilson_interval_by_hand():
     )
 
 
-class AlwaysForward:
-    """The baseline that needs no learning: FF every period (vectorised decision rule shape)."""
-
-    def reset(self, n: int) -> None:
-        pass
-
-    def act(self, vectors, ball_side, goal_side):
-        n = len(vectors)
-        return np.full(n, int(Action.FF)), {"state": np.full(n, -1), "reason": np.zeros(n, int)}
-
-
-@pytest.mark.slow
-def test_learned_map_beats_always_forward_in_closed_loop():
-    """Four levels of the builder score clearly more than FF alone from the same placements.
-
-    (Two small levels on easy starts learn only "go straight", which FF already does: 100 %
-    both; so the check is on the full visible range, where FF scores about 57 %.)
-    """
+@pytest.fixture(scope="module")
+def full_map():
+    """Four levels on the full visible range: a map that does more than go straight."""
     runner = FastTrialRunner()
     try:
-        smap = (
+        return (
             StateSpaceBuilder(
                 starts_per_level=60,
                 max_levels=4,
@@ -74,9 +61,23 @@ def test_learned_map_beats_always_forward_in_closed_loop():
         )
     finally:
         runner.close()
+
+
+#: Hard ``visible`` starts, where going straight is clearly not enough (measured on the 16
+#: placements of seed 10 below: FF scores 3/16, ``full_map`` 9/16 on exact features).
+HARD = (0.5, 1.0)
+
+
+@pytest.mark.slow
+def test_learned_map_beats_always_forward_in_closed_loop(full_map):
+    """Four levels of the builder score clearly more than FF alone from the same placements.
+
+    (Two small levels on easy starts learn only "go straight", which FF already does: 100 %
+    both; so the check is on the full visible range, where FF scores about 57 %.)
+    """
     cfg = SceneConfig()
     places = PlacementSampler(cfg, "visible").sample(200, seed=9)
-    learned = run_map_fast(smap, places, config=cfg)["success_rate"]
+    learned = run_map_fast(full_map, places, config=cfg)["success_rate"]
     forward = run_policy_fast(AlwaysForward(), places, config=cfg)["success_rate"]
     empty = run_map_fast(StateMap([]), places, config=cfg)["success_rate"]
     assert empty == 0.0  # a map with nothing learned does not shoot
@@ -84,15 +85,22 @@ def test_learned_map_beats_always_forward_in_closed_loop():
 
 
 @pytest.mark.slow
-def test_vision_in_the_loop_matches_exact_features(small_map):
-    """Rendered frames through perception give about the same success as exact features."""
+def test_vision_in_the_loop_matches_exact_features(full_map):
+    """Rendered frames through perception give about the same success as exact features.
+
+    On hard starts, where the map must turn: measured, FF scores 3/16 there, the map 9/16 on
+    exact features and 9/16 with vision in the loop (the small easy map is pure FF: 2 FF
+    states, 15/16 like FF itself on easy starts, so it could not tell).
+    """
     cfg = SceneConfig()
-    places = PlacementSampler(cfg, "visible", difficulty=(0.0, 0.3)).sample(16, seed=10)
-    fast = run_map_fast(small_map, places, config=cfg)
-    seen = run_episodes(EpisodeSpec(cfg, small_map.to_dict()), places, seed=3, workers=2)
+    places = PlacementSampler(cfg, "visible", difficulty=HARD).sample(16, seed=10)
+    forward = run_policy_fast(AlwaysForward(), places, config=cfg)["success_rate"]
+    fast = run_map_fast(full_map, places, config=cfg)
+    seen = run_episodes(EpisodeSpec(cfg, full_map.to_dict()), places, seed=3, workers=2)
     assert seen["episodes"] == 16
     assert abs(seen["success_rate"] - fast["success_rate"]) <= 0.25
-    assert seen["success_rate"] >= 0.6
+    # At least 3 of 16 episodes more than FF (measured: 6 more).
+    assert seen["success_rate"] >= forward + 3 / 16, (seen["success_rate"], forward)
 
 
 def test_episodes_do_not_depend_on_worker_count(small_map):
@@ -124,15 +132,31 @@ def test_rendered_runner_agrees_with_fast_runner():
         rendered.close()
 
 
-def test_rendered_runner_coverage_check_sees_frames(small_map):
+#: A map written out: FF with ball and goal ahead, a turn towards a ball off to either side
+#: (log-size-relative-pos features; means near the turn states the builder learns).
+TURNING_MAP = StateMap(
+    [
+        State(np.array([5.0, 0.0, 4.2, 0.0, 0.0]), np.eye(5) * 0.3, int(Action.FF), 1, 7.0),
+        State(np.array([4.5, 1.3, 3.9, 0.6, 0.7]), np.eye(5) * 0.3, int(Action.FS), 2, 7.0),
+        State(np.array([4.5, -0.7, 3.8, -0.4, -0.3]), np.eye(5) * 0.3, int(Action.SF), 2, 7.0),
+    ]
+)
+
+
+def test_rendered_runner_coverage_check_sees_frames():
     """The builder's closed-loop coverage check on the rendered runner perceives frames.
 
     Its episodes follow the map as the fast runner's do; perception errors may flip a
-    borderline episode, so most (not all) outcomes agree.
+    borderline episode, so most (not all) outcomes agree. The starts are hard ones where FF
+    fails (so FF scores 0 on them by construction); measured on these 10, the map scores 4/10
+    on both runners (agreement 10/10), while FF's outcomes agree with the map's on only 6/10.
     """
     fast, rendered = FastTrialRunner(), RenderedTrialRunner()
     try:
-        starts = fast.starts(8, seed=21, difficulty=(0.0, 0.3))
+        pool = fast.starts(40, seed=21, difficulty=HARD)
+        forward = run_policy_fast(AlwaysForward(), pool, config=fast.config)["outcome"]
+        starts = [p for p, o in zip(pool, forward, strict=True) if o != Outcome.SCORED][:10]
+        assert len(starts) == 10
         seen: list[np.ndarray] = []
         perceive = rendered.observe
 
@@ -142,11 +166,13 @@ def test_rendered_runner_coverage_check_sees_frames(small_map):
             return out
 
         rendered.observe = recording
-        a_scored, a_steps = fast.closed_loop(starts, small_map, seed=5)
-        b_scored, b_steps = rendered.closed_loop(starts, small_map, seed=5)
-        assert a_scored.shape == b_scored.shape == (8,)
-        assert (a_scored == b_scored).mean() >= 0.75
-        assert b_scored.mean() >= 0.5
+        a_scored, a_steps = fast.closed_loop(starts, TURNING_MAP, seed=5)
+        b_scored, b_steps = rendered.closed_loop(starts, TURNING_MAP, seed=5)
+        assert a_scored.shape == b_scored.shape == (10,)
+        # FF (no map) would agree on the 1 - a_scored.mean() = 6/10 it also fails.
+        assert (a_scored == b_scored).mean() >= 0.8
+        assert (a_scored == b_scored).mean() > 1 - a_scored.mean()
+        assert b_scored.sum() >= 2  # FF: 0 of these by construction
         # The frames, not exact features, drove it: perceived vectors differ from the truth.
         errors = np.concatenate(seen)
         assert len(errors) >= b_steps.sum() and np.nanmax(errors) > 0.01

@@ -14,14 +14,19 @@ import pytest
 
 from lfe_vision.actions import Action
 from lfe_vision.baselines.peer_config import PeerConfig
+from lfe_vision.baselines.reference import AlwaysForward
 from lfe_vision.features import Features, remember_sides
 from lfe_vision.policies import controller_from_dict, load_policy_dict
 from sim_render import PlacementSampler, SceneConfig
+from sim_render.sim import Outcome
 
 pytestmark = pytest.mark.peers
 
 #: The easy start set: ``visible`` placements of low difficulty (only stage of the schedule).
 EASY = (0.0, 0.3)
+#: Held-out starts beyond the training set, where always-forward is clearly not enough: on
+#: EASY itself FF scores 98.5 % (the short run's peer 98 %: it learned nothing FF lacks there).
+HARD = (0.5, 1.0)
 
 
 @pytest.fixture(scope="module")
@@ -95,12 +100,17 @@ def test_the_extra_is_installed(sb3):
 
 
 def test_short_ppo_run_learns_on_easy_starts(easy_run):
+    """Trained on easy starts, the peer beats its untrained twin, random actions and FF.
+
+    Measured on the 200 held-out HARD starts (seed 4242): the peer 47 %, always-forward 32 %;
+    the peer scores 40 of the 136 starts FF fails and fails 10 that FF scores.
+    """
     from lfe_vision.evaluation import wilson_interval
     from sim_render.harness.peer_training import FeatureEvaluator
     from sim_render.harness.policy_eval import run_policy_fast
 
     cfg, scene = easy_run["config"], easy_run["scene"]
-    held = PlacementSampler(scene, "visible", difficulty=EASY).sample(200, seed=4242)
+    held = PlacementSampler(scene, "visible", difficulty=HARD).sample(200, seed=4242)
     ev = FeatureEvaluator(held, scene, action_repeat=cfg.action_repeat, seed=3, threads=1)
     try:
         trained = ev.run(easy_run["model"])
@@ -108,7 +118,9 @@ def test_short_ppo_run_learns_on_easy_starts(easy_run):
     finally:
         ev.close()
     rand = run_policy_fast(UniformRandom(5), held, config=scene, seed=3)
-    for name, r in (("trained", trained), ("untrained", untrained), ("uniform random", rand)):
+    forward = run_policy_fast(AlwaysForward(), held, config=scene, seed=3)
+    runs = {"trained": trained, "untrained": untrained, "uniform random": rand, "FF": forward}
+    for name, r in runs.items():
         ci = wilson_interval(r["successes"], r["episodes"])
         print(f"{name}: {r['successes']}/{r['episodes']} ({ci[0]:.1%}-{ci[1]:.1%})")  # with -s
     lo = wilson_interval(trained["successes"], trained["episodes"])[0]
@@ -118,7 +130,15 @@ def test_short_ppo_run_learns_on_easy_starts(easy_run):
         untrained["success_rate"],
     )
     assert lo > wilson_interval(rand["successes"], rand["episodes"])[1], rand["success_rate"]
-    assert trained["success_rate"] >= 0.6
+    # More than "always FF": measured +15 points; half of that is required. Paired on the
+    # same starts, the peer gains more (measured 40) than it loses (10) against FF.
+    assert trained["success_rate"] >= forward["success_rate"] + 0.07, (
+        trained["success_rate"],
+        forward["success_rate"],
+    )
+    won = np.asarray(trained["outcome"]) == Outcome.SCORED
+    ff_won = np.asarray(forward["outcome"]) == Outcome.SCORED
+    assert (won & ~ff_won).sum() >= 2 * (~won & ff_won).sum() + 5
     report = easy_run["report"]
     assert report["steps"] >= cfg.total_steps * 0.9 and len(report["curve"]) >= 2
     # Validation periods count as search, as in Q-learning's protocol.

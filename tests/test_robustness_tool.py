@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 
 import numpy as np
@@ -64,28 +63,53 @@ def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):
         k = s["outcomes"].count("SCORED")
         assert s["successes"] == k and s["episodes"] == len(s["outcomes"]) == 2
         assert s["ci95"] == pytest.approx(list(wilson_interval(k, 2)))
-    # An independent run of the strongest cell with the episodes API gives the same outcomes.
+    # Independent truth: the strongest raw cell is the paper's robot (DEFAULT, written out here)
+    # with 30 % black frames. Run directly from that literal spec, the episodes must give the
+    # cell's numbers. Outcomes alone prove nothing (40 steps: every episode times out, with or
+    # without the disturbance), so the reason shares are compared too: measured, the 30 % drop
+    # makes 18 of the 80 periods holds (hold_share 0.225), the same run without drops none.
     from sim_render import PlacementSampler, SceneConfig
-    from sim_render.harness.disturbances import DEFAULT
     from sim_render.harness.episodes import EpisodeSpec, run_episodes
 
-    d = dataclasses.replace(DEFAULT, frame_drop_prob=0.3)
+    robot = {"sensor_delay": 1, "motor_lag": 0.1, "wheel_speed_noise": 0.05}
+    robot |= {"command_drop_prob": 0.02, "light_scale": 1.0}
+    frames = {"body_rows": 0, "colour_shift": 0.0, "blur": 0.0, "pixel_noise": 2.0}
+    dropped = {**robot, **frames, "frame_drop_prob": 0.3, "drop_mode": "black"}
+    scene = SceneConfig(max_steps=40, **{k: robot[k] for k in robot if k != "light_scale"})
     places = PlacementSampler(SceneConfig(), "visible").sample(2, seed=report["seed"])
-    spec = EpisodeSpec(
-        d.scene(SceneConfig(max_steps=40)),
-        json.loads(map_path.read_text()),
-        rob._perception_dict(None, "raw", None),
-        frame_hook="sim_render.harness.disturbances:FrameDisturber.from_dict",
-        frame_hook_config=d.to_dict(),
-    )
-    direct = run_episodes(spec, places, seed=report["seed"], workers=1)
-    raw = next(
-        c
-        for c in cells
-        if c["cell"]["disturbances"] == d.to_dict()
-        and not c["cell"]["perception"].get("smoothing", {}).get("enabled", False)
-    )
-    assert [e["outcome"] for e in direct["episodes_detail"]] == raw["summary"]["outcomes"]
+
+    def direct(hook_config: dict) -> dict:
+        spec = EpisodeSpec(
+            scene,
+            json.loads(map_path.read_text()),
+            None,  # default perception: no Kalman smoothing (the "raw" variant)
+            frame_hook="sim_render.harness.disturbances:FrameDisturber.from_dict",
+            frame_hook_config=hook_config,
+        )
+        return run_episodes(spec, places, seed=report["seed"], workers=1)
+
+    def raw_cell(drop: float) -> dict:
+        (cell,) = [
+            c
+            for c in cells
+            if c["cell"]["disturbances"]["frame_drop_prob"] == drop
+            and not c["cell"]["perception"].get("smoothing", {}).get("enabled", False)
+        ]
+        return cell
+
+    shares = ("state_share", "hold_share", "fallback_share")
+    for drop, cell in ((0.3, raw_cell(0.3)), (0.0, raw_cell(0.0))):
+        want = {**dropped, "frame_drop_prob": drop}
+        assert cell["cell"]["disturbances"] == want
+        run = direct(want)
+        assert [e["outcome"] for e in run["episodes_detail"]] == cell["summary"]["outcomes"]
+        assert [e["steps"] for e in run["episodes_detail"]] == cell["summary"]["steps"]
+        for k in shares:
+            assert cell["summary"][k] == pytest.approx(run[k]), (drop, k)
+    # The drop showed in the frames: held periods with it, none without (so a sweep that
+    # ignored the disturbance would fail the comparison above).
+    assert raw_cell(0.3)["summary"]["hold_share"] >= 0.1
+    assert raw_cell(0.0)["summary"]["hold_share"] == 0.0
     # Files: JSON, Markdown with one row per strength, one plot per disturbance.
     on_disk = json.loads((tmp_path / "robustness.json").read_text())
     assert on_disk["sweeps"] == json.loads(json.dumps(report["sweeps"]))

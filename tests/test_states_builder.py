@@ -183,20 +183,28 @@ def test_same_seed_same_map(runner):
 
 
 def test_level_one_state_scores_from_its_vectors(runner, small_build):
-    """Precision, checked independently: trials of FF from starts inside the S1 state score."""
+    """Precision, checked independently: trials of FF from starts inside the S1 state score.
+
+    And S1 means something: the same FF trials from the starts outside it score clearly less.
+    Measured on these 300 starts: 84 inside score 83 % (Wilson 74-90 %), the 216 outside
+    56 % (50-63 %), all 300 together 64 %.
+    """
+    from lfe_vision.evaluation import wilson_interval
+
     smap = small_build.state_map_
     starts = runner.starts(300, seed=77, difficulty=(0.0, 0.4))
     first = [i for i, s in enumerate(smap.states) if s.level == 1][0]
-    inside = [
-        p
-        for p, c in zip(starts, smap.classify(runner.start_vectors(starts)), strict=True)
-        if c == first
-    ]
-    assert len(inside) >= 20
+    inside = smap.classify(runner.start_vectors(starts)) == first
+    assert 20 <= inside.sum() <= 280
     res = runner.run(
-        inside, np.zeros(len(inside), dtype=int), target=None, verify=False, max_steps=300, seed=1
+        starts, np.zeros(len(starts), dtype=int), target=None, verify=False, max_steps=300, seed=1
     )
-    assert res.success.mean() >= 0.7
+    scored = np.asarray(res.success, dtype=bool)
+    k_in, n_in = int(scored[inside].sum()), int(inside.sum())
+    k_out, n_out = int(scored[~inside].sum()), int((~inside).sum())
+    assert k_in / n_in >= 0.7
+    assert k_in / n_in >= k_out / n_out + 0.15, (k_in / n_in, k_out / n_out)
+    assert wilson_interval(k_in, n_in)[0] > wilson_interval(k_out, n_out)[1]
 
 
 def test_bounded_boundary_by_hand():

@@ -8,9 +8,10 @@
   their settings and the saved ``lfe-sb3-policy`` network, registered here too (loading one
   needs the ``[peers]`` extra; importing this package does not).
 - ``kdtree``: the kd-tree partition of the builder's vectors (``lfe-kd-states``).
+- ``reference``: ``AlwaysForward``, the reference that needs no learning (FF every period).
 
-Public: what ``__all__`` lists (the saved Q-table policy, its controller and format name, and
-the ``kdtree`` and ``peers`` modules); the other modules are imported by name
+Public: what ``__all__`` lists (the saved Q-table policy, its controller and format name,
+``AlwaysForward``, and the ``kdtree`` and ``peers`` modules); the other modules are imported by name
 (``from lfe_vision.baselines.handmade import classify``). Their saved formats are listed in
 ``lfe_vision.policies.FORMATS`` (loaded on first use), so importing this package registers
 nothing.
@@ -19,5 +20,6 @@ nothing.
 from lfe_vision.baselines import kdtree as kdtree
 from lfe_vision.baselines import peers as peers
 from lfe_vision.baselines.qpolicy import FORMAT, QController, QTablePolicy
+from lfe_vision.baselines.reference import AlwaysForward
 
-__all__ = ["FORMAT", "QController", "QTablePolicy", "kdtree", "peers"]
+__all__ = ["FORMAT", "AlwaysForward", "QController", "QTablePolicy", "kdtree", "peers"]

@@ -5,7 +5,7 @@ Image coordinates: the frame is 512 px wide and 480 px high; the origin is the i
 row ``r`` (numpy index ``frame[r, c]``) has its centre at ``u = c + 0.5 - W/2``,
 ``v = H/2 - (r + 0.5)``.
 
-The five features (DESIGN.md section 2):
+The five features (the paper's vector; docs/perception.md shows how each is measured):
 
 - ``ball_size`` (x1): diameter of the ball in px. When the ball is cut by the image border it is
   the diameter of the circle fitted to the visible outline, so it stays right at the border.

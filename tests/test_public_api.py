@@ -1,9 +1,8 @@
-"""The public API: what ``lfe_vision`` exports, that importing it stays light, and the layering
-of the simulator core (it imports only lfe_vision's vocabulary)."""
+"""The public API: what ``lfe_vision`` exports, what each package says is public, and that
+importing it stays light (the rooms' import rules are tests/test_rooms.py)."""
 
 from __future__ import annotations
 
-import ast
 import subprocess
 import sys
 from pathlib import Path
@@ -42,11 +41,22 @@ def test_the_names_a_user_builds_with_import_from_the_top():
         lfe_vision.Nope  # noqa: B018
 
 
-@pytest.mark.parametrize("package", ["perception", "states", "baselines", "dataset"])
-def test_subpackages_state_their_public_names(package):
+@pytest.mark.parametrize(
+    "package",
+    [
+        "lfe_vision.perception",
+        "lfe_vision.states",
+        "lfe_vision.baselines",
+        "lfe_vision.dataset",
+        "sim_render",
+        "sim_render.harness",
+        "lfe_vision.tools",
+    ],
+)
+def test_packages_state_their_public_names(package):
     import importlib
 
-    mod = importlib.import_module(f"lfe_vision.{package}")
+    mod = importlib.import_module(package)
     assert "Public" in (mod.__doc__ or "")
     for name in mod.__all__:
         assert getattr(mod, name) is not None, name
@@ -62,24 +72,6 @@ def test_import_lfe_vision_does_not_import_opencv_or_scipy():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
     )
     assert out.stdout.strip() == ""
-
-
-def test_the_simulator_core_imports_only_the_vocabulary_of_lfe_vision():
-    allowed = {"lfe_vision.features", "lfe_vision.actions", "lfe_vision.errors"}
-    bad = []
-    for path in sorted((ROOT / "sim_render").glob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("lfe_vision"):
-                names = {f"{node.module}.{a.name}" for a in node.names}
-                if node.module not in allowed and not names <= allowed:
-                    bad.append(f"{path.name}:{node.lineno} from {node.module}")
-            elif isinstance(node, ast.Import):
-                bad += [
-                    f"{path.name}:{node.lineno} import {a.name}"
-                    for a in node.names
-                    if a.name.startswith("lfe_vision") and a.name not in allowed
-                ]
-    assert not bad
 
 
 def test_one_side_tracker_per_robot_and_vectorised():

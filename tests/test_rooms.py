@@ -190,3 +190,15 @@ def test_commands_that_do_not_render_do_not_import_mujoco(argv):
     )
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip().splitlines()[-1] == "False False", res.stdout[-500:]
+
+
+@pytest.mark.parametrize(
+    ("room", "folder"), [("simulator", "sim_render"), ("harness", "sim_render/harness")]
+)
+def test_the_architecture_page_names_every_module_of_a_room(room, folder):
+    """A newcomer finds each module in docs/architecture.md's row of its room."""
+    page = (ROOT / "docs" / "architecture.md").read_text()
+    row = next(ln for ln in page.splitlines() if ln.startswith(f"| **{room}**"))
+    modules = sorted(p.stem for p in (ROOT / folder).glob("*.py") if p.stem != "__init__")
+    missing = [m for m in modules if f"`{m}`" not in row and not m.startswith("bench_")]
+    assert missing == [], f"{room} modules missing from docs/architecture.md: {missing}"

@@ -105,7 +105,7 @@ def greedy_actions(model: Any, obs: np.ndarray) -> np.ndarray:
 
 
 # -- the file ----------------------------------------------------------------------------------
-@dataclass
+@dataclass(eq=False)  # holds a model and arrays: compare by identity
 class PeerPolicy:
     """A trained SB3 model with its settings, as saved and loaded (see the module docstring)."""
 

@@ -47,7 +47,7 @@ def _flat(value: Any) -> list:
     return [value]
 
 
-@dataclass
+@dataclass(eq=False)  # holds arrays: compare by identity, not elementwise
 class QTablePolicy:
     """A greedy policy over the hand-made states, as saved and loaded."""
 

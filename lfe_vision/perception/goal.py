@@ -17,7 +17,7 @@ Topology on the coarse grid, measurements at full resolution:
    the ball is hidden behind it and is completed the same way (``complete_poles``).
 3. The crossbar's top and bottom edges are lines through full-resolution cracks of its columns;
    its vertical extent at the border columns ``u = -W/2`` and ``u = +W/2`` stands in for a pole
-   outside the image (``lfe_vision.features`` and DESIGN.md section 2), on the side where most of
+   outside the image (as ``lfe_vision.features`` defines), on the side where most of
    the crossbar is.
 
 Per pole (in centred coordinates, v up): ``top`` and ``bottom`` v of the visible extent, height

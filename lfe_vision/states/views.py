@@ -2,7 +2,7 @@
 
 The paper's vector already counts partial observation (ball position to +-270 px, the goal's
 "poles or ends in image"); a view with only the ball, only the goal, or neither is a state too
-(DESIGN.md section 4). A state lives in the components its view shows:
+(docs/states.md). A state lives in the components its view shows:
 
 ==========  ==========================  =========================================
  view        components (``VIEW_DIMS``)  what else keys the state

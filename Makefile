@@ -23,12 +23,16 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/lfe demo --out out/demo
 
+# One pytest worker per core (pytest-xdist), each test file in one worker, so that a module's
+# fixtures (a full default build, a tiny Table 1) are made once.
+XDIST := -n auto --dist loadfile
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not peers and not ray" --durations=15
+	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray" --durations=15
 
 # The edit loop (under 2 minutes): everything but the end-to-end tests marked slow.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not peers and not ray and not slow"
+	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray and not slow"
 
 $(PEERS_STAMP): pyproject.toml $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,peers]'

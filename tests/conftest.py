@@ -1,10 +1,44 @@
-"""Shared fixtures: one default scene per session (compiling and GL set-up are not free)."""
+"""Shared fixtures: one default scene per session (compiling and GL set-up are not free).
+
+A run that leaves out the ``peers`` or ``ray`` tests (``make test``: ``-m "not peers and not
+ray"``) also hides those extras' packages, so that it behaves here as on a fresh machine where
+they are not installed: a test outside the marker that needs one fails here too.
+"""
 
 from __future__ import annotations
+
+import importlib.abc
+import sys
 
 import pytest
 
 from sim_render import SceneConfig, SoccerSim
+
+#: Marker -> the optional packages its tests need (the ``[peers]`` and ``[ray]`` extras).
+EXTRAS = {"peers": ("stable_baselines3", "torch"), "ray": ("ray",)}
+
+
+class _HiddenExtras(importlib.abc.MetaPathFinder):
+    """Makes ``import`` of the given top-level packages fail as if they were not installed."""
+
+    def __init__(self, hidden: dict[str, str]) -> None:
+        self.hidden = hidden  # package -> marker
+
+    def find_spec(self, name, path=None, target=None):
+        marker = self.hidden.get(name.partition(".")[0])
+        if marker is not None:
+            raise ModuleNotFoundError(
+                f"No module named {name!r} (hidden: this run leaves out the {marker!r} tests)",
+                name=name,
+            )
+        return None
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    expr = config.getoption("markexpr") or ""
+    hidden = {pkg: m for m, pkgs in EXTRAS.items() if f"not {m}" in expr for pkg in pkgs}
+    if hidden and not any(p.partition(".")[0] in hidden for p in sys.modules):
+        sys.meta_path.insert(0, _HiddenExtras(hidden))
 
 
 @pytest.fixture(scope="session")

@@ -236,11 +236,21 @@ def test_default_of_reads_through_decorators_and_dataclasses() -> None:
 
 
 def test_the_held_out_count_has_one_home() -> None:
-    from sim_render.harness import peer_run, peer_training, protocol, qlearn, table1_scales
+    """The defaults are the protocol's constants themselves (``is``: a re-typed 300 is another
+    object), so changing the protocol changes every command."""
+    from sim_render.harness import peer_run, protocol, qlearn, table1_scales
 
-    for func in (qlearn.qlearn, qlearn.run_qlearn, peer_run.run_peer, peer_training.train_peer):
+    for func in (qlearn.qlearn, qlearn.run_qlearn, peer_run.run_peer):
         assert arguments.default_of(func, "test_episodes") is protocol.HELD_OUT_EPISODES
     for func in (qlearn.qlearn, qlearn.run_qlearn):
         assert arguments.default_of(func, "eval_episodes") is protocol.VALIDATION_EPISODES
     full = table1_scales.SCALES["full"]
     assert full.episodes == full.episodes_anywhere == protocol.HELD_OUT_EPISODES
+
+
+@pytest.mark.peers  # peer_training imports Stable-Baselines3 (the [peers] extra)
+def test_the_peers_held_out_count_is_the_protocols() -> None:
+    from sim_render.harness import peer_training, protocol
+
+    train = peer_training.train_peer
+    assert arguments.default_of(train, "test_episodes") is protocol.HELD_OUT_EPISODES

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from sim_render.harness import robustness as R
 from sim_render.harness import table1 as T
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,15 +33,6 @@ MARKER = re.compile(
 )
 
 
-def _robustness_body(report: dict) -> str:
-    """``robustness.md`` of the report without its title line (the page has its own title)."""
-    from sim_render.harness.robustness import markdown
-
-    title, body = markdown(report).split("\n\n", 1)
-    assert title.startswith("# Robustness"), title
-    return body
-
-
 #: Generator named in a marker -> what it writes from the marker's JSON.
 GENERATORS = {
     "sim_render.harness.table1.table_markdown": T.table_markdown,
@@ -49,7 +41,8 @@ GENERATORS = {
     "sim_render.harness.table1.failures_markdown": lambda t: T.failures_markdown(t["failures"]),
     "sim_render.harness.table1.summary_markdown": T.summary_markdown,
     "sim_render.harness.table1.previous_work_markdown": T.previous_work_markdown,
-    "sim_render.harness.robustness.markdown": _robustness_body,
+    "sim_render.harness.robustness.base_markdown": R.base_markdown,
+    "sim_render.harness.robustness.against_table1_markdown": R.against_table1_markdown,
 }
 
 #: Every page with generated blocks: (generator, JSON) of each block, in page order.
@@ -60,7 +53,10 @@ PAGES = {
         ("findings_markdown", TABLE1),
         ("failures_markdown", TABLE1),
     ],
-    "docs/robustness.md": [("robustness.markdown", ROBUSTNESS)],
+    "docs/robustness.md": [
+        ("robustness.base_markdown", ROBUSTNESS),
+        ("robustness.against_table1_markdown", f"{ROBUSTNESS}+{TABLE1}"),
+    ],
     "docs/baselines.md": [("previous_work_markdown", TABLE1)],
 }
 
@@ -81,6 +77,11 @@ def _load(path: str) -> dict:
     return json.loads((ROOT / path).read_text())
 
 
+def _generate(func: str, sources: str) -> str:
+    """What generator ``func`` writes from the marker's JSON (``a.json+b.json``: both, in order)."""
+    return GENERATORS[func](*(_load(p) for p in sources.split("+")))
+
+
 @pytest.mark.parametrize("name", sorted(PAGES))
 def test_each_generated_block_is_exactly_what_its_generator_writes(name):
     page = (ROOT / name).read_text()
@@ -92,7 +93,7 @@ def test_each_generated_block_is_exactly_what_its_generator_writes(name):
     ]
     assert named == PAGES[name]
     for m in blocks:
-        expected = GENERATORS[m["func"]](_load(m["json"]))
+        expected = _generate(m["func"], m["json"])
         assert expected.endswith("\n") and expected.strip()
         assert m["body"] == "\n" + expected.strip("\n") + "\n\n", m["func"]
 
@@ -204,3 +205,15 @@ def test_robustness_base_level_covers_every_line():
     report = json.loads((RESULTS / "robustness_base.json").read_text())
     assert set(report["lines"]) >= {"proposed/raw", "qlearn/raw", "ppo/raw"}
     assert all(report["base_level"][ln]["episodes"] == 200 for ln in report["lines"])
+
+
+def test_the_robustness_comparison_follows_the_numbers():
+    report, table = _load(ROBUSTNESS), _load(TABLE1)
+    md = R.against_table1_markdown(report, table)
+    assert "the learned map 8.3 points (94.3 % to 86.0 %)" in md  # 283/300 and 172/200
+    assert "PPO scores above the learned map" in md and "within each other's" in md
+    better = copy.deepcopy(report)
+    better["base_level"]["proposed/raw"].update(success_rate=0.95, ci95=[0.91, 0.97])
+    md = R.against_table1_markdown(better, table)
+    assert "the learned map scores highest (95.0 %)" in md and "PPO scores above" not in md
+    assert "the learned map -0.7 points (94.3 % to 95.0 %)" in md

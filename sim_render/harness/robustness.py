@@ -359,12 +359,10 @@ def _shares(cell: dict) -> str:
     return f"{cell['state_share']:.2f} / {cell['hold_share']:.2f} / {cell['fallback_share']:.2f}"
 
 
-def markdown(report: dict) -> str:
-    """The Markdown tables of a ``robustness`` report."""
+def base_markdown(report: dict) -> str:
+    """The base level of a ``robustness`` report: its settings and one row per method line."""
     lines = report["lines"]
     out = [
-        "# Robustness: closed-loop success with vision in the loop",
-        "",
         f"Success rate (95 % Wilson interval) from the same seeded held-out `visible` placements "
         f"(seed {report['seed']}); {report['episodes']} episodes per cell, "
         f"{report['base_episodes']} at the base level. Base level (the other disturbances): "
@@ -384,7 +382,70 @@ def markdown(report: dict) -> str:
             "a hand-written rule chose."]  # fmt: skip
     if report.get("policy_config"):
         out.append(f"Policy config: {report['policy_config']}.")
-    out.append("")
+    return "\n".join(out) + "\n"
+
+
+#: Method names of ``lfe robustness --methods`` -> their Table 1 rows (``proposed`` is the map).
+TABLE1_ROWS = {"proposed": "default", "qlearn": "previous", "ppo": "ppo", "dqn": "dqn"}
+_NAMES = {"proposed": "the learned map", "qlearn": "Q-learning", "ppo": "PPO", "dqn": "DQN"}
+
+
+def against_table1_markdown(report: dict, table: dict) -> str:
+    """What the base level's disturbances cost each method, against Table 1's vision rows.
+
+    Both runs start from the same held-out ``visible`` placements (the protocol's seed); only
+    the raw-perception lines whose method has a Table 1 row are compared.
+    """
+    rows = {r["method"]: r for r in table["rows"]}
+    base = report["base_level"]
+    pairs = []  # (method, Table 1 success, base-level cell)
+    for line in report["lines"]:
+        method, _, variant = line.partition("/")
+        key = TABLE1_ROWS.get(method)
+        if variant == "raw" and key in rows:
+            pairs.append((method, rows[key]["vision_visible"]["success_rate"], base[line]))
+    if not pairs:
+        return ""
+
+    def pct(x: float) -> str:
+        return f"{100 * x:.1f} %"
+
+    each = [
+        f"{_NAMES.get(m, m)} {100 * (t - c['success_rate']):.1f} points "
+        f"({pct(t)} to {pct(c['success_rate'])})"
+        for m, t, c in pairs
+    ]
+    costs = each[0] if len(each) == 1 else ", ".join(each[:-1]) + " and " + each[-1]
+    out = [
+        "Against Table 1's vision rows from the same placements (no disturbances beyond the "
+        f"scene's own), the base level's disturbances cost {costs}."
+    ]
+    best = max(pairs, key=lambda p: p[2]["success_rate"])
+    mapped = next((p for p in pairs if p[0] == "proposed"), None)
+    if mapped is not None and best[0] != "proposed":
+        lo, hi = best[2]["ci95"]
+        mlo, mhi = mapped[2]["ci95"]
+        overlap = lo <= mhi and mlo <= hi
+        out.append(
+            f"Under them {_NAMES.get(best[0], best[0])} scores above the learned map "
+            f"({pct(best[2]['success_rate'])} against {pct(mapped[2]['success_rate'])}, "
+            + ("within each other's 95 % intervals)." if overlap else "outside its 95 % interval).")
+        )
+    elif mapped is not None:
+        out.append(f"Under them the learned map scores highest ({pct(mapped[2]['success_rate'])}).")
+    if mapped is not None and mapped[2].get("hold_share") is not None:
+        out.append(
+            f"The map holds its action in {100 * mapped[2]['hold_share']:.0f} % of the periods "
+            "(no state matched)."
+        )
+    return " ".join(out) + "\n"
+
+
+def markdown(report: dict) -> str:
+    """The Markdown tables of a ``robustness`` report: its title, the base level, the sweeps."""
+    lines = report["lines"]
+    out = ["# Robustness: closed-loop success with vision in the loop", "", base_markdown(report)]
+    base = report["base_level"]
     if report["sweeps"]:
         out += [
             "## Summary",

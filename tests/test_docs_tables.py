@@ -20,6 +20,7 @@ import pytest
 
 from sim_render.harness import robustness as R
 from sim_render.harness import table1 as T
+from sim_render.harness import table1_findings as F
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
@@ -37,27 +38,27 @@ MARKER = re.compile(
 GENERATORS = {
     "sim_render.harness.table1.table_markdown": T.table_markdown,
     "sim_render.harness.table1.table_rows_markdown": T.table_rows_markdown,
-    "sim_render.harness.table1.findings_markdown": T.findings_markdown,
+    "sim_render.harness.table1_findings.findings_markdown": F.findings_markdown,
     "sim_render.harness.table1.failures_markdown": lambda t: T.failures_markdown(t["failures"]),
-    "sim_render.harness.table1.summary_markdown": T.summary_markdown,
-    "sim_render.harness.table1.previous_work_markdown": T.previous_work_markdown,
+    "sim_render.harness.table1_findings.summary_markdown": F.summary_markdown,
+    "sim_render.harness.table1_findings.previous_work_markdown": F.previous_work_markdown,
     "sim_render.harness.robustness.base_markdown": R.base_markdown,
     "sim_render.harness.robustness.against_table1_markdown": R.against_table1_markdown,
 }
 
 #: Every page with generated blocks: (generator, JSON) of each block, in page order.
 PAGES = {
-    "README.md": [("table_rows_markdown", TABLE1), ("summary_markdown", TABLE1)],
+    "README.md": [("table_rows_markdown", TABLE1), ("table1_findings.summary_markdown", TABLE1)],
     "docs/results.md": [
         ("table_markdown", TABLE1),
-        ("findings_markdown", TABLE1),
+        ("table1_findings.findings_markdown", TABLE1),
         ("failures_markdown", TABLE1),
     ],
     "docs/robustness.md": [
         ("robustness.base_markdown", ROBUSTNESS),
         ("robustness.against_table1_markdown", f"{ROBUSTNESS}+{TABLE1}"),
     ],
-    "docs/baselines.md": [("previous_work_markdown", TABLE1)],
+    "docs/baselines.md": [("table1_findings.previous_work_markdown", TABLE1)],
 }
 
 #: Pages whose every table line must be generated (no hand-typed row beside the generated ones).
@@ -112,7 +113,7 @@ def test_the_docs_blocks_are_what_lfe_reproduce_from_json_prints(tmp_path):
     assert md == (
         T.table_markdown(table)
         + "\n"
-        + T.findings_markdown(table)
+        + F.findings_markdown(table)
         + "\n"
         + T.failures_markdown(table["failures"])
     )
@@ -124,12 +125,12 @@ def test_the_committed_results_use_the_protocols_held_out_seed():
 
     assert _load(TABLE1)["held_out_seed"] == HELD_OUT_SEED
     assert _load(ROBUSTNESS)["seed"] == HELD_OUT_SEED
-    assert f"seed {HELD_OUT_SEED}" in T.previous_work_markdown(_load(TABLE1))
+    assert f"seed {HELD_OUT_SEED}" in F.previous_work_markdown(_load(TABLE1))
 
 
 def test_the_findings_choose_their_words_from_the_numbers():
     table = _load(TABLE1)
-    md = _words(T.findings_markdown(table))
+    md = _words(F.findings_markdown(table))
     assert "(target >= 90 %: met)" in md and "(target >= 40 %: **missed**)" in md
     assert "but **not fewer search steps**" in md and "at most 1/4 (**missed**)" in md
     assert "Both beat Q-learning; neither reaches" in md
@@ -142,7 +143,7 @@ def test_the_findings_choose_their_words_from_the_numbers():
     d["vision_visible"]["state_share"] = d["vision_anywhere"]["state_share"] = 0.95
     d["search_steps"] = rows["previous"]["search_steps"] // 20
     rows["dqn"]["vision_visible"]["success_rate"] = 0.70
-    md = _words(T.findings_markdown(better))
+    md = _words(F.findings_markdown(better))
     assert "(target >= 40 %: met)" in md and "0.75: met)" in md
     assert "and **fewer search steps**" in md and "at most 1/4 (met)" in md
     assert "PPO beats Q-learning, DQN does not" in md
@@ -153,7 +154,7 @@ def test_the_findings_choose_their_words_from_the_numbers():
 def test_the_previous_work_table_is_table_1s_row():
     table = _load(TABLE1)
     q = next(r for r in table["rows"] if r["method"] == "previous")
-    md = _words(T.previous_work_markdown(table))
+    md = _words(F.previous_work_markdown(table))
     assert f"makes {q['search_steps']:,} search steps" in md  # the plateau point of its curve
     assert "always forward" not in md and "no learning: the line_up rule alone" in md
 

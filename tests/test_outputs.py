@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import functools
 import json
 import os
 import signal
@@ -271,6 +272,7 @@ def test_enospc_during_write_json_keeps_the_old_file_and_no_temporary(
 def test_the_cli_turns_an_os_error_into_one_line(monkeypatch, capsys, tmp_path: Path) -> None:
     from lfe_vision.tools import build_states, cli
 
+    @functools.wraps(build_states.build)  # the stand-in keeps the signature (and its defaults)
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp_path / "map.json"))
 

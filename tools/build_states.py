@@ -29,7 +29,6 @@ import json
 import sys
 from pathlib import Path
 
-from sim_render.harness import build as building  # the module: where the defaults are
 from sim_render.harness.arguments import (
     default_of,
     nonnegative_int,
@@ -49,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--runner",
         choices=("fast", "rendered"),
-        default=default_of(building.build, "runner"),
+        default=default_of(build, "runner"),
         help="fast: batched trials on exact features; rendered: frames through perception",
     )
     p.add_argument(

@@ -2,10 +2,13 @@
 
 - ``lfe_vision/Shoot-v0``: ``sim_render.gym_env.ShootEnv``, exact feature observations;
 - ``lfe_vision/ShootPixels-v0``: the same with ``obs="pixels"`` (the onboard frame);
+- ``lfe_vision/ShootMemory-v0``: the same with ``obs="memory"`` (the features and the memory of
+  what left the view, ``lfe_vision.memory``), with the same native vector entry point;
 - ``lfe_vision/ShootPerceived-v0``: ``sim_render.harness.gym_perceived.ShootPerceivedEnv``, features
   measured by the perception pipeline on rendered frames.
 
-``Shoot-v0`` also has a native vector entry point (``sim_render.gym_vector.ShootVectorEnv``):
+``Shoot-v0`` and ``ShootMemory-v0`` also have a native vector entry point
+(``sim_render.gym_vector.ShootVectorEnv``):
 ``gymnasium.make_vec("lfe_vision/Shoot-v0", num_envs=16, vectorization_mode="vector_entry_point")``.
 Episodes end by themselves at the scene's ``max_steps`` (truncation), so no ``TimeLimit``
 wrapper is added.
@@ -15,11 +18,16 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-ENV_IDS = ("lfe_vision/Shoot-v0", "lfe_vision/ShootPixels-v0", "lfe_vision/ShootPerceived-v0")
+ENV_IDS = (
+    "lfe_vision/Shoot-v0",
+    "lfe_vision/ShootPixels-v0",
+    "lfe_vision/ShootPerceived-v0",
+    "lfe_vision/ShootMemory-v0",
+)
 
 
 def register_envs() -> None:
-    """Register the three ids (once; a second call changes nothing)."""
+    """Register the ids of ``ENV_IDS`` (once; a second call changes nothing)."""
     specs = {
         "lfe_vision/Shoot-v0": {
             "entry_point": "sim_render.gym_env:ShootEnv",
@@ -33,6 +41,11 @@ def register_envs() -> None:
         "lfe_vision/ShootPerceived-v0": {
             "entry_point": "sim_render.harness.gym_perceived:ShootPerceivedEnv",
             "kwargs": {},
+        },
+        "lfe_vision/ShootMemory-v0": {
+            "entry_point": "sim_render.gym_env:ShootEnv",
+            "vector_entry_point": "sim_render.gym_vector:ShootVectorEnv",
+            "kwargs": {"obs": "memory"},
         },
     }
     for env_id, spec in specs.items():

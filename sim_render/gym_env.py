@@ -6,7 +6,12 @@ One step is one control period (33 ms): the action is one of the nine ``Action``
 - ``"features"``: the exact ground-truth feature vector with visibility flags and last-seen
   sides, a float32 ``Box`` of 9 columns (``sim_render.gym_obs`` lists them and their fill values);
 - ``"pixels"``: the uint8 RGB onboard frame (480x512x3, or ``pixel_shape`` = (height, width),
-  resized with ``cv2.INTER_AREA``).
+  resized with ``cv2.INTER_AREA``);
+- ``"memory"`` (``lfe_vision/ShootMemory-v0``): the 9 feature columns followed by the 11 memory
+  columns of ``lfe_vision.memory.Memory`` (what the robot last saw of each object, how many
+  periods ago, its own commands since), a float32 ``Box`` of 20 columns. The memory is updated
+  with each observed view and the action sent, in the order a policy on a robot runs
+  (``sim_render.harness.policy_eval.run_policy_fast``), and forgotten at every reset.
 
 The ``"perceived"`` observation (the same vector measured by ``lfe_vision.perception`` on the
 rendered frame) is ``sim_render.harness.gym_perceived.ShootPerceivedEnv``: the simulator's core
@@ -53,7 +58,7 @@ from sim_render.config import SceneConfig
 from sim_render.gym_starts import EpisodeStarts, StartOptions
 from sim_render.sim import Outcome, SoccerSim
 
-OBS_KINDS = ("features", "pixels", "perceived")
+OBS_KINDS = ("features", "pixels", "perceived", "memory")
 
 
 @dataclass(frozen=True)
@@ -100,7 +105,7 @@ class ShootEnv(gym.Env[np.ndarray, np.int64]):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
     #: Observation kinds this class produces (subclasses add theirs).
-    OBS_MODES: tuple[str, ...] = ("features", "pixels")
+    OBS_MODES: tuple[str, ...] = ("features", "pixels", "memory")
 
     def __init__(
         self,
@@ -144,6 +149,7 @@ class ShootEnv(gym.Env[np.ndarray, np.int64]):
         self._renderer = None
         self._frames: deque[np.ndarray] = deque(maxlen=self.config.sensor_delay + 1)
         self._potential = 0.0
+        self._memory = gym_obs.Memory(1) if obs == "memory" else None
         self._started = False
 
     # -- Gymnasium API -----------------------------------------------------------------------
@@ -169,6 +175,8 @@ class ShootEnv(gym.Env[np.ndarray, np.int64]):
         if not self._started:
             raise EpisodeError("call reset() before step()")
         res = self.sim.step(act)
+        if self._memory is not None:
+            self._memory.acted(np.array([int(act)]))
         reward = float(gym_reward.sparse_reward(int(res.outcome)))
         if self.env_config.reward == "shaped":
             after = self._phi()
@@ -195,6 +203,8 @@ class ShootEnv(gym.Env[np.ndarray, np.int64]):
 
     # -- hooks for observation kinds ----------------------------------------------------------
     def _observation_space(self) -> spaces.Space:
+        if self.env_config.obs == "memory":
+            return gym_obs.memory_space()
         if self.env_config.obs == "pixels":
             shape = self.env_config.pixel_shape or (
                 self.config.image_height,
@@ -205,15 +215,22 @@ class ShootEnv(gym.Env[np.ndarray, np.int64]):
 
     def _uses_frames(self) -> bool:
         """Whether observations need the rendered onboard frame."""
-        return self.env_config.obs != "features"
+        return self.env_config.obs not in ("features", "memory")
 
     def _on_reset(self) -> None:
         """Forget per-episode memory (subclasses with stateful observers extend it)."""
+        if self._memory is not None:
+            self._memory.reset()
 
     def _observe(self, truth: Features) -> np.ndarray:
         """The observation of the (delayed) view whose ground truth is ``truth``."""
         if self.env_config.obs == "features":
             return gym_obs.encode_features(truth)
+        if self.env_config.obs == "memory":
+            mem = self._memory
+            mem.update(truth.vector()[None])
+            vec = truth.vector()[None]
+            return gym_obs.encode_with_memory(vec, mem.ball, mem.goal, mem.columns())[0]
         return gym_obs.resize_frame(self._frames[0], self.env_config.pixel_shape)
 
     # -- helpers ------------------------------------------------------------------------------

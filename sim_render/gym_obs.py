@@ -4,8 +4,10 @@ The ``"features"`` (and ``"perceived"``) observation is the 9-column float32 vec
 ``lfe_vision.features`` (its docstring has the table of columns, bounds and fill values;
 a saved network policy encodes perceived features the same way on a robot); values outside
 the bounds are clipped to them, so every observation lies in the ``Box``. The ``"pixels"``
-observation is the uint8 RGB onboard frame, optionally resized with ``cv2.INTER_AREA``. This
-module adds the Gymnasium spaces and re-exports the encoding.
+observation is the uint8 RGB onboard frame, optionally resized with ``cv2.INTER_AREA``. The
+``"memory"`` observation is the same 9 columns followed by the 11 memory columns of
+``lfe_vision.memory`` (what left the view: its last features, periods since, commands since),
+20 in all. This module adds the Gymnasium spaces and re-exports the encodings.
 """
 
 from __future__ import annotations
@@ -20,22 +22,39 @@ from lfe_vision.features import (  # the encoding itself, shared with saved netw
     OBS_COLUMNS,
     OBS_HIGH,
     OBS_LOW,
+    SideMemory,
     encode,
     encode_features,
     remember_sides,
     resize_frame,
 )
+from lfe_vision.memory import (  # the memory columns, shared with saved network policies
+    N_OBS_MEMORY,
+    OBS_MEMORY_COLUMNS,
+    OBS_MEMORY_HIGH,
+    OBS_MEMORY_LOW,
+    Memory,
+    encode_with_memory,
+)
 
 __all__ = [
     "FILL_VALUE",
     "N_OBS",
+    "N_OBS_MEMORY",
     "OBS_COLUMNS",
     "OBS_HIGH",
     "OBS_LOW",
+    "OBS_MEMORY_COLUMNS",
+    "OBS_MEMORY_HIGH",
+    "OBS_MEMORY_LOW",
+    "Memory",
+    "SideMemory",
     "check_pixel_shape",
     "encode",
     "encode_features",
+    "encode_with_memory",
     "feature_space",
+    "memory_space",
     "pixel_space",
     "remember_sides",
     "resize_frame",
@@ -45,6 +64,11 @@ __all__ = [
 def feature_space() -> spaces.Box:
     """The ``Box`` of one feature observation (see the module docstring)."""
     return spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+
+
+def memory_space() -> spaces.Box:
+    """The ``Box`` of one observation with memory (20 columns, ``OBS_MEMORY_COLUMNS``)."""
+    return spaces.Box(OBS_MEMORY_LOW, OBS_MEMORY_HIGH, dtype=np.float32)
 
 
 def pixel_space(shape: tuple[int, int]) -> spaces.Box:

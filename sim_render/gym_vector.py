@@ -1,7 +1,10 @@
 """``ShootVectorEnv``: N shooting worlds as one native ``gymnasium.vector.VectorEnv``.
 
 The worlds step together in ``sim_render.batch.BatchSim`` (one ``mujoco.rollout`` call per
-control period over all cores) and observe the exact feature vector of ``sim_render.gym_obs``.
+control period over all cores) and observe the exact feature vector of ``sim_render.gym_obs``
+(``obs="features"``), or that vector with the memory columns (``obs="memory"``, the vector
+entry point of ``lfe_vision/ShootMemory-v0``: one ``lfe_vision.memory.Memory`` over the worlds,
+updated with each observed view and acted with each world's action, reset with its episode).
 It is equal, step for step, to ``gymnasium.vector.SyncVectorEnv`` over N ``ShootEnv`` with the
 same seeds: observations, rewards, ``terminated``, ``truncated`` and infos. That holds by
 construction: world ``i`` has its own generator, seeded as Sync seeds sub-environment ``i``
@@ -38,7 +41,6 @@ from gymnasium.vector.utils import batch_space
 
 from lfe_vision.actions import N_ACTIONS, validate_actions
 from lfe_vision.errors import ConfigError, EpisodeError
-from lfe_vision.features import SideMemory
 from sim_render import gym_obs, gym_reward
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
@@ -73,9 +75,9 @@ class ShootVectorEnv(VectorEnv):
             or num_envs < 1
         ):
             raise ConfigError(f"num_envs must be a positive int, got {num_envs!r}")
-        if obs != "features":
+        if obs not in ("features", "memory"):
             raise ConfigError(
-                f"ShootVectorEnv observes obs='features' only, got obs={obs!r}; use "
+                f"ShootVectorEnv observes obs='features' or 'memory' only, got obs={obs!r}; use "
                 "gymnasium.vector.SyncVectorEnv over ShootEnv for the other observations"
             )
         if render_mode is not None:
@@ -87,7 +89,10 @@ class ShootVectorEnv(VectorEnv):
         self.render_mode = None
         self.sim = BatchSim(config, threads=threads)
         self.config = self.sim.config
-        self.single_observation_space = gym_obs.feature_space()
+        memory = obs == "memory"
+        self.single_observation_space = (
+            gym_obs.memory_space() if memory else gym_obs.feature_space()
+        )
         self.single_action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -95,10 +100,14 @@ class ShootVectorEnv(VectorEnv):
         self._starts = EpisodeStarts(self.config)
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._history = np.zeros((n, depth, 6))  # (robot x, y, yaw, ball x, y, z), oldest first
-        self._sides = SideMemory(n)
+        # The last-seen sides, and with obs="memory" the memory columns (Memory is a SideMemory).
+        self._sides = gym_obs.Memory(n) if memory else gym_obs.SideMemory(n)
+        self._memory = memory
         self._potential = np.zeros(n)
         self._autoreset = np.zeros(n, dtype=bool)
-        self._obs = np.zeros((n, gym_obs.N_OBS), dtype=np.float32)
+        self._obs = np.zeros(
+            (n, gym_obs.N_OBS_MEMORY if memory else gym_obs.N_OBS), dtype=np.float32
+        )
         self._vectors = np.zeros((n, 5))
         self._started = False
 
@@ -149,6 +158,8 @@ class ShootVectorEnv(VectorEnv):
         # all, as fancy indexing costs more than the arithmetic here.
         moving = np.flatnonzero(~self._autoreset) if len(again) else slice(None)
         self.sim.step(actions)  # worlds awaiting their reset are done, so BatchSim skips them
+        if self._memory:
+            self._sides.acted(actions, moving)  # the commands sent (those awaiting reset: none)
         now = self._state()
         hist = self._history
         if hist.shape[1] > 1:
@@ -221,8 +232,14 @@ class ShootVectorEnv(VectorEnv):
         seen = self._history[rows, 0]
         vectors = self.sim.camera.compute(seen[:, :3], seen[:, 3:]).vectors
         self._vectors[rows] = vectors
-        self._sides.update(vectors, rows)
-        self._obs[rows] = gym_obs.encode(vectors, self._sides.ball[rows], self._sides.goal[rows])
+        sides = self._sides
+        sides.update(vectors, rows)
+        if self._memory:
+            self._obs[rows] = gym_obs.encode_with_memory(
+                vectors, sides.ball[rows], sides.goal[rows], sides.columns(rows)
+            )
+        else:
+            self._obs[rows] = gym_obs.encode(vectors, sides.ball[rows], sides.goal[rows])
 
     def _infos(self, rows: Rows) -> dict[str, Any]:
         """Infos of ``rows`` batched as ``SyncVectorEnv`` batches ``ShootEnv`` infos."""

@@ -47,6 +47,7 @@ def run(env, actions, **reset):
         (ENV_IDS[0], ShootEnv, "features"),
         (ENV_IDS[1], ShootEnv, "pixels"),
         (ENV_IDS[2], ShootPerceivedEnv, "perceived"),
+        (ENV_IDS[3], ShootEnv, "memory"),
     ],
 )
 @pytest.mark.parametrize("kwargs", [{}, {"kind": "anywhere", "reward": "shaped"}])

@@ -122,7 +122,7 @@ def test_make_vec_uses_the_native_vector_env():
     "kwargs,match",
     [
         ({"num_envs": 0}, "num_envs must be a positive int"),
-        ({"obs": "pixels"}, "observes obs='features' only"),
+        ({"obs": "pixels"}, "observes obs='features' or 'memory' only"),
         ({"render_mode": "rgb_array"}, "does not render"),
         ({"reward": "dense"}, "unknown reward 'dense'"),
         ({"difficulty": (0.9, 0.1)}, "difficulty must lie"),

@@ -1,7 +1,7 @@
 """The architecture on the import graph: four rooms, each importing only what it may, no cycles.
 
 - the simulator core (``sim_render`` outside ``harness/``) imports from ``lfe_vision`` only the
-  shared vocabulary: features, actions, errors;
+  shared vocabulary: features, actions, errors, memory (the observation's memory columns);
 - the library (``lfe_vision``) never imports ``sim_render`` or the CLI;
 - the harness (``sim_render/harness/``) wires both;
 - the CLI (``tools/``, installed as ``lfe_vision.tools``) imports the harness and the library,
@@ -20,7 +20,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-VOCABULARY = {"lfe_vision", "lfe_vision.features", "lfe_vision.actions", "lfe_vision.errors"}
+VOCABULARY = {
+    "lfe_vision",
+    "lfe_vision.features",
+    "lfe_vision.actions",
+    "lfe_vision.errors",
+    "lfe_vision.memory",
+}
 #: The longest a CLI module may be (lines): argparse and one call.
 CLI_MAX_LINES = 150
 

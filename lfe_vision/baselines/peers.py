@@ -26,14 +26,17 @@ File (JSON)::
      "pixel_shape": [h, w] | null, "model_zip_b64": "...", "config": {PeerConfig},
      "report": {...}, "versions": {"stable_baselines3": ..., "torch": ...}}
 
-Loading needs the ``[peers]`` extra (Stable-Baselines3 and torch); without it a load raises
-``PeerPolicyError`` saying how to install it. Inference runs on the CPU with one torch thread.
+Loading reads only the network's weights from the zip (``inference_network``): a policy file
+may come from someone else and never runs code. Loading needs the ``[peers]`` extra
+(Stable-Baselines3 and torch); without it a load raises ``PeerPolicyError`` saying how to
+install it. Inference runs on the CPU with one torch thread.
 """
 
 from __future__ import annotations
 
 import base64
 import io
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,7 +47,7 @@ from lfe_vision import fileformat
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.control import VectorController
 from lfe_vision.errors import ConfigError, StateMapError
-from lfe_vision.features import N_OBS, encode, resize_frame
+from lfe_vision.features import N_OBS, OBS_HIGH, OBS_LOW, encode, resize_frame
 from lfe_vision.fileformat import check_header
 from lfe_vision.jsonfile import read_json, write_json
 
@@ -56,13 +59,8 @@ FORMAT_VERSION = 1
 #: replay identical and needs nothing but this constant in the file.
 FEATURE_SCALE = np.array([256.0, 256.0, 256.0, 256.0, 1.0, 1.0, 1.0, 1.0, 1.0], dtype=np.float32)
 INSTALL_HINT = "install the peers extra: pip install -e '.[peers]' (or make peers)"
-#: What a policy file's loader may replace in the saved model: schedules are training state.
-_INFERENCE_OBJECTS = {
-    "learning_rate": 0.0,
-    "lr_schedule": lambda _: 0.0,
-    "clip_range": lambda _: 0.0,
-    "exploration_schedule": lambda _: 0.0,
-}
+#: The member of the SB3 model zip holding the policy network's weights (a torch state dict).
+WEIGHTS_MEMBER = "policy.pth"
 
 
 class PeerPolicyError(StateMapError):
@@ -102,6 +100,64 @@ def greedy_actions(model: Any, obs: np.ndarray) -> np.ndarray:
     """The network's deterministic actions (N,) int64 for a batch of observations."""
     actions, _ = model.predict(obs, deterministic=True)
     return np.asarray(actions, dtype=np.int64).reshape(len(obs))
+
+
+def inference_network(peer: PeerPolicy) -> Any:
+    """The policy network of a saved peer, rebuilt from our settings; only its weights are read.
+
+    A policy file may come from someone else (docs/reliability.md, "Trust model"), so nothing
+    in it may run code. SB3's ``PPO.load``/``DQN.load`` would deserialise every ``:serialized:``
+    entry of the zip's ``data`` JSON with cloudpickle; instead the network is built here from
+    the file's header and ``config`` (learner, observation, ``net_arch``, ``pixel_shape``: the
+    ``PeerConfig`` the run trained with) on the spaces the training environment had (the
+    scaled feature box of ``lfe_vision.features``, or the channel-first image SB3 trains a
+    ``CnnPolicy`` on), and only ``policy.pth`` is read, with ``torch.load(weights_only=True)``
+    (tensors only) and a strict ``load_state_dict`` (every weight present, of its shape). The
+    ``data`` entry is never opened. The result is an SB3 ``BasePolicy``: ``predict`` as a
+    model's. PeerPolicyError names what does not fit.
+    """
+    from lfe_vision.baselines.peer_config import PeerConfig
+
+    require_sb3()
+    import torch
+    from gymnasium import spaces
+
+    pixels = peer.observation == "pixels"
+    try:
+        cfg = PeerConfig.from_dict(
+            {
+                **peer.config,
+                "learner": peer.learner,
+                "observation": peer.observation,
+                **({"pixel_shape": list(peer.pixel_shape)} if pixels else {}),
+            }
+        )
+    except ConfigError as exc:
+        raise PeerPolicyError(f"peer policy's config: {exc}") from None
+    if pixels:
+        h, w = cfg.pixel_shape
+        space = spaces.Box(0, 255, (3, h, w), dtype=np.uint8)  # SB3's VecTransposeImage
+    else:
+        space = spaces.Box(
+            scale_observations(OBS_LOW, peer.obs_scale),
+            scale_observations(OBS_HIGH, peer.obs_scale),
+            dtype=np.float32,
+        )
+    policy_class = learner_class(peer.learner).policy_aliases[cfg.policy_name]
+    policy_kwargs = cfg.learner_kwargs()["policy_kwargs"]
+    network = policy_class(space, spaces.Discrete(N_ACTIONS), lambda _: 0.0, **policy_kwargs)
+    try:
+        with zipfile.ZipFile(io.BytesIO(peer.model_zip)) as archive:
+            weights = archive.read(WEIGHTS_MEMBER)
+        state = torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True)
+        network.load_state_dict(state, strict=True)
+    except Exception as exc:  # a zip, weights or shapes that do not fit: name it in one line
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise PeerPolicyError(
+            f"cannot load the {peer.learner} network's weights ({WEIGHTS_MEMBER}): {first}"
+        ) from None
+    network.set_training_mode(False)
+    return network
 
 
 # -- the file ----------------------------------------------------------------------------------
@@ -248,15 +304,9 @@ class PeerPolicy:
 
     # -- the network -------------------------------------------------------------------------
     def model(self) -> Any:
-        """The SB3 model (loaded once, on the CPU, for inference)."""
+        """The network for inference (built once, on the CPU): see ``inference_network``."""
         if self._model is None:
-            cls = learner_class(self.learner)
-            try:
-                self._model = cls.load(
-                    io.BytesIO(self.model_zip), device="cpu", custom_objects=_INFERENCE_OBJECTS
-                )
-            except Exception as exc:  # a zip SB3 cannot read: name it, whatever SB3 raised
-                raise PeerPolicyError(f"cannot load the {self.learner} model: {exc}") from None
+            self._model = inference_network(self)
         return self._model
 
     def rule(self) -> PeerRule:

@@ -19,7 +19,9 @@ ground-truth features and the single-robot ``Controller`` on frames share one im
      held until the state changes); after that, and in the first period of an episode, it
      takes the action of the *nearest* state of the same view key (smallest
      ``Delta / boundary``), or with no state of that key, of the nearest state of the same view
-     kind whatever its sides. With no state of that view kind it keeps its action, or at the
+     kind whatever its sides; where the robot's memory lacks what the states over memory need
+     (an object never seen), of the nearest by their feature dimensions alone
+     (``StateMap.without_memory``). With no state of that view kind it keeps its action, or at the
      start of an episode takes the action of the map's first state. Everything it does comes
      from the map: these periods count as ``hold`` (map-derived), never as ``fallback``.
    - ``"line_up"`` and ``"arc_to_ball"``: *ablations*, hand-written rules about where ball and
@@ -44,6 +46,7 @@ import numpy as np
 from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError, check_keys
 from lfe_vision.features import Features, is_right
+from lfe_vision.memory import MemoryTracker
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 
 #: What acts in no state (module docstring, rule 3): the map itself, or a named rule (ablation).
@@ -119,8 +122,9 @@ class StatePolicy(ABC):
     state (module docstring, rule 3).
 
     Subclasses say which state each vector is in (hysteresis included) and its action:
-    ``_choose(vectors, ball_side, goal_side) -> (state, state_action)``, both (n,), state -1
-    when unknown; and, for ``fallback="map"``, ``_nearest(rows) -> (state, action)`` of the
+    ``_choose(vectors, ball_side, goal_side, memory) -> (state, state_action)``, both (n,),
+    state -1 when unknown (``memory``: the robots' memory columns, ``lfe_vision.memory``, or
+    None); and, for ``fallback="map"``, ``_nearest(rows) -> (state, action)`` of the
     nearest state for the rows of the last ``_choose`` (state -1 where there is none).
     """
 
@@ -138,7 +142,11 @@ class StatePolicy(ABC):
 
     @abstractmethod
     def _choose(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+        self,
+        vectors: np.ndarray,
+        ball_side: np.ndarray,
+        goal_side: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(state, state_action) per vector, both (n,); state -1 where no state holds it."""
 
@@ -150,13 +158,17 @@ class StatePolicy(ABC):
         return int(Action.SS)
 
     def act(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+        self,
+        vectors: np.ndarray,
+        ball_side: np.ndarray,
+        goal_side: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Actions (n,) for feature vectors (n, 5) and last-seen sides (n,) of ball and goal."""
+        """Actions (n,) for feature vectors (n, 5), last-seen sides (n,) and memory (n, 11)."""
         cfg = self.config
         vectors = np.atleast_2d(vectors)
         ball_side, goal_side = np.asarray(ball_side), np.asarray(goal_side)
-        state, state_action = self._choose(vectors, ball_side, goal_side)
+        state, state_action = self._choose(vectors, ball_side, goal_side, memory)
         known = state >= 0
         actions = np.where(known, state_action, self.action)
         reason = np.full(len(vectors), REASON_STATE)
@@ -201,6 +213,8 @@ class MapPolicy(StatePolicy):
         """``config`` None: the config the map records (``map_policy_config``)."""
         self.state_map = state_map
         self._deltas = np.empty((0, len(state_map)))
+        self._memory: np.ndarray | None = None
+        self._marginal: StateMap | None = None  # state_map.without_memory(), made when needed
         if config is None:
             config, _ = map_policy_config(state_map.metadata)
         super().__init__(config)
@@ -217,19 +231,30 @@ class MapPolicy(StatePolicy):
         none = np.flatnonzero(state < 0)
         if len(none):  # no state of that key: the same view kind, whatever its sides
             r = rows[none]
-            d = sm.deltas(self._vectors[r], match_sides=False)
+            mem = None if self._memory is None else self._memory[r]
+            d = sm.deltas(self._vectors[r], memory=mem, match_sides=False)
             state[none] = sm.nearest_deltas(d)
+        none = np.flatnonzero(state < 0)
+        if len(none) and sm.uses_memory:  # what the memory lacks: the states' feature part
+            if self._marginal is None:
+                self._marginal = sm.without_memory()
+            d = self._marginal.deltas(self._vectors[rows[none]], match_sides=False)
+            state[none] = self._marginal.nearest_deltas(d)
         return state, sm.actions[np.maximum(state, 0)]
 
     def _choose(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+        self,
+        vectors: np.ndarray,
+        ball_side: np.ndarray,
+        goal_side: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         sm = self.state_map
         n = len(vectors)
         if not len(sm):
             return np.full(n, UNKNOWN, dtype=np.int64), np.zeros(n, dtype=np.int64)
-        deltas = sm.deltas(vectors, ball_side, goal_side)
-        self._deltas, self._vectors = deltas, vectors
+        deltas = sm.deltas(vectors, ball_side, goal_side, memory=memory)
+        self._deltas, self._vectors, self._memory = deltas, vectors, memory
         state = sm.classify_deltas(deltas).copy()
         if self.config.hysteresis:
             cur = self.state
@@ -286,18 +311,23 @@ class VectorController:
 
     The frame -> features -> action plumbing every method shares (``Controller`` for state
     maps, the baselines' ``KdController`` and ``QController``): ``rule`` has the shape of
-    ``MapPolicy`` (``reset(n)``, ``act(vectors, ball_side, goal_side) -> (actions, info)`` with
-    ``info["state"]``); subclasses add what they know about a state in ``describe``.
+    ``MapPolicy`` (``reset(n)``, ``act(vectors, ball_side, goal_side, memory) -> (actions,
+    info)`` with ``info["state"]``); subclasses add what they know about a state in
+    ``describe``. The controller keeps the robot's ``MemoryTracker`` (what it measured and the
+    commands it sent since), fed from the perceived features exactly as the simulator's exact
+    features feed ``Memory`` in the fast evaluation.
     """
 
     def __init__(self, rule: Any, perception: FeatureSource) -> None:
         self.rule = rule
         self.perception = perception
+        self.memory = MemoryTracker()
         self.reset()
 
     def reset(self) -> None:
         """Start a new episode."""
         self.rule.reset(1)
+        self.memory.reset()
         if hasattr(self.perception, "reset"):
             self.perception.reset()
 
@@ -306,15 +336,19 @@ class VectorController:
         return {"reason": REASONS[int(info["reason"][0])]}
 
     def act_features(self, features: Features) -> tuple[Action, dict[str, Any]]:
-        """The action for already-extracted features."""
+        """The action for already-extracted features (the memory is updated with both)."""
+        memory = self.memory.update(features)
         actions, info = self.rule.act(
             features.vector()[None],
             np.array([int(features.ball_side)]),
             np.array([int(features.goal_side)]),
+            memory[None],
         )
+        self.memory.acted(int(actions[0]))
         state = int(info["state"][0])
         return Action(int(actions[0])), {
             "features": features,
+            "memory": memory,
             "state": state,
             **self.describe(state, info),
         }

@@ -26,7 +26,7 @@ when its bearing from the robot's heading is positive, counter-clockwise).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -44,6 +44,9 @@ class Placement:
     ``seen_sides``: the sides (``Side`` values) ball and goal were last seen on before the start,
     for starts the robot reached by turning away from a view of both (``turned``, ``orbit``);
     None = nothing seen yet.
+    ``seen_memory``: for starts the robot reached by driving (the trial runner's ``spun`` and
+    ``detour`` starts), what it remembers there (the 11 columns of ``lfe_vision.memory``), and
+    ``preroll_steps`` the control periods it drove to get there (search time).
     """
 
     robot_x: float
@@ -53,6 +56,8 @@ class Placement:
     ball_y: float
     motor_action: int | None = None
     seen_sides: tuple[int, int] | None = None
+    seen_memory: tuple[float, ...] | None = None
+    preroll_steps: int = 0
 
     @property
     def robot(self) -> np.ndarray:
@@ -65,7 +70,7 @@ class Placement:
         return np.array([self.ball_x, self.ball_y])
 
     def to_dict(self) -> dict:
-        """JSON-friendly dict (``seen_sides`` only when set, so older records stay the same)."""
+        """JSON-friendly dict; ``seen_*`` and ``preroll_steps`` only when set (as before)."""
         d = {
             "robot_x": self.robot_x,
             "robot_y": self.robot_y,
@@ -76,6 +81,10 @@ class Placement:
         }
         if self.seen_sides is not None:
             d["seen_sides"] = list(self.seen_sides)
+        if self.seen_memory is not None:
+            d["seen_memory"] = list(self.seen_memory)
+        if self.preroll_steps:
+            d["preroll_steps"] = self.preroll_steps
         return d
 
     @classmethod
@@ -83,19 +92,16 @@ class Placement:
         """Inverse of ``to_dict``."""
         d = dict(d)
         sides = d.pop("seen_sides", None)
-        return cls(**d, seen_sides=None if sides is None else (int(sides[0]), int(sides[1])))
+        memory = d.pop("seen_memory", None)
+        return cls(
+            **d,
+            seen_sides=None if sides is None else (int(sides[0]), int(sides[1])),
+            seen_memory=None if memory is None else tuple(float(v) for v in memory),
+        )
 
     def with_motor(self, action: int | Action | None) -> Placement:
         """The same placement with motors already running ``action``."""
-        return Placement(
-            self.robot_x,
-            self.robot_y,
-            self.robot_yaw,
-            self.ball_x,
-            self.ball_y,
-            None if action is None else int(action),
-            self.seen_sides,
-        )
+        return replace(self, motor_action=None if action is None else int(action))
 
 
 #: Turn of ``turned`` placements at difficulty 0 and 1 (radians, before the [0.5, 1] draw).

@@ -391,7 +391,11 @@ class KdPolicy(StatePolicy):
         super().__init__(config)
 
     def _choose(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+        self,
+        vectors: np.ndarray,
+        ball_side: np.ndarray,
+        goal_side: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         ks = self.states
         z = transform(vectors)

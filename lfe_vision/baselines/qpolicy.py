@@ -160,9 +160,16 @@ class QPolicy:
         self.action = np.full(n, int(Action.SS), dtype=np.int64)
 
     def act(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+        self,
+        vectors: np.ndarray,
+        ball_side: np.ndarray,
+        goal_side: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Actions (n,) for vectors (n, 5) and last-seen sides; info: state, raw_state, new."""
+        """Actions (n,) for vectors (n, 5) and last-seen sides; info: state, raw_state, new.
+
+        The hand-made states have no memory dimensions: ``memory`` is not used.
+        """
         raw = handmade.classify(
             np.atleast_2d(vectors), ball_side, goal_side, self.policy.thresholds
         )

@@ -25,7 +25,11 @@ class AlwaysForward:
         """Nothing to forget: the rule has no memory."""
 
     def act(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+        self,
+        vectors: np.ndarray,
+        ball_side: np.ndarray,
+        goal_side: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """``Action.FF`` for each of the ``len(vectors)`` worlds."""
         n = len(vectors)

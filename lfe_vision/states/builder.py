@@ -83,7 +83,7 @@ from lfe_vision.states import runner as proto
 from lfe_vision.states.boundary import BOUNDARIES, full_boundary
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.statemap import UNKNOWN, State, StateMap
-from lfe_vision.states.transform import SCALE, transform
+from lfe_vision.states.transform import Z_SCALE, transform_with_memory
 from lfe_vision.states.views import (
     KEY_NAMES,
     N_KEYS,
@@ -96,7 +96,7 @@ from lfe_vision.states.views import (
 
 MODES = ("paper", "split")
 COVERAGES = ("closed_loop", "states")
-START_KINDS = ("visible", "turned", "orbit", "anywhere")
+START_KINDS = ("visible", "turned", "orbit", "spun", "detour", "anywhere")
 #: The default start schedule: (kind, lo, hi) per level; the last entry repeats.
 DEFAULT_SCHEDULE: tuple[tuple[str, float, float], ...] = (
     ("visible", 0.0, 0.4),
@@ -107,6 +107,20 @@ DEFAULT_SCHEDULE: tuple[tuple[str, float, float], ...] = (
     ("orbit", 0.0, 0.5),
     ("turned", 0.0, 1.0),
     ("orbit", 0.0, 1.0),
+    ("anywhere", 0.0, 1.0),
+)
+#: The schedule of a build over memory: the partial-view starts are reached by driving
+#: (``spun``: a spin away from a view of both; ``detour``: spin, drive, spin back), so that
+#: the robot's memory at the start is what it really remembers.
+MEMORY_SCHEDULE: tuple[tuple[str, float, float], ...] = (
+    ("visible", 0.0, 0.4),
+    ("visible", 0.0, 0.7),
+    ("visible", 0.0, 1.0),
+    ("visible", 0.3, 1.0),
+    ("spun", 0.0, 0.5),
+    ("detour", 0.0, 0.5),
+    ("spun", 0.0, 1.0),
+    ("detour", 0.0, 1.0),
     ("anywhere", 0.0, 1.0),
 )
 
@@ -162,6 +176,7 @@ class LevelReport:
     coverage_anywhere: float = 0.0
     closed_loop_score: float | None = None
     kept: bool = True
+    drive_steps: int = 0
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity ==
@@ -256,6 +271,7 @@ class StateSpaceBuilder:
         reg: float = 1.0,
         difficulty_schedule: tuple[tuple, ...] = DEFAULT_SCHEDULE,
         coverage_samples: int = 100,
+        memory: bool = False,
         seed: int = 0,
         progress: Callable[[str], None] | None = None,
     ) -> None:
@@ -276,6 +292,7 @@ class StateSpaceBuilder:
         self.reg = reg
         self.difficulty_schedule = difficulty_schedule
         self.coverage_samples = coverage_samples
+        self.memory = memory
         self.seed = seed
         self.progress = progress
 
@@ -299,6 +316,8 @@ class StateSpaceBuilder:
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ConfigError(f"{name} must be a positive int, got {v!r}")
+        if not isinstance(self.memory, bool):
+            raise ConfigError(f"memory must be true or false, got {self.memory!r}")
         for name in ("coverage_target", "precision_target", "partial_precision"):
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
@@ -317,6 +336,8 @@ class StateSpaceBuilder:
             "min_points min_trials max_split reg difficulty_schedule coverage_samples seed"
         ).split()
         d = {n: getattr(self, n) for n in names}
+        if self.memory:  # recorded only when set, so maps without memory keep their metadata
+            d["memory"] = True
         d["difficulty_schedule"] = [list(schedule_entry(e)) for e in self.difficulty_schedule]
         return json.loads(json.dumps(d))  # JSON types
 
@@ -354,6 +375,7 @@ class StateSpaceBuilder:
         )
         check_starts = feasible_starts + anywhere_starts
         views = runner.start_vectors(check_starts)
+        check_memory = runner.start_memory(check_starts) if self.memory else None
         reports: list[LevelReport] = []
         self._kept: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []
         total_steps = 0
@@ -375,7 +397,11 @@ class StateSpaceBuilder:
             t0 = time.perf_counter()
             kind, lo, hi = schedule[index]
             partial = kind != "visible"
-            starts = self._starts(runner, smap, level, kind, (lo, hi))
+            starts, look_steps = self._starts(runner, smap, level, kind, (lo, hi))
+            # Driving to a start counts: once to look at every candidate, and again for every
+            # further trial from a start that is used (each trial drives there anew).
+            drive_steps = look_steps + (N_ACTIONS - 1) * sum(_preroll(p) for p in starts)
+            total_steps += drive_steps
             tiled = [s for s in starts for _ in range(N_ACTIONS)]
             actions = np.tile(np.arange(N_ACTIONS), len(starts))
             self._say(
@@ -432,7 +458,7 @@ class StateSpaceBuilder:
                     for st in states
                 ]
                 states = []
-            view_cov = self._view_coverage(smap, views)
+            view_cov = self._view_coverage(smap, views, check_memory)
             state_cov = view_cov["both"]
             geometric_ok = all(v >= self.coverage_target for v in view_cov.values())
             if self.coverage == "states":
@@ -451,7 +477,8 @@ class StateSpaceBuilder:
                 ],
                 rejected=rejected,
                 coverage=coverage,
-                search_steps=res.search_steps + cov_steps,
+                search_steps=res.search_steps + cov_steps + drive_steps,
+                drive_steps=drive_steps,
                 seconds=time.perf_counter() - t0,
                 state_coverage=state_cov,
                 coverage_steps=cov_steps,
@@ -534,10 +561,16 @@ class StateSpaceBuilder:
         return min(i + 1, len(schedule) - 1)
 
     @staticmethod
-    def _view_coverage(smap: StateMap, views: np.ndarray) -> dict[str, float]:
+    def _view_coverage(
+        smap: StateMap, views: np.ndarray, memory: np.ndarray | None = None
+    ) -> dict[str, float]:
         """Share of first views in some state, per view kind (sides unknown, as at a start)."""
         kind = views_of(views)
-        inside = smap.classify(views) != UNKNOWN if len(smap) else np.zeros(len(views), bool)
+        inside = (
+            smap.classify(views, memory=memory) != UNKNOWN
+            if len(smap)
+            else np.zeros(len(views), bool)
+        )
         return {
             name: float(inside[kind == v].mean()) if (kind == v).any() else 1.0
             for v, name in enumerate(VIEW_NAMES)
@@ -624,16 +657,19 @@ class StateSpaceBuilder:
         level: int,
         kind: str,
         lo_hi: tuple[float, float],
-    ) -> list[Any]:
+    ) -> tuple[list[Any], int]:
         """Starts whose first view is outside every state found so far (the paper's step 2).
 
         Starts of partial-view levels (kinds other than ``visible``) must also show a partial
-        view: those are the views the level is for.
+        view: those are the views the level is for. Also returns the periods driven to look at
+        every candidate (``Placement.preroll_steps``: 0 for placed starts).
         """
         want = self.starts_per_level
         if not len(smap) and kind == "visible":
-            return runner.starts(want, seed=self.seed * 7919 + level, difficulty=lo_hi, kind=kind)
+            starts = runner.starts(want, seed=self.seed * 7919 + level, difficulty=lo_hi, kind=kind)
+            return starts, sum(_preroll(p) for p in starts)
         kept: list[Any] = []
+        looked = 0
         for attempt in range(8):
             cand = runner.starts(
                 4 * want,
@@ -641,10 +677,13 @@ class StateSpaceBuilder:
                 difficulty=lo_hi,
                 kind=kind,
             )
+            looked += sum(_preroll(p) for p in cand)
             first = runner.start_vectors(cand)
             ball_side, goal_side = runner.start_sides(cand)
+            memory = runner.start_memory(cand) if self.memory else None
             outside = (
-                smap.classify(first, ball_side=ball_side, goal_side=goal_side) == UNKNOWN
+                smap.classify(first, ball_side=ball_side, goal_side=goal_side, memory=memory)
+                == UNKNOWN
                 if len(smap)
                 else np.ones(len(cand), bool)
             )
@@ -653,18 +692,22 @@ class StateSpaceBuilder:
             kept.extend(c for c, o in zip(cand, outside, strict=True) if o)
             if len(kept) >= want:
                 break
-        return kept[:want]
+        return kept[:want], looked
 
     # -------------------------------------------------------------------------------------
     def _fit_level(self, res: proto.TrialResults, smap: StateMap, level: int, n_starts: int):
         trial = res.trial_index()
         vec = res.vectors
         ball_side, goal_side = res.sides
-        z = transform(vec)
+        memory = res.memory if self.memory else None
+        z = transform_with_memory(vec, memory)
         keys = keys_of(vec, ball_side, goal_side)
         usable = np.ones(len(vec), dtype=bool)
         if len(smap):
-            usable &= smap.classify(vec, ball_side=ball_side, goal_side=goal_side) == UNKNOWN
+            usable &= (
+                smap.classify(vec, ball_side=ball_side, goal_side=goal_side, memory=memory)
+                == UNKNOWN
+            )
         # The winner per start: fewest steps among its successful trials.
         start = np.arange(len(res)) // N_ACTIONS
         cost = np.where(res.success, res.steps + res.verify_steps, np.iinfo(np.int64).max)
@@ -686,7 +729,7 @@ class StateSpaceBuilder:
             in_key = keys == key
             if not (pos_row & in_key).any():
                 continue
-            dims = list(dims_of_key(key))
+            dims = list(dims_of_key(key, self.memory))
             found_key: list[State] = []
             for a in range(N_ACTIONS):
                 p_rows = pos_row & in_key & (row_action == a)
@@ -736,8 +779,16 @@ class StateSpaceBuilder:
         ``min_points`` for the 5 components of a both-in-view state, in proportion for fewer
         (at least 10; 10 for the discrete ones).
         """
-        m = len(dims_of_key(key))
+        m = len(self._dims(key))
         return max(10, round(self.min_points * m / N_FEATURES))
+
+    def _dims(self, key: int) -> list[int]:
+        """State dimensions of a state of ``key`` in this build (memory or not)."""
+        return list(dims_of_key(key, self.memory))
+
+    def _uses_memory(self, key: int) -> bool:
+        """Whether a state of ``key`` in this build lives over memory dimensions."""
+        return self.memory and dims_of_key(key, True) != dims_of_key(key, False)
 
     def _precision_target(self, key: int) -> float:
         """Precision a state of ``key`` must reach (``partial_precision`` for partial views)."""
@@ -795,7 +846,7 @@ class StateSpaceBuilder:
         for k in range(2, self.max_split + 1):
             if len(zp) < k * mp:
                 break
-            _, labels = kmeans2(zp / SCALE[list(dims_of_key(key))], k, minit="++", seed=rng)
+            _, labels = kmeans2(zp / Z_SCALE[self._dims(key)], k, minit="++", seed=rng)
             parts = []
             for c in range(k):
                 sel = labels == c
@@ -825,10 +876,10 @@ class StateSpaceBuilder:
         level: int,
         key: int = 0,
     ) -> State | None:
-        dims = list(dims_of_key(key))
+        dims = self._dims(key)
         try:
             e = ConcentrationEllipsoid(
-                reg=self.reg, scale=SCALE[dims], min_points=self._min_points(key)
+                reg=self.reg, scale=Z_SCALE[dims], min_points=self._min_points(key)
             ).fit(zp)
         except (ValueError, StateMapError):
             return None
@@ -853,7 +904,14 @@ class StateSpaceBuilder:
             "negatives_inside": int((d_neg <= b).sum()),
             "boundary_scale": round(b / full, 4),
         }
-        return State(e.mean_, e.covariance_, int(action), int(level), b, stats, key)
+        return State(
+            e.mean_, e.covariance_, int(action), int(level), b, stats, key, self._uses_memory(key)
+        )
+
+
+def _preroll(start: Any) -> int:
+    """Periods the robot drove to reach ``start`` (``Placement.preroll_steps``; 0 if placed)."""
+    return int(getattr(start, "preroll_steps", 0))
 
 
 def _label(state: State) -> str:

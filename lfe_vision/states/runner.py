@@ -42,6 +42,7 @@ class TrialResults:
     vectors: np.ndarray  # (total, 5)
     ball_side: np.ndarray | None = None  # (total,) last-seen sides (Side values); None: unknown
     goal_side: np.ndarray | None = None  # (total,)
+    memory: np.ndarray | None = None  # (total, 11) memory columns (lfe_vision.memory); None: none
 
     @property
     def sides(self) -> tuple[np.ndarray, np.ndarray]:
@@ -103,6 +104,12 @@ class TrialRunner(Protocol):
         """Sides (``Side`` values) ball and goal were last seen on before each start, (n,) each.
 
         ``Side.UNKNOWN`` where nothing was seen; the keys of partial views need them.
+        """
+
+    def start_memory(self, starts: list[Any]) -> np.ndarray:
+        """Memory columns (n, 11, ``lfe_vision.memory``) at each start, its first view included.
+
+        States over memory need them.
         """
 
     def closed_loop(

@@ -14,8 +14,9 @@ matrix product: with ``P_j = Sigma_j^-1 = W_j W_j^T``,
 
 so ``Delta = Phi(z) C`` with quadratic features ``Phi = [z_a z_b (a <= b), z, 1]``.
 
-Saved as one JSON file (format ``lfe-state-map``, version ``FORMAT_VERSION``; version 1 files,
-whose states all see both objects, still load); floats are written with ``repr`` precision, so
+Saved as one JSON file (format ``lfe-state-map``, version ``FORMAT_VERSION``, or
+``MEMORY_VERSION`` when some state lives over memory; version 1 files, whose states all see
+both objects, still load); floats are written with ``repr`` precision, so
 a load gives back exactly the same numbers.
 """
 
@@ -33,12 +34,11 @@ from lfe_vision.errors import ActionError, StateMapError
 from lfe_vision.features import Features
 from lfe_vision.jsonfile import read_json, write_json
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
-from lfe_vision.states.transform import transform
+from lfe_vision.states.transform import transform, transform_with_memory
 from lfe_vision.states.views import (
     KEY_NAMES,
     VIEW_DIMS,
     VIEW_NAMES,
-    VIEW_NONE,
     dims_of_key,
     keys_of,
     parse_key,
@@ -48,7 +48,9 @@ from lfe_vision.states.views import (
 
 FORMAT = "lfe-state-map"
 FORMAT_VERSION = 2
-READ_VERSIONS = (1, 2)
+#: The version of a map with states over memory (older readers must refuse it).
+MEMORY_VERSION = 3
+READ_VERSIONS = (1, 2, 3)
 TRANSFORM = "log-size-relative-pos-v1"
 UNKNOWN = -1
 _CHUNK = 1 << 16
@@ -74,7 +76,8 @@ class State:
     """One state: an ellipsoid in the transformed space, its action, level (S1, S2, ...) and key.
 
     ``key`` (``views.py``) says which view the state is for; ``mean`` and ``covariance`` live
-    in that view's visible components (``dims``): 5, 2, 3 or 0 of them.
+    in that view's visible components (``dims``): 5, 2, 3 or 0 of them, and with ``memory`` also
+    in the memory dimensions of the objects out of view that were seen before.
     """
 
     mean: np.ndarray
@@ -84,9 +87,10 @@ class State:
     boundary: float
     stats: dict[str, Any] = field(default_factory=dict)
     key: int = 0
+    memory: bool = False
 
     def __post_init__(self) -> None:
-        m = len(dims_of_key(self.key))
+        m = len(self.dims)
         if self.mean.shape != (m,) or self.covariance.shape != (m, m):
             raise StateMapError(
                 f"state for view {KEY_NAMES[self.key]!r} needs a mean of shape ({m},) and a "
@@ -95,8 +99,8 @@ class State:
 
     @property
     def dims(self) -> tuple[int, ...]:
-        """Feature columns the state lives in."""
-        return dims_of_key(self.key)
+        """State dimensions the state lives in (``transform_with_memory``'s columns)."""
+        return dims_of_key(self.key, self.memory)
 
     @property
     def view(self) -> int:
@@ -116,8 +120,8 @@ class State:
         if not isinstance(other, State):
             return NotImplemented
         return (
-            (self.action, self.level, self.boundary, self.key)
-            == (other.action, other.level, other.boundary, other.key)
+            (self.action, self.level, self.boundary, self.key, self.memory)
+            == (other.action, other.level, other.boundary, other.key, other.memory)
             and np.array_equal(self.mean, other.mean)
             and np.array_equal(self.covariance, other.covariance)
         )
@@ -125,8 +129,8 @@ class State:
     __hash__ = None  # mutable arrays inside
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-friendly dict."""
-        return {
+        """JSON-friendly dict (``memory`` only for a state over memory)."""
+        d = {
             "key": KEY_NAMES[self.key],
             "mean": self.mean.tolist(),
             "covariance": self.covariance.tolist(),
@@ -135,6 +139,9 @@ class State:
             "boundary": self.boundary,
             "stats": self.stats,
         }
+        if self.memory:
+            d["memory"] = True
+        return d
 
     @classmethod
     def from_dict(cls, d: Any, where: str = "state") -> State:
@@ -157,7 +164,10 @@ class State:
             key = parse_key(key_name)
         except StateMapError as exc:
             raise StateMapError(f"{where} key: {exc}") from None
-        m = len(dims_of_key(key))
+        memory = d.get("memory", False)
+        if not isinstance(memory, bool):
+            raise StateMapError(f"{where} memory must be true or false, got {memory!r}")
+        m = len(dims_of_key(key, memory))
         for name in ("mean", "covariance"):
             fileformat.check_numbers(d[name], f"{where} {name}", error=StateMapError)
         mean = np.asarray(d["mean"], dtype=np.float64)
@@ -190,7 +200,7 @@ class State:
         if isinstance(boundary, list) or boundary <= 0:
             raise StateMapError(f"{where} boundary must be a number > 0, got {boundary!r}")
         stats = fileformat.check_object(d.get("stats"), f"{where} stats", error=StateMapError)
-        return cls(mean, cov, action, level, float(boundary), dict(stats), key)
+        return cls(mean, cov, action, level, float(boundary), dict(stats), key, memory)
 
 
 class StateMap:
@@ -204,18 +214,19 @@ class StateMap:
         self._compile()
 
     def _compile(self) -> None:
-        k = len(self.states)
         self._bound = np.array([s.boundary for s in self.states], dtype=np.float64)
         self._level = np.array([s.level for s in self.states], dtype=np.int64)
         self._action = np.array([s.action for s in self.states], dtype=np.int64)
         self._key = np.array([s.key for s in self.states], dtype=np.int64)
-        # Per view: its states' columns of the (N, K) distance matrix and their coefficients.
-        self._views: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
-        for view, dims in enumerate(VIEW_DIMS):
-            cols = np.flatnonzero([s.view == view for s in self.states]) if k else np.empty(0, int)
-            if not len(cols):
-                self._views.append(None)
-                continue
+        self._uses_memory = any(s.memory for s in self.states)
+        # Per group of states sharing view and dimensions: their columns of the (N, K) distance
+        # matrix and their coefficients.
+        groups: dict[tuple[int, tuple[int, ...]], list[int]] = {}
+        for j, s in enumerate(self.states):
+            groups.setdefault((s.view, s.dims), []).append(j)
+        self._groups: list[tuple[int, tuple[int, ...], np.ndarray, np.ndarray, np.ndarray]] = []
+        for (view, dims), members in groups.items():
+            cols = np.array(members, dtype=np.int64)
             m = len(dims)
             pairs = np.array([(a, b) for a in range(m) for b in range(a, m)], dtype=np.int64)
             coef = np.zeros((len(pairs) + m + 1, len(cols)))
@@ -230,7 +241,7 @@ class StateMap:
                 )
                 lin = -2.0 * prec @ s.mean
                 coef[:, c] = np.concatenate([quad, lin, [s.mean @ prec @ s.mean]])
-            self._views.append((cols, pairs.reshape(-1, 2), coef))
+            self._groups.append((view, dims, cols, pairs.reshape(-1, 2), coef))
 
     # -------------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -257,6 +268,11 @@ class StateMap:
         return self._bound
 
     @property
+    def uses_memory(self) -> bool:
+        """True when some state lives over memory (classify then needs ``memory``)."""
+        return self._uses_memory
+
+    @property
     def keys(self) -> np.ndarray:
         """View key of each state (``views.py``)."""
         return self._key
@@ -267,43 +283,44 @@ class StateMap:
         ball_side: np.ndarray | None = None,
         goal_side: np.ndarray | None = None,
         *,
+        memory: np.ndarray | None = None,
         match_sides: bool = True,
     ) -> np.ndarray:
         """Normalised distances (N, K) of feature vectors (N, 5) to every state.
 
         NaN where the vector's view key is not the state's (it can never lie inside). Sides
         are the last-seen sides of ball and goal (``Side`` values); they key the partial views
-        and count as unknown when not given. ``match_sides=False`` gives the distances to every
-        state of the same view kind whatever its sides (for the nearest-state default).
+        and count as unknown when not given. ``memory`` (N, 11): the robots' memory columns
+        (``lfe_vision.memory``), which states over memory need (without it they hold nothing).
+        ``match_sides=False`` gives the distances to every state of the same view kind whatever
+        its sides (for the nearest-state default).
         """
         X = np.atleast_2d(np.asarray(X, dtype=np.float64))
         n, k = len(X), len(self.states)
         out = np.full((n, k), np.nan)
         if not k or not n:
             return out
-        Z = transform(X)
+        Z = transform_with_memory(X, memory) if self._uses_memory else transform(X)
         views = views_of(X)
         keys = keys_of(X, ball_side, goal_side)
-        for view, packed in enumerate(self._views):
-            if packed is None:
-                continue
+        for view, dims, cols, pairs, coef in self._groups:
             rows = np.flatnonzero(views == view)
+            if dims:
+                rows = rows[np.isfinite(Z[np.ix_(rows, dims)]).all(axis=1)]
             if not len(rows):
                 continue
-            cols, pairs, coef = packed
-            dims = list(VIEW_DIMS[view])
             same = (
                 keys[rows][:, None] == self._key[cols][None, :]
                 if match_sides
                 else np.ones((len(rows), len(cols)), dtype=bool)
             )
-            if view == VIEW_NONE:
+            if not dims:
                 d = np.zeros((len(rows), len(cols)))
             else:
                 d = np.empty((len(rows), len(cols)))
                 pa, pb = pairs[:, 0], pairs[:, 1]
                 for lo in range(0, len(rows), _CHUNK):
-                    z = Z[rows[lo : lo + _CHUNK]][:, dims]
+                    z = Z[rows[lo : lo + _CHUNK]][:, list(dims)]
                     phi = np.concatenate([z[:, pa] * z[:, pb], z, np.ones((len(z), 1))], axis=1)
                     # Rounding can leave a distance a hair below zero at the centre; it is >= 0.
                     d[lo : lo + _CHUNK] = np.maximum(phi @ coef, 0.0)
@@ -341,23 +358,52 @@ class StateMap:
         *,
         ball_side: np.ndarray | None = None,
         goal_side: np.ndarray | None = None,
+        memory: np.ndarray | None = None,
     ) -> np.ndarray:
         """State index per feature vector (N, 5); UNKNOWN (-1) where in no state.
 
-        ``ball_side``/``goal_side``: last-seen sides (see ``deltas``).
+        ``ball_side``/``goal_side``: last-seen sides; ``memory``: memory columns (``deltas``).
         """
-        return self.classify_deltas(self.deltas(X, ball_side, goal_side), max_level)
+        return self.classify_deltas(self.deltas(X, ball_side, goal_side, memory=memory), max_level)
 
-    def action_for(self, features: Features) -> Action | None:
-        """The action of the state ``features`` falls in, or None when unknown."""
+    def action_for(self, features: Features, memory: np.ndarray | None = None) -> Action | None:
+        """The action of the state ``features`` (and memory columns (11,)) fall in, or None."""
         s = int(
             self.classify(
                 features.vector()[None],
                 ball_side=np.array([int(features.ball_side)]),
                 goal_side=np.array([int(features.goal_side)]),
+                memory=None if memory is None else np.asarray(memory)[None],
             )[0]
         )
         return None if s == UNKNOWN else Action(self.states[s].action)
+
+    def without_memory(self) -> StateMap:
+        """The same states with their memory dimensions marginalised out (same order).
+
+        A state over memory becomes the state of its mean and covariance in the feature
+        dimensions alone (no memory dimensions left: a discrete state of its view); states
+        without memory stay as they are. The nearest-state default uses it where the robot's
+        memory lacks what a state needs (an object never seen).
+        """
+        out = []
+        for s in self.states:
+            if not s.memory:
+                out.append(s)
+                continue
+            idx = [i for i, d in enumerate(s.dims) if d < len(VIEW_DIMS[0])]
+            out.append(
+                State(
+                    s.mean[idx],
+                    s.covariance[np.ix_(idx, idx)],
+                    s.action,
+                    s.level,
+                    s.boundary,
+                    s.stats,
+                    s.key,
+                )
+            )
+        return StateMap(out, self.metadata)
 
     def view_counts(self) -> dict[str, int]:
         """Number of states per view kind (``both``, ``ball``, ``goal``, ``none``)."""
@@ -370,7 +416,7 @@ class StateMap:
         """JSON-friendly dict with format name and version."""
         return {
             "format": FORMAT,
-            "version": FORMAT_VERSION,
+            "version": MEMORY_VERSION if self.uses_memory else FORMAT_VERSION,
             "transform": TRANSFORM,
             "metadata": self.metadata,
             "states": [s.to_dict() for s in self.states],

@@ -15,6 +15,13 @@ The paper's vector already counts partial observation (ball position to +-270 px
 
 A side is ``Side.LEFT``, ``Side.RIGHT`` or ``Side.UNKNOWN`` (never seen in this episode), so
 there are ``N_KEYS = 1 + 3 + 3 + 9 = 16`` keys. A vector can only lie in states of its own key.
+
+A state *over memory* (``dims_of_key(key, memory=True)``) also lives in the memory dimensions
+(``transform.transform_with_memory``) of every object out of view whose side is known, i.e.
+that was seen before: a ball-only view keyed by a known goal side adds the goal's memory
+(4 dimensions: 6 in all), a goal-only view the ball's (7), the view with nothing in sight the
+memory of each object seen (4 or 8). Only a view with nothing in sight and nothing ever seen
+stays discrete.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import numpy as np
 
 from lfe_vision.errors import StateMapError
 from lfe_vision.features import Side
+from lfe_vision.states.transform import BALL_MEMORY_DIMS, GOAL_MEMORY_DIMS
 
 VIEW_BOTH, VIEW_BALL, VIEW_GOAL, VIEW_NONE = 0, 1, 2, 3
 VIEW_NAMES = ("both", "ball", "goal", "none")
@@ -93,6 +101,28 @@ def parse_key(name: str) -> int:
     return _KEY_OF_NAME[name]
 
 
-def dims_of_key(key: int) -> tuple[int, ...]:
-    """Feature columns of a state filed under ``key``."""
-    return VIEW_DIMS[view_of_key(key)]
+def dims_of_key(key: int, memory: bool = False) -> tuple[int, ...]:
+    """State dimensions of a state filed under ``key`` (with ``memory``: see the docstring)."""
+    view = view_of_key(key)
+    dims = VIEW_DIMS[view]
+    if not memory or view == VIEW_BOTH:
+        return dims
+    ball_known, goal_known = sides_known(key)
+    if view in (VIEW_GOAL, VIEW_NONE) and ball_known:
+        dims = dims + BALL_MEMORY_DIMS
+    if view in (VIEW_BALL, VIEW_NONE) and goal_known:
+        dims = dims + GOAL_MEMORY_DIMS
+    return dims
+
+
+def sides_known(key: int) -> tuple[bool, bool]:
+    """Whether the key says on which side ball and goal were last seen (in view counts)."""
+    view = view_of_key(key)
+    if view == VIEW_BOTH:
+        return True, True
+    if view == VIEW_BALL:
+        return True, key - 2 != int(Side.UNKNOWN)
+    if view == VIEW_GOAL:
+        return key - 5 != int(Side.UNKNOWN), True
+    b, g = divmod(key - 7, 3)
+    return b - 1 != int(Side.UNKNOWN), g - 1 != int(Side.UNKNOWN)

@@ -3,7 +3,8 @@
 ``sim_render.harness.closed_loop.run_map_fast`` is this loop with a ``StateMap``'s ``MapPolicy``; it
 takes any policy with the vectorised decision-rule shape
 
-    policy.reset(n);  actions, info = policy.act(vectors (n, 5), ball_side (n,), goal_side (n,))
+    policy.reset(n);  actions, info = policy.act(vectors (n, 5), ball_side (n,), goal_side (n,),
+                                                 memory (n, 11))
 
 (``MapPolicy``, ``lfe_vision.baselines.kdtree.KdPolicy``, the Q table's ``QPolicy``), so that
 variants are compared on the same worlds, sensor delay and noise. Vision in the loop is
@@ -20,7 +21,7 @@ import numpy as np
 
 from lfe_vision.control import REASON_HOLD, REASONS
 from lfe_vision.evaluation import reason_shares, summarize_episodes
-from lfe_vision.features import SideMemory
+from lfe_vision.memory import Memory
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
 from sim_render.harness.feature_noise import FeatureNoise
@@ -35,9 +36,13 @@ class VectorPolicy(Protocol):
         """Forget everything (new episodes for ``n`` robots)."""
 
     def act(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+        self,
+        vectors: np.ndarray,
+        ball_side: np.ndarray,
+        goal_side: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Actions (n,) for feature vectors (n, 5) and last-seen sides (n,)."""
+        """Actions (n,) for feature vectors (n, 5), last-seen sides (n,), memory (n, 11)."""
 
 
 def reason_codes(info: dict[str, Any], n: int) -> np.ndarray:
@@ -81,7 +86,7 @@ def run_policy_fast(
         n = len(placements)
         sim.reset(placements, seeds=rng.integers(0, 2**31, n))
         policy.reset(n)
-        sides = SideMemory(n, placements)
+        memory = Memory(n, placements)
         rows = np.arange(n)
         history: deque[np.ndarray] = deque(maxlen=cfg.sensor_delay + 1)
         visits: list[np.ndarray] = []  # (world, state) pairs of known states
@@ -92,13 +97,14 @@ def run_policy_fast(
                 observe(rng) if observe else noise.apply(sim.ground_truth().vectors, rng)
             )
             seen = history[0]  # sensor_delay periods old once the stream is that long
-            sides.update(seen, rows)
-            actions, info = policy.act(seen, sides.ball, sides.goal)
+            memory.update(seen, rows)
+            actions, info = policy.act(seen, memory.ball, memory.goal, memory.columns())
             state = np.asarray(info["state"])
             by_reason += np.bincount(reason_codes(info, len(state))[active], minlength=len(REASONS))
             known = active & (state >= 0)
             visits.append(np.c_[rows[known], state[known]])
             sim.step(actions)
+            memory.acted(actions)
         names = [Outcome(int(o)).name for o in sim.outcome]
         summary = summarize_episodes(names, sim.steps.tolist())
         summary["outcome"] = sim.outcome.copy()

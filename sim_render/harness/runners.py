@@ -26,16 +26,66 @@ from collections import deque
 
 import numpy as np
 
-from lfe_vision.actions import N_ACTIONS, validate_actions
+from lfe_vision.actions import N_ACTIONS, Action, validate_actions
 from lfe_vision.control import MapPolicy, PolicyConfig
-from lfe_vision.features import N_FEATURES, SideMemory
+from lfe_vision.features import N_FEATURES
+from lfe_vision.memory import N_MEMORY, Memory
 from lfe_vision.states import runner as proto
 from lfe_vision.states.statemap import UNKNOWN, StateMap
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
 from sim_render.harness.feature_noise import FeatureNoise
-from sim_render.placement import Placement, PlacementSampler
+from sim_render.placement import TURN_MAX, Placement, PlacementSampler
 from sim_render.sim import Outcome, wrap_angle
+
+#: Start kinds the runner reaches by driving (``FastTrialRunner.driven_starts``).
+DRIVEN_KINDS = ("spun", "detour")
+#: Spin of ``spun`` starts at difficulty 0 and 1, in periods (about 5 degrees each).
+SPIN_PERIODS, SPIN_PERIODS_MAX = 8, 36
+#: Longest drive to a ``detour`` start (periods), and how close counts as there.
+DETOUR_MAX_PERIODS, HEADING_TOLERANCE, ARRIVAL_TOLERANCE = 200, np.radians(6.0), 0.03
+#: Smallest angle of a ``detour`` round the ball (radians, before the [0.7, 1] draw); it
+#: grows to ``TURN_MAX`` with difficulty, so that the goal has left the view.
+DETOUR_MIN = np.radians(70.0)
+
+
+def _spin_plan(d: float, rng: np.random.Generator) -> np.ndarray:
+    """The actions, one per period, of a ``spun`` drive at difficulty ``d``."""
+    spin = int(Action.FB) if rng.random() < 0.5 else int(Action.BF)
+    k = round((SPIN_PERIODS + d * (SPIN_PERIODS_MAX - SPIN_PERIODS)) * rng.uniform(0.5, 1.0))
+    return np.full(max(1, k), spin)
+
+
+class _DetourDriver:
+    """Steers robots round the ball to a point of an orbit about it, then to face it.
+
+    The placement maker's own steering (it knows the true poses, as ``PlacementSampler``
+    does): spin towards the target point, drive to it, spin to face the ball. Phases 0, 1, 2;
+    3 is done.
+    """
+
+    def __init__(self, target: np.ndarray, ball: np.ndarray) -> None:
+        self.target, self.ball = target, ball
+        self.phase = np.zeros(len(target), dtype=np.int64)
+
+    def actions(self, robot: np.ndarray) -> np.ndarray:
+        """This period's commands (m,) for robot poses (m, 3); advances the phases."""
+        to_target = self.target - robot[:, :2]
+        dist = np.hypot(to_target[:, 0], to_target[:, 1])
+        self.phase[(self.phase == 1) & (dist < ARRIVAL_TOLERANCE)] = 2
+        aim = np.where(
+            (self.phase < 2)[:, None], to_target, self.ball - robot[:, :2]
+        )  # where to face
+        err = wrap_angle(np.arctan2(aim[:, 1], aim[:, 0]) - robot[:, 2])
+        facing = np.abs(err) < HEADING_TOLERANCE
+        self.phase[(self.phase == 0) & facing] = 1
+        self.phase[(self.phase == 2) & facing] = 3
+        spin = np.where(err > 0, int(Action.BF), int(Action.FB))  # BF turns left (yaw grows)
+        out = np.where(self.phase == 1, int(Action.FF), spin)
+        # Driving: steer back when the heading drifts off the target by more than the tolerance.
+        drift = (self.phase == 1) & ~facing & (dist > ARRIVAL_TOLERANCE)
+        out[drift] = np.where(err[drift] > 0, int(Action.SF), int(Action.FS))
+        return out.astype(np.int64)
 
 
 class FastTrialRunner:
@@ -73,8 +123,100 @@ class FastTrialRunner:
         difficulty: tuple[float, float] = (0.0, 1.0),
         kind: str = "visible",
     ) -> list[Placement]:
-        """``n`` seeded placements of ``kind`` in the difficulty range."""
+        """``n`` seeded placements of ``kind`` in the difficulty range.
+
+        ``spun`` and ``detour`` starts are reached by driving (``driven_starts``); the others
+        are placements of ``PlacementSampler``.
+        """
+        if kind in DRIVEN_KINDS:
+            return self.driven_starts(n, seed=seed, difficulty=difficulty, kind=kind)
         return PlacementSampler(self.config, kind, difficulty=difficulty).sample(n, seed=seed)
+
+    def driven_starts(
+        self, n: int, *, seed: int, difficulty: tuple[float, float], kind: str
+    ) -> list[Placement]:
+        """Starts the robot reaches by driving from a ``visible`` placement, remembering.
+
+        ``spun``: it spins on the spot (``FB`` or ``BF``, either way at random) for
+        ``SPIN_PERIODS`` periods at difficulty 0 up to ``SPIN_PERIODS_MAX`` at 1, times a draw
+        in [0.5, 1] (about 20-40 degrees up to 90-180). ``detour``: it drives round the ball
+        to the pose of an ``orbit`` placement of the same draw (its position rotated about the
+        ball by ``DETOUR_MIN`` at difficulty 0 up to ``TURN_MAX`` at 1, times a draw in
+        [0.7, 1], either way, facing the ball): spin, drive, spin to face the ball
+        (``_DetourDriver``). The start is where it ends up, with the motors running the last
+        command, the memory of what it saw on the way (``Placement.seen_memory``,
+        ``seen_sides``) and the periods driven (``preroll_steps``). Drives that end the
+        episode (ball or robot out) or do not arrive are dropped.
+        """
+        rng = np.random.default_rng(seed)
+        out: list[Placement] = []
+        sampler = PlacementSampler(self.config, "visible", difficulty=difficulty)
+        for _ in range(8):
+            m = max(16, 2 * (n - len(out)))
+            base = sampler.sample(m, seed=int(rng.integers(0, 2**31)))
+            d = rng.uniform(*difficulty, m)
+            out.extend(self._drive(base, kind, d, rng))
+            if len(out) >= n:
+                break
+        return out[:n]
+
+    def _drive(
+        self, base: list[Placement], kind: str, d: np.ndarray, rng: np.random.Generator
+    ) -> list[Placement]:
+        """Drive every placement to its start; the starts reached."""
+        sim, m = self.sim, len(base)
+        sim.reset(base, seeds=rng.integers(0, 2**31, m))
+        if kind == "spun":
+            plans = [_spin_plan(float(di), rng) for di in d]
+            length = np.array([len(p) for p in plans])
+            padded = np.array([np.r_[p, np.full(length.max() - len(p), p[-1])] for p in plans])
+            driver, limit = None, int(length.max())
+        else:
+            turn = (DETOUR_MIN + d * (TURN_MAX - DETOUR_MIN)) * rng.uniform(0.7, 1.0, m)
+            turn *= np.where(rng.random(m) < 0.5, -1.0, 1.0)
+            ball = sim.ball[:, :2].copy()
+            rel = sim.robot[:, :2] - ball
+            cos, sin = np.cos(turn), np.sin(turn)
+            target = (
+                ball + np.c_[cos * rel[:, 0] - sin * rel[:, 1], sin * rel[:, 0] + cos * rel[:, 1]]
+            )
+            driver, limit = _DetourDriver(target, ball), DETOUR_MAX_PERIODS
+        memory = Memory(m)
+        memory.update(self.observe(rng, np.arange(m)))
+        going = np.ones(m, dtype=bool)
+        reached: list[Placement | None] = [None] * m
+        for t in range(limit):
+            act = padded[:, t] if driver is None else driver.actions(sim.robot)
+            going &= sim.active
+            if driver is not None:
+                going &= driver.phase < 3
+            if not going.any():
+                break
+            sim.step(np.where(going, act, int(Action.SS)))
+            rows = np.flatnonzero(going)
+            memory.acted(act[rows], rows)
+            memory.update(self.observe(rng, rows)[rows], rows)
+            if driver is None:
+                arrived = length == t + 1
+            else:
+                driver.actions(sim.robot)  # the phase after this period's move
+                arrived = driver.phase == 3
+            for i in np.flatnonzero(going & arrived & sim.active):
+                x, y, yaw = (float(v) for v in sim.robot[i])
+                bx, by = (float(v) for v in sim.ball[i, :2])
+                reached[i] = Placement(
+                    x,
+                    y,
+                    yaw,
+                    bx,
+                    by,
+                    motor_action=int(act[i]),
+                    seen_sides=(int(memory.ball[i]), int(memory.goal[i])),
+                    seen_memory=tuple(float(v) for v in memory.columns(np.array([i]))[0]),
+                    preroll_steps=t + 1,
+                )
+                going[i] = False
+        return [p for p in reached if p is not None]
 
     def start_vectors(self, starts: list[Placement]) -> np.ndarray:
         """Ground-truth vectors seen at each placement (their sides: ``start_sides``)."""
@@ -86,8 +228,17 @@ class FastTrialRunner:
 
     def start_sides(self, starts: list[Placement]) -> tuple[np.ndarray, np.ndarray]:
         """Last-seen sides of ball and goal at each start (``Placement.seen_sides``)."""
-        mem = SideMemory(len(starts), starts)
+        mem = Memory(len(starts), starts)
         return mem.ball, mem.goal
+
+    def start_memory(self, starts: list[Placement]) -> np.ndarray:
+        """Memory columns (n, 11) at each start, before its first view is remembered.
+
+        ``Placement.seen_memory`` where the start was reached by driving, else nothing seen.
+        """
+        mem = Memory(len(starts), starts)
+        mem.update(self.start_vectors(starts))
+        return mem.columns()
 
     def closed_loop(
         self, starts: list[Placement], target: StateMap, *, seed: int = 0
@@ -136,10 +287,14 @@ class FastTrialRunner:
         rng = np.random.default_rng(seed)
         if self.random_motor_start:
             motors = rng.integers(0, N_ACTIONS, n)
-            starts = [p.with_motor(int(m)) for p, m in zip(starts, motors, strict=True)]
+            # A start reached by driving keeps the motor state its drive left.
+            starts = [
+                p if p.preroll_steps else p.with_motor(int(m))
+                for p, m in zip(starts, motors, strict=True)
+            ]
         sim = self.sim
         sim.reset(starts, seeds=rng.integers(0, 2**31, n))
-        sides = SideMemory(n, starts)
+        sides = Memory(n, starts)  # last-seen sides and the memory columns
         outcome = np.full(n, -1)
         steps = np.zeros(n, dtype=np.int64)
         vsteps = np.zeros(n, dtype=np.int64)
@@ -169,11 +324,12 @@ class FastTrialRunner:
             act = actions.copy()
             ver = running & ~phase_a
             if policy is not None and ver.any():
-                pa, _ = policy.act(vec, sides.ball, sides.goal)
+                pa, _ = policy.act(vec, sides.ball, sides.goal, sides.columns())
                 act[ver] = pa[ver]
             # Worlds that are finished are not stepped (BatchSim skips non-running ones).
             sim.outcome[~running & (sim.outcome == int(Outcome.RUNNING))] = int(Outcome.TIMEOUT)
             res = sim.step(act)
+            sides.acted(act[running], np.flatnonzero(running))
             steps[running & phase_a] += 1
             vsteps[ver] += 1
             yaw = sim.robot[:, 2]
@@ -232,10 +388,11 @@ class FastTrialRunner:
         lengths = np.array([len(r) for r in rows])
         offsets = np.zeros(n + 1, dtype=np.int64)
         offsets[1:] = np.cumsum(lengths)
+        width = N_FEATURES + 2 + N_MEMORY
         table = (
-            np.concatenate([np.array(r).reshape(-1, N_FEATURES + 2) for r in rows])
+            np.concatenate([np.array(r).reshape(-1, width) for r in rows])
             if n
-            else np.empty((0, N_FEATURES + 2))
+            else np.empty((0, width))
         )
         return proto.TrialResults(
             actions,
@@ -246,6 +403,7 @@ class FastTrialRunner:
             table[:, :N_FEATURES].copy(),
             table[:, N_FEATURES].astype(np.int64),
             table[:, N_FEATURES + 1].astype(np.int64),
+            table[:, N_FEATURES + 2 :].copy(),
         )
 
     @staticmethod
@@ -256,13 +414,19 @@ class FastTrialRunner:
         idx = idx[phase_a[idx]]
         if target is not None and len(target) and len(idx):
             inside = (
-                target.classify(vec[idx], ball_side=sides.ball[idx], goal_side=sides.goal[idx])
+                target.classify(
+                    vec[idx],
+                    ball_side=sides.ball[idx],
+                    goal_side=sides.goal[idx],
+                    memory=sides.columns(idx),
+                )
                 != UNKNOWN
             )
             entered[idx[inside]] = True
             idx = idx[~inside]
+        memory = sides.columns()
         for i in idx:
-            rows[i].append(np.r_[vec[i], sides.ball[i], sides.goal[i]])
+            rows[i].append(np.r_[vec[i], sides.ball[i], sides.goal[i], memory[i]])
 
 
 class RenderedTrialRunner(FastTrialRunner):

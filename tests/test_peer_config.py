@@ -66,6 +66,9 @@ def test_round_trip_and_resumable_settings():
         ({"net_arch": ()}, "net_arch must be"),
         ({"pixel_shape": (20, 20)}, "pixel_shape must be"),
         ({"lem_stages": ((0.5, 0.0, 0.3),)}, "PeerConfig.lem_stages must be"),
+        ({"observation": "stack", "frame_stack": 1}, "frame_stack must be an int >= 2, got 1"),
+        ({"learner": "recurrent_ppo", "observation": "stack"}, "keeps its own memory"),
+        ({"lstm_hidden_size": 0}, "lstm_hidden_size must be an int >= 1"),
     ],
 )
 def test_bad_settings_are_named(over, match):
@@ -110,12 +113,51 @@ def _file(**over) -> dict:
         ({"obs_scale": [1.0] * 3}, "obs_scale must be 9 positive"),
         ({"action_repeat": 0}, "action_repeat must be an int >= 1"),
         ({"observation": "pixels"}, "needs pixel_shape"),
+        ({"observation": "memory"}, "obs_scale must be 20 positive"),
+        ({"observation": "stack"}, "frame_stack must be an int, > 1 exactly for the stack"),
+        ({"frame_stack": 4}, "frame_stack must be an int, > 1 exactly for the stack"),
+        ({"frame_stack": "4"}, "frame_stack"),
+        ({"observation": "depth"}, "unknown observation 'depth'"),
     ],
 )
 def test_corrupted_peer_files_are_named(over, match):
     with pytest.raises(PeerPolicyError, match=match):
         PeerPolicy.from_dict(_file(**over))
     assert issubclass(PeerPolicyError, StateMapError)
+
+
+def test_the_new_peers_settings():
+    """What each issue-22 peer sees and how its network is named (no extra needed)."""
+    memory = PeerConfig(observation="memory")
+    assert memory.n_envs == 16 and memory.stacked == 1 and memory.policy_name == "MlpPolicy"
+    stack = PeerConfig(observation="stack")
+    assert stack.stacked == stack.frame_stack == 4
+    lstm = PeerConfig(learner="recurrent_ppo")
+    assert lstm.policy_name == "MlpLstmPolicy" and lstm.stacked == 1
+    kwargs = lstm.learner_kwargs()
+    assert kwargs["policy_kwargs"] == {"net_arch": [64, 64], "lstm_hidden_size": 64}
+    assert kwargs["n_steps"] == 128 and kwargs["gamma"] == PeerConfig().learner_kwargs()["gamma"]
+    # A config written before these fields existed still loads, with their defaults.
+    old = PeerConfig().to_dict()
+    del old["frame_stack"], old["lstm_hidden_size"]
+    assert PeerConfig.from_dict(old) == PeerConfig()
+    from lfe_vision.baselines.peer_config import peer_config
+
+    cfg = peer_config("recurrent-ppo", steps=10, anywhere_share=0.25)
+    assert cfg.learner == "recurrent_ppo" and cfg.anywhere_share == 0.25
+    assert peer_config("ppo", steps=10, observation="stack", frame_stack=3).stacked == 3
+
+
+def test_a_file_without_frame_stack_is_memoryless_and_scales_follow_the_observation():
+    from lfe_vision.baselines.peers import FEATURE_SCALE, MEMORY_SCALE
+
+    old = PeerPolicy.from_dict(_file(obs_scale=None))  # written before issue 22: no frame_stack
+    assert old.observation == "features" and old.frame_stack == 1
+    np.testing.assert_array_equal(old.obs_scale, FEATURE_SCALE)
+    mem = PeerPolicy.from_dict(_file(observation="memory", obs_scale=None))
+    np.testing.assert_array_equal(mem.obs_scale, np.concatenate([FEATURE_SCALE, MEMORY_SCALE]))
+    stack = PeerPolicy.from_dict(_file(observation="stack", frame_stack=4))
+    assert stack.to_dict()["frame_stack"] == 4 and stack.to_dict()["observation"] == "stack"
 
 
 def test_round_trip_of_the_file_keeps_the_model_bytes(tmp_path):

@@ -49,7 +49,7 @@ class UniformRandom:
     def reset(self, n: int) -> None:
         pass
 
-    def act(self, vectors, ball_side, goal_side):
+    def act(self, vectors, ball_side, goal_side, memory=None):
         n = len(vectors)
         return self.rng.integers(0, 9, n), {"state": np.full(n, -1), "reason": np.zeros(n, int)}
 
@@ -416,15 +416,21 @@ def test_validation_placements_are_q_learnings(sb3):
 
 
 def test_reproduce_has_the_peer_rows(sb3, tmp_path):
-    """Table 1 at the tiny scale gains PPO and DQN: trained, then measured like every row."""
-    from sim_render.harness.reproduce import METHODS, SCALES, reproduce
+    """Table 1 at the tiny scale gains the peers: trained, then measured like every row."""
+    from sim_render.harness.reproduce import LABELS, METHODS, PEER_METHODS, SCALES, reproduce
 
     lines: list[str] = []
     table = reproduce(tmp_path, scale="tiny", say=lines.append)
     rows = {r["method"]: r for r in table["rows"]}
     assert [r["method"] for r in table["rows"]] == list(METHODS)
     tiny = SCALES["tiny"]
-    for key in ("ppo", "dqn"):
+    assert {LABELS[k] for k in PEER_METHODS[2:]} == {
+        "PPO, features + memory",
+        "DQN, features + memory",
+        "PPO, 4 stacked frames",
+        "RecurrentPPO (LSTM)",
+    }
+    for key in PEER_METHODS:
         r = rows[key]
         assert r["n_states"] == 0 and r["states_note"] == "none (a network)"
         assert not r["uses_rule"] and r["vision_visible"]["fallback_share"] == 0.0
@@ -437,5 +443,17 @@ def test_reproduce_has_the_peer_rows(sb3, tmp_path):
         curve = r["curve"]
         assert [p["training_steps"] for p in curve] == [s for s, _, _ in report["curve"]]
         assert f"| {r['label']} | no | none (a network) |" in table["markdown"]
-    assert {"ppo", "dqn"} <= set(table["reach"])
+    assert set(PEER_METHODS) <= set(table["reach"])
     assert table["peers"] == "included"
+    want = {"ppo_memory": "memory", "ppo_stack": "stack", "recurrent_ppo": "features"}
+    for key, observation in want.items():
+        assert load_policy_dict(rows[key]["policy"])["observation"] == observation
+    # --peers-from reuses trained ones; rows it lacks are left out with one line.
+    import shutil
+
+    lines.clear()
+    shutil.rmtree(tmp_path / "policies" / "ppo_stack")
+    third = reproduce(tmp_path / "third", scale="tiny", say=lines.append,
+                      peers_from=tmp_path / "policies")  # fmt: skip
+    assert "ppo_stack" not in {r["method"] for r in third["rows"]}
+    assert "ppo_stack" in third["peers"] and any("left out" in ln for ln in lines)

@@ -262,7 +262,7 @@ def test_missing_peers_extra_is_one_line_not_an_error(tiny_run, monkeypatch):
     lines: list[str] = []
     again = reproduce(out, scale="tiny", say=lines.append)  # peers=None: when installed
     assert [r["method"] for r in again["rows"]] == list(CORE)
-    notes = [ln for ln in lines if "PPO and DQN" in ln]
+    notes = [ln for ln in lines if "peers' rows left out" in ln]
     assert len(notes) == 1 and "pip install -e '.[peers]'" in notes[0]
     assert "make peers" in (out / "table1.md").read_text()
     with pytest.raises(ConfigError, match="Stable-Baselines3 is not installed"):

@@ -1,7 +1,9 @@
-"""``lfe peers``: today's learners, Stable-Baselines3 PPO and DQN, on the shooting task.
+"""``lfe peers``: today's learners, Stable-Baselines3 PPO, DQN and RecurrentPPO, on the task.
 
 Trains PPO or DQN (``MlpPolicy`` on the feature observations over the native vector environment;
-``--observation pixels``: PPO with ``CnnPolicy`` on 84x84 onboard frames) with the sparse reward,
+``--observation memory``: the features and the memory of what left the view; ``stack``: the
+last ``--frame-stack`` observations; ``pixels``: PPO with ``CnnPolicy`` on 84x84 onboard
+frames) or ``recurrent-ppo`` (sb3-contrib's LSTM on the features) with the sparse reward,
 the Q-learning baseline's LEM start schedule and its learning-curve protocol (greedy success on
 the same validation placements every ``--eval-interval`` steps, the same plateau rule, validation
 periods counted as search). Progress goes to stderr. Writes ``OUT/policy.json`` (format
@@ -16,6 +18,9 @@ Examples::
     lfe peers ppo --steps 1500000 --out out/peers/ppo
     lfe peers dqn --steps 1500000 --out out/peers/dqn --seed 1
     lfe peers ppo --steps 3000000 --out out/peers/ppo --resume     # continue, more steps
+    lfe peers ppo --observation memory --steps 1500000 --out out/peers/ppo_memory
+    lfe peers ppo --observation stack --frame-stack 4 --steps 1500000 --out out/peers/ppo_stack
+    lfe peers recurrent-ppo --steps 1500000 --out out/peers/recurrent_ppo
     lfe peers ppo --observation pixels --steps 20000 --out out/peers/ppo-pixels
     lfe replay --state-map out/peers/ppo/policy.json --episodes 300 --json
 """
@@ -28,7 +33,7 @@ import sys
 from pathlib import Path
 
 from lfe_vision.baselines.peer_config import DEFAULT_ENVS, PeerConfig
-from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
+from sim_render.harness.arguments import default_of, nonnegative_int, positive_int, probability
 from sim_render.harness.peer_run import format_peer, run_peer
 
 
@@ -36,10 +41,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``peers`` subcommand."""
     p = sub.add_parser(
         "peers",
-        help="Stable-Baselines3 PPO / DQN on the task, measured like the Q-learning baseline",
+        help="Stable-Baselines3 PPO / DQN / RecurrentPPO, measured like the Q-learning baseline",
         description=__doc__.splitlines()[0],
     )
-    p.add_argument("learner", help="ppo or dqn")
+    p.add_argument("learner", help="ppo, dqn or recurrent-ppo")
     p.add_argument(
         "--steps",
         type=positive_int,
@@ -51,7 +56,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--observation",
         default=default_of(run_peer, "observation"),
-        help="%(default)s (default) or pixels",
+        help="%(default)s (default), memory, stack or pixels",
+    )
+    p.add_argument(
+        "--frame-stack",
+        type=positive_int,
+        help=f"observations stacked with stack ({default_of(PeerConfig, 'frame_stack')})",
+    )
+    p.add_argument(
+        "--anywhere-share",
+        type=probability,
+        help=f"share of anywhere starts from the last LEM stage on "
+        f"({default_of(PeerConfig, 'anywhere_share')})",
     )
     p.add_argument("--seed", type=nonnegative_int, default=default_of(run_peer, "seed"))
     p.add_argument(
@@ -92,6 +108,8 @@ def main(args: argparse.Namespace) -> int:
         seed=args.seed,
         envs=args.envs,
         action_repeat=args.action_repeat,
+        frame_stack=args.frame_stack,
+        anywhere_share=args.anywhere_share,
         eval_interval=args.eval_interval,
         eval_episodes=args.eval_episodes,
         resume=args.resume,

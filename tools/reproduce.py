@@ -20,8 +20,10 @@ held-out placements (``sim_render.harness.protocol.HELD_OUT_SEED``): ``visible``
   with no search at all: the best rule that needs no learning;
 - ``default_rule`` (ablation): the default map with the ``line_up`` rule acting in no state;
 - ``ppo`` / ``dqn``: Stable-Baselines3 PPO and DQN on the feature observations (``lfe peers``),
-  the Q-learning baseline's protocol; a network has no states. They need the ``[peers]`` extra:
-  without it the other rows run and one line says how to add these.
+  the Q-learning baseline's protocol; a network has no states; ``ppo_memory`` / ``dqn_memory``
+  on the features and the memory of what left the view, ``ppo_stack`` on 4 stacked
+  observations, ``recurrent_ppo`` (sb3-contrib's LSTM) on the features. They need the
+  ``[peers]`` extra: without it the other rows run and one line says how to add these.
 
 Only the two ablation rows use a rule (the ``rule`` column says so); every other row drives on
 what it learned. Each row reports which share of control periods a state, a map-derived hold
@@ -77,9 +79,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--peers-from",
         type=Path,
         metavar="DIR",
-        help="reuse trained peers: DIR/ppo/policy.json and DIR/dqn/policy.json (lfe peers)",
+        help="reuse trained peers: DIR/KEY/policy.json for KEY ppo, dqn, ppo_memory, dqn_memory, "
+        "ppo_stack, recurrent_ppo (lfe peers; rows it lacks are left out)",
     )
-    p.add_argument("--no-peers", action="store_true", help="leave out the PPO and DQN rows")
+    p.add_argument("--no-peers", action="store_true", help="leave out the peers' rows")
     p.add_argument("--workers", type=positive_int, help="rendering processes (default: all cores)")
     p.add_argument(
         "--backend",

@@ -1,8 +1,8 @@
 """Settings of a Stable-Baselines3 peer run (``lfe peers``): learner, budget, starts, protocol.
 
-The peers are today's learners (PPO and DQN) measured beside the builder on the protocol of the
-Q-learning baseline (``lfe_vision.baselines.qlearning``), so the settings that make the
-comparison fair default to that baseline's values and are checked the same way:
+The peers are today's learners (PPO, DQN, RecurrentPPO) measured beside the builder on the
+protocol of the Q-learning baseline (``lfe_vision.baselines.qlearning``), so the settings that
+make the comparison fair default to that baseline's values and are checked the same way:
 
 - the LEM start schedule (``lem_stages``, ``anywhere_share``): by training steps, easy
   ``visible`` placements first, a share of ``anywhere`` starts from the last stage on;
@@ -20,6 +20,14 @@ do; SB3 counts decisions (``n_envs`` per vector step) and its discount is
 actions explore further through the motor lag, and on the full protocol DQN needed them while
 PPO did about as well either way; the measured numbers are in docs/peers.md.
 
+What the network sees (``observation``): ``"features"`` (the 9 columns of
+``lfe_vision.features``, memoryless), ``"memory"`` (those and the 11 memory columns of
+``lfe_vision.memory``, what left the view), ``"stack"`` (the last ``frame_stack`` feature
+observations of the robot's decisions, SB3's ``VecFrameStack``) or ``"pixels"`` (PPO's
+``CnnPolicy``). ``recurrent_ppo`` is sb3-contrib's ``RecurrentPPO`` (``MlpLstmPolicy``, an
+LSTM of ``lstm_hidden_size`` units) on the memoryless features. The partial-observability
+answers of issue 22.
+
 The network's own settings (``learner_kwargs``) are Stable-Baselines3's constructor arguments;
 they are plain data here, so this module needs neither torch nor Stable-Baselines3.
 """
@@ -34,13 +42,13 @@ import numpy as np
 from lfe_vision.baselines.qlearning import DEFAULT_LEM, QLearningConfig
 from lfe_vision.errors import ConfigError, check_keys
 
-LEARNERS = ("ppo", "dqn")
-OBSERVATIONS = ("features", "pixels")
+LEARNERS = ("ppo", "dqn", "recurrent_ppo")
+OBSERVATIONS = ("features", "memory", "stack", "pixels")
 _Q = QLearningConfig()
 
 
 #: Worlds stepped together when ``n_envs`` is 0: many cheap feature worlds, few rendering ones.
-DEFAULT_ENVS = {"features": 16, "pixels": 4}
+DEFAULT_ENVS = {"features": 16, "memory": 16, "stack": 16, "pixels": 4}
 
 
 @dataclass(frozen=True)
@@ -64,6 +72,8 @@ class PeerConfig:
     learning_rate: float = 0.0  # 0 = 3e-4 (PPO), 1e-4 (DQN), Stable-Baselines3's defaults
     net_arch: tuple[int, ...] = (64, 64)
     pixel_shape: tuple[int, int] = (84, 84)
+    frame_stack: int = 4  # decisions' observations stacked with observation "stack"
+    lstm_hidden_size: int = 64  # recurrent_ppo's LSTM units (sb3-contrib's default is 256)
     # PPO
     n_steps: int = 128  # decisions per world and rollout
     batch_size: int = 0  # 0 = 256 (PPO), 64 (DQN)
@@ -92,6 +102,11 @@ class PeerConfig:
             raise ConfigError(
                 f"pixel observations train PPO (CnnPolicy) only, got learner {self.learner!r}"
             )
+        if self.learner == "recurrent_ppo" and self.observation not in ("features", "memory"):
+            raise ConfigError(
+                "recurrent_ppo keeps its own memory (an LSTM) on the features or memory "
+                f"observation, got observation {self.observation!r}"
+            )
         ints = {
             "total_steps": 1,
             "n_envs": 0,
@@ -101,6 +116,8 @@ class PeerConfig:
             "plateau_window": 1,
             "max_episode_steps": 1,
             "action_repeat": 1,
+            "frame_stack": 2,
+            "lstm_hidden_size": 1,
             "n_steps": 2,
             "batch_size": 0,
             "n_epochs": 1,
@@ -191,7 +208,9 @@ class PeerConfig:
     def learner_kwargs(self) -> dict[str, Any]:
         """Constructor arguments of the SB3 model (besides policy, env, seed and device)."""
         policy_kwargs: dict[str, Any] = {"net_arch": list(self.net_arch)}
-        if self.learner == "ppo":
+        if self.learner == "recurrent_ppo":
+            policy_kwargs["lstm_hidden_size"] = self.lstm_hidden_size
+        if self.learner in ("ppo", "recurrent_ppo"):
             return {
                 "learning_rate": self.learning_rate or 3e-4,
                 "n_steps": self.n_steps,
@@ -217,8 +236,15 @@ class PeerConfig:
 
     @property
     def policy_name(self) -> str:
-        """The SB3 policy class: ``MlpPolicy`` on features, ``CnnPolicy`` on pixels."""
+        """The SB3 policy class: ``MlpPolicy``, ``CnnPolicy`` (pixels), ``MlpLstmPolicy`` (LSTM)."""
+        if self.learner == "recurrent_ppo":
+            return "MlpLstmPolicy"
         return "CnnPolicy" if self.observation == "pixels" else "MlpPolicy"
+
+    @property
+    def stacked(self) -> int:
+        """Observations the network sees at once: ``frame_stack`` with ``"stack"``, else 1."""
+        return self.frame_stack if self.observation == "stack" else 1
 
     # -- files -----------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -264,13 +290,24 @@ def peer_config(
     action_repeat: int | None = None,
     eval_interval: int = 0,
     eval_episodes: int = 100,
+    anywhere_share: float | None = None,
+    frame_stack: int | None = None,
 ):
-    """The run's ``PeerConfig`` from the command's values (ConfigError naming a bad one)."""
+    """The run's ``PeerConfig`` from the command's values (ConfigError naming a bad one).
+
+    ``learner`` may be spelt with a hyphen (``recurrent-ppo``); ``None`` keeps a field's default.
+    """
+    learner = learner.replace("-", "_")
     if learner not in LEARNERS:
         raise ConfigError(f"unknown learner {learner!r}; expected one of {LEARNERS}")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ConfigError(f"--steps must be a positive number of training steps, got {steps!r}")
-    extra = {} if action_repeat is None else {"action_repeat": action_repeat}
+    given = {
+        "action_repeat": action_repeat,
+        "anywhere_share": anywhere_share,
+        "frame_stack": frame_stack,
+    }
+    extra = {k: v for k, v in given.items() if v is not None}
     return PeerConfig(
         learner=learner,
         observation=observation,

@@ -1,18 +1,22 @@
 """A trained Stable-Baselines3 network as a saved policy (format ``lfe-sb3-policy``).
 
-The peers (PPO and DQN, ``lfe peers``) save one JSON file like every other method, so
+The peers (PPO, DQN, RecurrentPPO, ``lfe peers``) save one JSON file like every other method, so
 ``lfe_vision.policies`` loads them and ``lfe replay`` / ``lfe robustness --methods`` run them
 with vision in the loop. The file embeds the SB3 model zip (``model.save``) as base64: the
 policy registry hands factories a dict, not a path, so a zip beside the JSON could get lost or
 mismatched; one file is copied, moved and checked as one.
 
 - ``PeerRule``: the greedy network for ``n`` robots at once on feature vectors (``reset(n)``,
-  ``act(vectors, ball_side, goal_side)``), for ``sim_render.harness.policy_eval.run_policy_fast``.
-  It encodes the features exactly as the environment did in training
-  (``lfe_vision.features.encode``, the last-seen sides, then ``FEATURE_SCALE``) and takes
-  the network's deterministic action, decided at the first period of an episode and every
-  ``action_repeat`` periods after it and held in between, as in training
-  (``peer_config.PeerConfig.action_repeat``). A network has no discrete states:
+  ``act(vectors, ball_side, goal_side, memory)``), for
+  ``sim_render.harness.policy_eval.run_policy_fast``. It encodes the features exactly as the
+  environment did in training (``lfe_vision.features.encode`` with the last-seen sides, or for
+  the ``"memory"`` observation ``lfe_vision.memory.encode_with_memory`` with the memory columns,
+  then the fixed scale) and takes the network's deterministic action, decided at the first
+  period of an episode and every ``action_repeat`` periods after it and held in between, as in
+  training (``peer_config.PeerConfig.action_repeat``). What a network keeps between decisions is
+  kept per robot and forgotten by ``reset(n)``: the last ``frame_stack`` observations of its
+  decisions (``"stack"``, zeros before the first, as SB3's ``VecFrameStack``), or the LSTM
+  state and episode starts (``recurrent_ppo``). A network has no discrete states:
   ``info["state"]`` is -1 and ``info["reason"]`` 0 (the policy itself chose, its held
   repeats included) every period.
 - ``PeerController``: one robot on frames: ``Perception`` -> the same encoding -> the action.
@@ -21,10 +25,14 @@ mismatched; one file is copied, moved and checked as one.
 
 File (JSON)::
 
-    {"format": "lfe-sb3-policy", "version": 1, "learner": "ppo" | "dqn",
-     "observation": "features" | "pixels", "action_repeat": 4, "obs_scale": [9 floats] | null,
-     "pixel_shape": [h, w] | null, "model_zip_b64": "...", "config": {PeerConfig},
-     "report": {...}, "versions": {"stable_baselines3": ..., "torch": ...}}
+    {"format": "lfe-sb3-policy", "version": 1, "learner": "ppo" | "dqn" | "recurrent_ppo",
+     "observation": "features" | "memory" | "stack" | "pixels", "frame_stack": 1 | k,
+     "action_repeat": 4, "obs_scale": [9 or 20 floats] | null, "pixel_shape": [h, w] | null,
+     "model_zip_b64": "...", "config": {PeerConfig}, "report": {...},
+     "versions": {"stable_baselines3": ..., "torch": ...}}
+
+``observation`` and ``frame_stack`` say what the network needs; a file without ``frame_stack``
+(written before issue 22) means 1, and ``"features"`` is the memoryless observation.
 
 Loading reads only the network's weights from the zip (``inference_network``): a policy file
 may come from someone else and never runs code. Loading needs the ``[peers]`` extra
@@ -50,6 +58,12 @@ from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_OBS, OBS_HIGH, OBS_LOW, encode, resize_frame
 from lfe_vision.fileformat import check_header
 from lfe_vision.jsonfile import read_json, write_json
+from lfe_vision.memory import (
+    N_OBS_MEMORY,
+    OBS_MEMORY_HIGH,
+    OBS_MEMORY_LOW,
+    encode_with_memory,
+)
 
 FORMAT = "lfe-sb3-policy"
 FORMAT_VERSION = 1
@@ -58,6 +72,15 @@ FORMAT_VERSION = 1
 #: sides are already in [-1, 1]. A fixed scale (not running statistics) keeps training and
 #: replay identical and needs nothing but this constant in the file.
 FEATURE_SCALE = np.array([256.0, 256.0, 256.0, 256.0, 1.0, 1.0, 1.0, 1.0, 1.0], dtype=np.float32)
+#: The same for the 11 memory columns (``lfe_vision.memory.MEMORY_COLUMNS``): last-seen pixel
+#: values by 256 like the features, periods and command sums by 100 (about 3 s), so that the
+#: counters of an object lost for a few seconds lie in about [-4, 4].
+MEMORY_SCALE = np.array(
+    [256.0, 256.0, 100.0, 100.0, 100.0, 256.0, 256.0, 1.0, 100.0, 100.0, 100.0], dtype=np.float32
+)
+#: What a network may see, and the observation kinds that act on feature vectors.
+OBSERVATIONS = ("features", "memory", "stack", "pixels")
+LEARNERS = ("ppo", "dqn", "recurrent_ppo")
 INSTALL_HINT = "install the peers extra: pip install -e '.[peers]' (or make peers)"
 #: The member of the SB3 model zip holding the policy network's weights (a torch state dict).
 WEIGHTS_MEMBER = "policy.pth"
@@ -81,16 +104,46 @@ def require_sb3() -> Any:
 
 
 def learner_class(learner: str) -> Any:
-    """The SB3 algorithm class of ``learner`` (``"ppo"`` or ``"dqn"``)."""
+    """The SB3 algorithm class of ``learner`` (``LEARNERS``; RecurrentPPO is sb3-contrib's)."""
     sb3 = require_sb3()
+    if learner == "recurrent_ppo":
+        try:
+            from sb3_contrib import RecurrentPPO
+        except ImportError as exc:
+            raise PeerPolicyError(
+                f"the recurrent_ppo peer needs sb3-contrib ({exc}); {INSTALL_HINT}"
+            ) from None
+        return RecurrentPPO
     classes = {"ppo": sb3.PPO, "dqn": sb3.DQN}
     if learner not in classes:
-        raise ConfigError(f"unknown learner {learner!r}; expected one of {tuple(classes)}")
+        raise ConfigError(f"unknown learner {learner!r}; expected one of {LEARNERS}")
     return classes[learner]
 
 
+def observation_scale(observation: str) -> np.ndarray:
+    """The fixed scale of one observation of ``observation`` (9 columns, or 20 with memory)."""
+    if observation == "memory":
+        return np.concatenate([FEATURE_SCALE, MEMORY_SCALE])
+    return FEATURE_SCALE.copy()
+
+
+def network_space(observation: str, scale: np.ndarray, frame_stack: int = 1) -> Any:
+    """The Gymnasium ``Box`` a feature network is built on: the scaled observation, stacked.
+
+    ``frame_stack`` observations side by side, oldest first (``VecFrameStack``'s layout).
+    """
+    from gymnasium import spaces
+
+    low, high = (
+        (OBS_MEMORY_LOW, OBS_MEMORY_HIGH) if observation == "memory" else (OBS_LOW, OBS_HIGH)
+    )
+    low, high = scale_observations(low, scale), scale_observations(high, scale)
+    k = int(frame_stack)
+    return spaces.Box(np.tile(low, k), np.tile(high, k), dtype=np.float32)
+
+
 def scale_observations(obs: np.ndarray, scale: np.ndarray = FEATURE_SCALE) -> np.ndarray:
-    """Encoded observations (N, 9) divided by ``scale`` (float32): what the network sees."""
+    """Encoded observations (N, 9 or 20) divided by ``scale`` (float32): what the network sees."""
     return (np.asarray(obs, dtype=np.float32) / np.asarray(scale, dtype=np.float32)).astype(
         np.float32
     )
@@ -138,11 +191,7 @@ def inference_network(peer: PeerPolicy) -> Any:
         h, w = cfg.pixel_shape
         space = spaces.Box(0, 255, (3, h, w), dtype=np.uint8)  # SB3's VecTransposeImage
     else:
-        space = spaces.Box(
-            scale_observations(OBS_LOW, peer.obs_scale),
-            scale_observations(OBS_HIGH, peer.obs_scale),
-            dtype=np.float32,
-        )
+        space = network_space(peer.observation, peer.obs_scale, peer.frame_stack)
     policy_class = learner_class(peer.learner).policy_aliases[cfg.policy_name]
     policy_kwargs = cfg.learner_kwargs()["policy_kwargs"]
     network = policy_class(space, spaces.Discrete(N_ACTIONS), lambda _: 0.0, **policy_kwargs)
@@ -169,21 +218,36 @@ class PeerPolicy:
     observation: str
     model_zip: bytes
     action_repeat: int = 1  # control periods each decision is held
-    obs_scale: np.ndarray | None = None  # (9,) for features
+    obs_scale: np.ndarray | None = None  # (9,) for features and stack, (20,) for memory
     pixel_shape: tuple[int, int] | None = None  # for pixels
+    frame_stack: int = 1  # observations the network sees at once ("stack": k > 1)
     config: dict = field(default_factory=dict)
     report: dict = field(default_factory=dict)
     versions: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.learner not in ("ppo", "dqn"):
-            raise PeerPolicyError(f"unknown learner {self.learner!r}; expected 'ppo' or 'dqn'")
-        if self.observation == "features":
-            scale = FEATURE_SCALE if self.obs_scale is None else self.obs_scale
+        if self.learner not in LEARNERS:
+            raise PeerPolicyError(f"unknown learner {self.learner!r}; expected one of {LEARNERS}")
+        if (
+            isinstance(self.frame_stack, bool)
+            or not isinstance(self.frame_stack, (int, np.integer))
+            or self.frame_stack < 1
+            or (self.frame_stack > 1) != (self.observation == "stack")
+        ):
+            raise PeerPolicyError(
+                f"frame_stack must be an int, > 1 exactly for the stack observation, got "
+                f"{self.frame_stack!r} with observation {self.observation!r}"
+            )
+        self.frame_stack = int(self.frame_stack)
+        if self.observation in ("features", "memory", "stack"):
+            scale = (
+                observation_scale(self.observation) if self.obs_scale is None else self.obs_scale
+            )
             self.obs_scale = np.asarray(scale, dtype=np.float32)
-            if self.obs_scale.shape != (N_OBS,) or not (self.obs_scale > 0).all():
+            cols = N_OBS_MEMORY if self.observation == "memory" else N_OBS
+            if self.obs_scale.shape != (cols,) or not (self.obs_scale > 0).all():
                 raise PeerPolicyError(
-                    f"obs_scale must be {N_OBS} positive numbers, got {self.obs_scale.tolist()}"
+                    f"obs_scale must be {cols} positive numbers, got {self.obs_scale.tolist()}"
                 )
         elif self.observation == "pixels":
             if self.pixel_shape is None or len(self.pixel_shape) != 2:
@@ -193,7 +257,7 @@ class PeerPolicy:
             self.pixel_shape = (int(self.pixel_shape[0]), int(self.pixel_shape[1]))
         else:
             raise PeerPolicyError(
-                f"unknown observation {self.observation!r}; expected 'features' or 'pixels'"
+                f"unknown observation {self.observation!r}; expected one of {OBSERVATIONS}"
             )
         if not isinstance(self.model_zip, bytes) or not self.model_zip:
             raise PeerPolicyError("a peer policy needs the model's zip bytes")
@@ -216,14 +280,16 @@ class PeerPolicy:
 
         buf = io.BytesIO()
         model.save(buf)
-        pixels = config.get("observation") == "pixels"
+        observation = config.get("observation", "features")
+        pixels = observation == "pixels"
         return cls(
             learner=config["learner"],
-            observation=config.get("observation", "features"),
+            observation=observation,
             model_zip=buf.getvalue(),
             action_repeat=int(config.get("action_repeat", 1)),
-            obs_scale=None if pixels else (FEATURE_SCALE if scale is None else scale),
+            obs_scale=None if pixels else scale,
             pixel_shape=tuple(config["pixel_shape"]) if pixels else None,
+            frame_stack=int(config["frame_stack"]) if observation == "stack" else 1,
             config=dict(config),
             report=dict(report or {}),
             versions={
@@ -239,6 +305,7 @@ class PeerPolicy:
             "version": FORMAT_VERSION,
             "learner": self.learner,
             "observation": self.observation,
+            "frame_stack": self.frame_stack,
             "action_repeat": self.action_repeat,
             "obs_scale": None if self.obs_scale is None else self.obs_scale.tolist(),
             "pixel_shape": None if self.pixel_shape is None else list(self.pixel_shape),
@@ -267,10 +334,9 @@ class PeerPolicy:
             or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in shape)
         ):
             raise PeerPolicyError(f"pixel_shape must be two ints >= 1, got {shape!r}")
-        if "action_repeat" in d:
-            fileformat.check_int(
-                d["action_repeat"], "action_repeat", error=PeerPolicyError, minimum=1
-            )
+        for name in ("action_repeat", "frame_stack"):
+            if name in d:
+                fileformat.check_int(d[name], name, error=PeerPolicyError, minimum=1)
         for name in ("config", "report", "versions"):
             fileformat.check_object(d.get(name), name, error=PeerPolicyError)
         try:
@@ -284,6 +350,7 @@ class PeerPolicy:
             action_repeat=d.get("action_repeat", 1),
             obs_scale=d.get("obs_scale"),
             pixel_shape=d.get("pixel_shape"),
+            frame_stack=d.get("frame_stack", 1),  # older files: one observation
             config=dict(d.get("config") or {}),
             report=dict(d.get("report") or {}),
             versions=dict(d.get("versions") or {}),
@@ -310,13 +377,20 @@ class PeerPolicy:
         return self._model
 
     def rule(self) -> PeerRule:
-        """The vectorised greedy rule on feature vectors (features policies only)."""
-        if self.observation != "features":
+        """The vectorised greedy rule on feature vectors (all but pixel policies)."""
+        if self.observation == "pixels":
             raise ConfigError(
                 f"a {self.observation} policy acts on frames, not feature vectors; run it "
                 "with vision in the loop (lfe replay)"
             )
-        return PeerRule(self.model(), self.obs_scale, action_repeat=self.action_repeat)
+        return PeerRule(
+            self.model(),
+            self.obs_scale,
+            action_repeat=self.action_repeat,
+            observation=self.observation,
+            frame_stack=self.frame_stack,
+            recurrent=self.learner == "recurrent_ppo",
+        )
 
 
 # -- decision rules and controllers --------------------------------------------------------------
@@ -324,38 +398,103 @@ class PeerRule:
     """The network's greedy action for ``n`` robots at once (see the module docstring)."""
 
     def __init__(
-        self, model: Any, scale: np.ndarray | None = None, *, action_repeat: int = 1
+        self,
+        model: Any,
+        scale: np.ndarray | None = None,
+        *,
+        action_repeat: int = 1,
+        observation: str = "features",
+        frame_stack: int = 1,
+        recurrent: bool = False,
     ) -> None:
+        if observation not in OBSERVATIONS or observation == "pixels":
+            raise ConfigError(f"PeerRule acts on feature vectors, got observation {observation!r}")
         self.model = model
-        self.scale = FEATURE_SCALE if scale is None else np.asarray(scale, dtype=np.float32)
+        self.observation = observation
+        self.scale = (
+            observation_scale(observation) if scale is None else np.asarray(scale, np.float32)
+        )
         self.action_repeat = int(action_repeat)
+        self.frame_stack = int(frame_stack) if observation == "stack" else 1
+        self.recurrent = bool(recurrent)
         self.reset(1)
 
+    @classmethod
+    def of(cls, model: Any, config: Any) -> PeerRule:
+        """The rule of a ``PeerConfig``'s network (its observation, stack, repeat, learner)."""
+        return cls(
+            model,
+            observation_scale(config.observation),
+            action_repeat=config.action_repeat,
+            observation=config.observation,
+            frame_stack=config.stacked,
+            recurrent=config.learner == "recurrent_ppo",
+        )
+
     def reset(self, n: int) -> None:
-        """New episodes for ``n`` robots (the network keeps no memory; the sides come in)."""
+        """New episodes for ``n`` robots: forget the stacked frames and the LSTM state."""
         self.n = int(n)
         self.periods = 0  # periods acted this episode (all robots start together)
         self.action = np.full(self.n, int(Action.SS), dtype=np.int64)
+        self.frames: np.ndarray | None = None  # (n, frame_stack, columns), oldest first
+        self.state: Any = None  # the LSTM's (h, c), None = zeros
+        self.starts = np.ones(self.n, dtype=bool)  # episode starts at the next decision
 
     def observations(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+        self,
+        vectors: np.ndarray,
+        ball_side: np.ndarray,
+        goal_side: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> np.ndarray:
-        """What the network sees (N, 9): the environment's encoding, scaled."""
-        return scale_observations(encode(vectors, ball_side, goal_side), self.scale)
+        """One observation per robot (N, 9 or 20): the environment's encoding, scaled."""
+        if self.observation == "memory":
+            if memory is None:
+                raise ConfigError("a memory policy needs the memory columns (n, 11) to act")
+            obs = encode_with_memory(vectors, ball_side, goal_side, memory)
+        else:
+            obs = encode(vectors, ball_side, goal_side)
+        return scale_observations(obs, self.scale)
+
+    def network_input(self, obs: np.ndarray) -> np.ndarray:
+        """What the network sees at this decision: ``obs``, or the last ``frame_stack`` of them."""
+        if self.frame_stack == 1:
+            return obs
+        if self.frames is None:
+            self.frames = np.zeros((len(obs), self.frame_stack, obs.shape[1]), dtype=np.float32)
+        self.frames[:, :-1] = self.frames[:, 1:]
+        self.frames[:, -1] = obs
+        return self.frames.reshape(len(obs), -1).copy()
+
+    def decide(self, x: np.ndarray) -> np.ndarray:
+        """The network's deterministic actions (N,) for its inputs ``x`` (the LSTM steps on)."""
+        if not self.recurrent:
+            return greedy_actions(self.model, x)
+        actions, self.state = self.model.predict(
+            x, state=self.state, episode_start=self.starts, deterministic=True
+        )
+        self.starts = np.zeros(len(x), dtype=bool)
+        return np.asarray(actions, dtype=np.int64).reshape(len(x))
 
     def act(
-        self, vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.ndarray
+        self,
+        vectors: np.ndarray,
+        ball_side: np.ndarray,
+        goal_side: np.ndarray,
+        memory: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Actions (n,) for vectors (n, 5) and last-seen sides; info: state (-1), reason (0).
+        """Actions (n,) for vectors (n, 5), sides, memory (n, 11); info: state -1, reason 0.
 
         The network decides when ``periods % action_repeat == 0`` and the action is held
-        otherwise.
+        otherwise. Called with another number of robots than ``reset`` gave, it starts anew.
         """
         vectors = np.atleast_2d(vectors)
         n = len(vectors)
-        if self.periods % self.action_repeat == 0 or len(self.action) != n:
-            obs = self.observations(vectors, ball_side, goal_side)
-            self.action = greedy_actions(self.model, obs)
+        if len(self.action) != n:
+            self.reset(n)
+        if self.periods % self.action_repeat == 0:
+            obs = self.observations(vectors, ball_side, goal_side, memory)
+            self.action = self.decide(self.network_input(obs))
         self.periods += 1
         actions = self.action.copy()
         return actions, {

@@ -9,10 +9,13 @@ over them); training steps (``StepCounter.steps``) count control periods. The re
 environment's sparse one.
 
 - ``FeatureVecEnv``: ``ShootVectorEnv`` (all worlds in one ``BatchSim``) behind SB3's ``VecEnv``
-  interface, observations scaled by ``peers.FEATURE_SCALE``. SB3 wants the reset observation
-  of a world that just ended and the last one in ``info["terminal_observation"]``, so this
-  class ends and restarts worlds itself (reset with ``reset_mask``) and the native environment
-  never needs its next-step autoreset.
+  interface, observations scaled by ``peers.observation_scale``: the memoryless features, or
+  with ``observation="memory"`` the features and the memory columns (``ShootVectorEnv``'s
+  ``obs="memory"``: the memory follows every period, held repeats included). The ``"stack"``
+  observation is SB3's ``VecFrameStack`` over this environment (``peer_training``). SB3 wants
+  the reset observation of a world that just ended and the last one in
+  ``info["terminal_observation"]``, so this class ends and restarts worlds itself (reset with
+  ``reset_mask``) and the native environment never needs its next-step autoreset.
 - ``pixel_vec_env``: SB3's ``DummyVecEnv`` over ``ShootPixels-v0`` single environments (one
   render per period each), each wrapped in ``LemStarts``, which injects the schedule's options
   into every reset; the worlds share one ``StepCounter``.
@@ -30,8 +33,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from lfe_vision.actions import N_ACTIONS
 from lfe_vision.baselines.peer_config import PeerConfig
-from lfe_vision.baselines.peers import FEATURE_SCALE, scale_observations
-from sim_render import gym_obs
+from lfe_vision.baselines.peers import network_space, observation_scale, scale_observations
 from sim_render.config import SceneConfig
 from sim_render.gym_vector import ShootVectorEnv
 
@@ -74,7 +76,10 @@ class FeatureVecEnv(VecEnv):
         threads: int | None = None,
     ) -> None:
         self.config = config
-        self.env = ShootVectorEnv(config.n_envs, scene, threads=threads)
+        memory = config.observation == "memory"
+        self.env = ShootVectorEnv(
+            config.n_envs, scene, obs="memory" if memory else "features", threads=threads
+        )
         self.scene = self.env.config
         self.counter = StepCounter(int(steps))
         self.seed_value = int(seed)
@@ -82,13 +87,9 @@ class FeatureVecEnv(VecEnv):
         self.episode_len = np.zeros(config.n_envs, dtype=np.int64)
         self.episode_return = np.zeros(config.n_envs)
         self.render_mode = None
-        box = gym_obs.feature_space()
-        space = spaces.Box(
-            scale_observations(box.low, FEATURE_SCALE),
-            scale_observations(box.high, FEATURE_SCALE),
-            dtype=np.float32,
-        )
-        self._obs = np.zeros((config.n_envs, gym_obs.N_OBS), dtype=np.float32)
+        self.scale = observation_scale("memory" if memory else "features")
+        space = network_space("memory" if memory else "features", self.scale)
+        self._obs = np.zeros((config.n_envs, len(self.scale)), dtype=np.float32)
         self._actions = np.zeros(config.n_envs, dtype=np.int64)
         super().__init__(config.n_envs, space, spaces.Discrete(N_ACTIONS))
 
@@ -127,7 +128,7 @@ class FeatureVecEnv(VecEnv):
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
         cut_any = np.zeros(n, dtype=bool)
-        last = np.zeros((n, gym_obs.N_OBS), dtype=np.float32)
+        last = np.zeros((n, len(self.scale)), dtype=np.float32)
         outcome = np.full(n, "RUNNING", dtype=object)
         for _ in range(cfg.action_repeat):
             obs, r, term, trunc, info = self.env.step(self._actions)
@@ -146,7 +147,7 @@ class FeatureVecEnv(VecEnv):
                 break
         self.episode_return += rewards
         dones = terminated | truncated
-        scaled = scale_observations(last, FEATURE_SCALE)
+        scaled = scale_observations(last, self.scale)
         infos: list[dict[str, Any]] = [{} for _ in range(n)]
         ended = np.flatnonzero(dones)
         for i in ended:
@@ -203,7 +204,7 @@ class FeatureVecEnv(VecEnv):
             if kind == "visible":
                 opts["difficulty"] = difficulty
             obs, _ = self.env.reset(options=opts)
-            self._obs[mask_rows] = scale_observations(obs[mask_rows], FEATURE_SCALE)
+            self._obs[mask_rows] = scale_observations(obs[mask_rows], self.scale)
         self.episode_len[rows] = 0
         self.episode_return[rows] = 0.0
 

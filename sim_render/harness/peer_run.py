@@ -20,6 +20,8 @@ def run_peer(
     seed: int = PeerConfig.seed,
     envs: int | None = None,
     action_repeat: int | None = None,
+    frame_stack: int | None = None,
+    anywhere_share: float | None = None,
     eval_interval: int | None = None,
     eval_episodes: int = PeerConfig.eval_episodes,
     resume: bool = False,
@@ -27,7 +29,10 @@ def run_peer(
     threads: int | None = None,
     progress=None,
 ) -> dict:
-    """Train PPO or DQN into ``out`` and return the report (also in ``out/report.json``)."""
+    """Train a peer into ``out`` and return the report (also in ``out/report.json``).
+
+    ``None`` keeps ``PeerConfig``'s default of a field.
+    """
     from lfe_vision.baselines.peer_config import peer_config
     from sim_render.harness.peer_training import train_peer
 
@@ -38,6 +43,8 @@ def run_peer(
         seed=seed,
         envs=envs if envs is not None else 0,  # 0: PeerConfig's default
         action_repeat=action_repeat,
+        frame_stack=frame_stack,
+        anywhere_share=anywhere_share,
         eval_interval=eval_interval if eval_interval is not None else 0,  # 0: steps / 12
         eval_episodes=eval_episodes,
     )

@@ -1,4 +1,4 @@
-"""Training the Stable-Baselines3 peers (PPO, DQN) on the shooting task, with a learning curve.
+"""Training the Stable-Baselines3 peers (PPO, DQN, RecurrentPPO) on the task, with a learning curve.
 
 The harness of ``lfe peers``: it wires the simulator's environments
 (``sim_render.harness.peer_envs``) and the library's saved network policy
@@ -46,7 +46,6 @@ import numpy as np
 
 from lfe_vision.baselines.peer_config import PeerConfig
 from lfe_vision.baselines.peers import (
-    FEATURE_SCALE,
     PeerPolicy,
     PeerRule,
     greedy_actions,
@@ -82,7 +81,9 @@ class FeatureEvaluator:
     """``evaluate(model) -> (success rate, periods)``: greedy episodes on exact features.
 
     ``run_policy_fast`` from fixed placements with the episode seed ``seed``, as
-    ``sim_render.harness.qlearning_env.QEvaluator`` runs the Q table.
+    ``sim_render.harness.qlearning_env.QEvaluator`` runs the Q table. ``config``: the run's
+    ``PeerConfig`` (what the network sees: observation, stack, LSTM; its ``action_repeat``);
+    without it, the memoryless features with ``action_repeat``.
     """
 
     def __init__(
@@ -93,16 +94,17 @@ class FeatureEvaluator:
         action_repeat: int = 1,
         seed: int = 0,
         threads: int | None = None,
+        config: PeerConfig | None = None,
     ) -> None:
         self.placements = list(placements)
         self.scene = scene or SceneConfig()
-        self.action_repeat = int(action_repeat)
+        self.config = config or PeerConfig(action_repeat=int(action_repeat))
         self.seed = int(seed)
         self.sim = BatchSim(self.scene, threads=threads)
 
     def run(self, model: Any) -> dict:
         """``run_policy_fast``'s summary of the greedy network."""
-        rule = PeerRule(model, FEATURE_SCALE, action_repeat=self.action_repeat)
+        rule = PeerRule.of(model, self.config)
         return run_policy_fast(
             rule, self.placements, config=self.scene, seed=self.seed, sim=self.sim
         )
@@ -215,7 +217,8 @@ class PeerRun:
         self.wall = 0.0  # seconds of this run so far (training, validation, checkpoints)
         self.train_seconds = 0.0  # seconds spent in SB3's learn, validation excluded
         self.model: Any = None
-        self.env: Any = None
+        self.env: Any = None  # what SB3 steps: the feature worlds (stacked), or pixel worlds
+        self._features: FeatureVecEnv | None = None
         self._counter: Any = None
         self._t0 = 0.0
         self._lap = 0.0
@@ -245,9 +248,17 @@ class PeerRun:
 
             venv, self._counter = pixel_vec_env(cfg, self.scene, seed=seed, steps=steps)
             self.env = VecTransposeImage(venv)
+            self._features = None
         else:
-            self.env = FeatureVecEnv(cfg, self.scene, seed=seed, steps=steps, threads=self.threads)
-            self._counter = self.env.counter
+            self._features = FeatureVecEnv(
+                cfg, self.scene, seed=seed, steps=steps, threads=self.threads
+            )
+            self._counter = self._features.counter
+            self.env = self._features
+            if cfg.observation == "stack":
+                from stable_baselines3.common.vec_env import VecFrameStack
+
+                self.env = VecFrameStack(self._features, cfg.frame_stack)
 
     def _new_model(self) -> None:
         cfg = self.config
@@ -271,9 +282,7 @@ class PeerRun:
                 pixel_shape=cfg.pixel_shape,
                 action_repeat=cfg.action_repeat,
             )
-        return FeatureEvaluator(
-            self.validation, self.scene, action_repeat=cfg.action_repeat, threads=self.threads
-        )
+        return FeatureEvaluator(self.validation, self.scene, threads=self.threads, config=cfg)
 
     # -- the learning curve ----------------------------------------------------------------------
     def validate(self, evaluate: Callable[[Any], tuple[float, int]]) -> None:
@@ -324,7 +333,7 @@ class PeerRun:
         files: dict[str, Callable[[Path], Any]] = {MODEL_FILE: self.model.save}
         if self.config.learner == "dqn":
             files[BUFFER_FILE] = self.model.save_replay_buffer
-        env = self.env
+        env = self._features
         episodes, goals = self._episodes()
         state = {
             "steps": self.steps,
@@ -336,7 +345,7 @@ class PeerRun:
             "train_seconds": self.train_seconds,
             "episodes": episodes,
             "goals": goals,
-            "start_rng": (env.rng.bit_generator.state if isinstance(env, FeatureVecEnv) else None),
+            "start_rng": (env.rng.bit_generator.state if env is not None else None),
         }
         ckpt = self.checkpoint()
         ckpt.save({}, state, files=files)
@@ -375,8 +384,8 @@ class PeerRun:
             self.train_seconds = float(state["train_seconds"])
             self._counter.episodes = int(state["episodes"])
             self._counter.goals = int(state["goals"])
-            if isinstance(self.env, FeatureVecEnv) and state.get("start_rng"):
-                self.env.rng.bit_generator.state = state["start_rng"]
+            if self._features is not None and state.get("start_rng"):
+                self._features.rng.bit_generator.state = state["start_rng"]
         except LfeError:
             raise
         except READ_ERRORS as exc:  # a damaged model, buffer or state
@@ -489,9 +498,7 @@ def held_out(
                 seed=seed,
             )
         else:
-            ev = FeatureEvaluator(
-                places, scene, action_repeat=config.action_repeat, seed=seed, threads=threads
-            )
+            ev = FeatureEvaluator(places, scene, seed=seed, threads=threads, config=config)
         try:
             res = ev.run(model)
         finally:

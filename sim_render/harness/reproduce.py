@@ -31,10 +31,12 @@ from sim_render.harness.protocol import HELD_OUT_SEED
 from sim_render.harness.provenance import provenance
 from sim_render.harness.table1 import PAPER, failures_markdown, markdown_from_json, table_markdown
 from sim_render.harness.table1_policies import (
+    PEER_ROWS,
     build_kd,
     build_map,
     build_paper,
     peers_available,
+    peers_in,
     rule_alone,
     train_peer_row,
     train_previous_work,
@@ -71,9 +73,13 @@ METHODS = (
     "default_rule",
     "ppo",
     "dqn",
+    "ppo_memory",
+    "dqn_memory",
+    "ppo_stack",
+    "recurrent_ppo",
 )
-#: The rows that need the ``[peers]`` extra (Stable-Baselines3 and torch).
-PEER_METHODS = ("ppo", "dqn")
+#: The rows that need the ``[peers]`` extra (Stable-Baselines3, sb3-contrib and torch).
+PEER_METHODS = tuple(PEER_ROWS)
 LABELS = {
     "default": "Proposed: the builder's defaults, no rule (headline)",
     "previous": "Previous work: Q-learning, 319 hand-made states",
@@ -86,6 +92,10 @@ LABELS = {
     "default_rule": "Ablation: default map + line_up rule",
     "ppo": "PPO (Stable-Baselines3), features",
     "dqn": "DQN (Stable-Baselines3), features",
+    "ppo_memory": "PPO, features + memory",
+    "dqn_memory": "DQN, features + memory",
+    "ppo_stack": "PPO, 4 stacked frames",
+    "recurrent_ppo": "RecurrentPPO (LSTM)",
 }
 #: Rows whose controller a hand-written rule helps (PolicyConfig fields they run with).
 RULE_ROWS = {"rule": {"fallback": "line_up"}, "default_rule": {"fallback": "line_up"}}
@@ -215,6 +225,15 @@ def reproduce(
     methods = tuple(
         k for k in METHODS if k not in PEER_METHODS or (peers is not False and not peers_note)
     )
+    if peers_from is not None and peers is not False and not peers_note:
+        held = peers_in(peers_from, tuple(k for k in PEER_METHODS if k in methods))
+        absent = [k for k in PEER_METHODS if k in methods and k not in held]
+        if absent:
+            peers_note = f"included; left out (no KEY/policy.json in {peers_from}): " + ", ".join(
+                absent
+            )
+            say(f"peer rows {peers_note}")
+            methods = tuple(k for k in methods if k not in absent)
 
     runners: list[Any] = []  # one trial runner for every build, made when first needed
 

@@ -115,7 +115,7 @@ def table_markdown(table: dict) -> str:
     ]
     peers = table.get("peers")
     if peers and peers != "included":
-        lines += ["", f"PPO and DQN: {peers}"]
+        lines += ["", f"The peers: {peers}"]
     reach = reach_markdown(table)
     if reach:
         lines += ["", reach.rstrip("\n")]

@@ -188,6 +188,20 @@ def train_previous_work(scale: Scale, out: Path, say, q_table: Path | None = Non
     }
 
 
+#: The peers' rows: key -> what ``lfe peers`` trains for it (``peer_config``'s arguments). The
+#: row trains into ``out/policies/KEY/``; ``--peers-from DIR`` reuses ``DIR/KEY/policy.json``.
+#: ``anywhere_share``: each peer's share of ``anywhere`` starts, chosen on development
+#: placements (docs/peers.md, "The share of anywhere starts"); absent = the protocol's 10 %.
+PEER_ROWS: dict[str, dict[str, Any]] = {
+    "ppo": {"learner": "ppo"},
+    "dqn": {"learner": "dqn"},
+    "ppo_memory": {"learner": "ppo", "observation": "memory"},
+    "dqn_memory": {"learner": "dqn", "observation": "memory"},
+    "ppo_stack": {"learner": "ppo", "observation": "stack"},
+    "recurrent_ppo": {"learner": "recurrent_ppo"},
+}
+
+
 def peers_available() -> str | None:
     """None when the ``[peers]`` extra is installed, else the one line saying how to add it."""
     from lfe_vision.baselines.peers import PeerPolicyError, require_sb3
@@ -197,21 +211,34 @@ def peers_available() -> str | None:
     except PeerPolicyError:
         from lfe_vision.baselines.peers import INSTALL_HINT
 
-        return f"PPO and DQN rows left out: Stable-Baselines3 is not installed; {INSTALL_HINT}"
+        return f"The peers' rows left out: Stable-Baselines3 is not installed; {INSTALL_HINT}"
     return None
 
 
-def train_peer_row(
-    learner: str, scale: Scale, out: Path, say, peers_from: Path | None = None
-) -> dict:
-    """One peer (``lfe peers``) at the scale's budget, or a given trained one (``peers_from``).
+def peers_in(peers_from: Path, keys: tuple[str, ...]) -> tuple[str, ...]:
+    """The peer rows of ``keys`` that ``peers_from`` holds (``KEY/policy.json``).
 
-    Trains into ``out/policies/LEARNER/`` and resumes from its checkpoint after an interrupt.
+    ConfigError when it holds none of them (a wrong folder, not a partial one).
+    """
+    from lfe_vision.errors import ConfigError
+
+    found = tuple(k for k in keys if (Path(peers_from) / k / "policy.json").is_file())
+    if keys and not found:
+        raise ConfigError(
+            f"--peers-from {peers_from} holds none of {', '.join(f'{k}/policy.json' for k in keys)}"
+        )
+    return found
+
+
+def train_peer_row(key: str, scale: Scale, out: Path, say, peers_from: Path | None = None) -> dict:
+    """One peer row (``PEER_ROWS``) at the scale's budget, or a trained one (``peers_from``).
+
+    Trains into ``out/policies/KEY/`` and resumes from its checkpoint after an interrupt.
     """
     from lfe_vision.baselines.peers import PeerPolicy
 
     if peers_from is not None:
-        path = Path(peers_from) / learner / "policy.json"
+        path = Path(peers_from) / key / "policy.json"
         rep = PeerPolicy.load(path).report
         say(f"    reusing {path}: {rep['search_steps']:,} search steps to the plateau")
         reused = True
@@ -219,13 +246,15 @@ def train_peer_row(
         from lfe_vision.baselines.peer_config import peer_config
         from sim_render.harness.peer_training import train_peer
 
+        settings = dict(PEER_ROWS[key])
         cfg = peer_config(
-            learner,
+            settings.pop("learner"),
+            **settings,
             steps=scale.peer_steps,
             eval_episodes=scale.peer_eval_episodes,
             eval_interval=max(1, scale.peer_steps // 12),
         )
-        folder = out / "policies" / learner
+        folder = out / "policies" / key
         rep = train_peer(
             cfg,
             folder,

@@ -12,7 +12,7 @@ RAY_STAMP := $(VENV)/.installed-ray
 # each; docs/peers.md has the full-scale command).
 PEER_STEPS ?= 200000
 
-.PHONY: demo test test-fast test-peers test-ray peers lint bench clean
+.PHONY: demo test test-fast test-peers test-ray test-soak peers lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -59,6 +59,13 @@ test-ray: $(RAY_STAMP)
 	else \
 	  $(BIN)/python -m pytest -q -m ray; \
 	fi
+
+# Exit statuses under load (docs/reliability.md, "Exit status tells the truth"): every command
+# that loads pyarrow, SOAK_RUNS fresh runs each (2 at a time) on the committed reference
+# dataset beside two CPU-bound processes; any exit status but 0 fails. Counts in out/soak.json.
+SOAK_RUNS ?= 200
+test-soak: $(STAMP)
+	$(BIN)/python tests/soak.py --runs $(SOAK_RUNS) --jobs 2 --record out/soak.json
 
 lint: $(STAMP)
 	$(BIN)/ruff check lfe_vision sim_render tools tests

@@ -286,3 +286,47 @@ def test_load_arrays(pristine: Path) -> None:
     assert some.index.tolist() == [[0, 0], [1, 0], [1, 4], [2, 4]]  # rows 0, 5, 9, 14
     with pytest.raises(DatasetError, match="frames must be >= 1"):
         load_arrays(ds, frames=0)
+
+
+#: Runs dataset actions in a fresh process and prints its thread count before and after. The
+#: threads already there (OpenBLAS's) and Arrow's jemalloc background thread wait on a condition
+#: variable and never touch Python; an Arrow thread-pool worker could still drop the last
+#: reference to a Python buffer while the interpreter finalised (exit 134).
+_THREADS = (
+    "import os, sys\n"
+    "import cv2, scipy.linalg, pyarrow.parquet\n"
+    "from lfe_vision.tools.cli import main\n"
+    "def threads():\n"
+    "    names = [open(f'/proc/self/task/{t}/comm').read().strip()\n"
+    "             for t in os.listdir('/proc/self/task')]\n"
+    "    return sorted(n for n in names if n != 'jemalloc_bg_thd')\n"
+    "before = threads()\n"
+    "for action in sys.argv[2:]:\n"
+    "    main(['dataset', action, sys.argv[1]])\n"
+    "print('THREADS', len(before), len(threads()))\n"
+)
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
+def test_reading_a_dataset_starts_no_arrow_pool_thread():
+    """Step tables are read on the calling thread: no pool thread is left to race at exit.
+
+    ``pq.read_table`` started Arrow's CPU and IO pools (2 threads more after the reads, measured
+    on the old reader); ``read_steps_table`` reads single-threaded, so the threads after the
+    commands are the threads before (docs/reliability.md, "Exit status tells the truth").
+    """
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    dataset = root / "datasets" / "reference" / "reference_clean"
+    res = subprocess.run(
+        [sys.executable, "-c", _THREADS, str(dataset), "verify", "info"],
+        capture_output=True,
+        text=True,
+        cwd=root,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    line = next(ln for ln in res.stdout.splitlines() if ln.startswith("THREADS"))
+    _, before, after = line.split()
+    assert before == after, line

@@ -186,9 +186,6 @@ def test_commands_that_do_not_render_do_not_import_mujoco(argv):
         "except SystemExit:\n"
         "    pass\n"
         "print('mujoco' in sys.modules, 'MUJOCO_GL' in __import__('os').environ, flush=True)\n"
-        # What is checked is above; skip the interpreter's teardown, where a native library
-        # aborts about once in 40 runs under load (docs/notes.md, "Known: an abort at exit").
-        "__import__('os')._exit(0)\n"
     )
     env = {k: v for k, v in __import__("os").environ.items() if k != "MUJOCO_GL"}
     res = subprocess.run(

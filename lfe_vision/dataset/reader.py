@@ -175,9 +175,18 @@ def expected_files(n_frames: int, segmentation: bool) -> list[str]:
 
 
 def read_steps_table(data: bytes, path: Path, n_frames: int) -> pa.Table:
-    """Parse and check a step table's bytes; raise DatasetError naming ``path`` when it is bad."""
+    """Parse and check a step table's bytes; raise DatasetError naming ``path`` when it is bad.
+
+    Read on the calling thread only (``ParquetFile.read(use_threads=False)``, no pre-buffering):
+    ``pq.read_table`` scans through Arrow's thread pools, and a pool thread could drop the last
+    reference to ``data`` (a Python object, so it takes the GIL) after the read had returned. If
+    the interpreter was finalising by then, that thread was ended inside a C++ destructor and
+    the process aborted with ``terminate called without an active exception`` (exit 134) after
+    the command had succeeded (Apache Arrow issue 34314; docs/reliability.md, "Exit status").
+    """
     try:
-        table = pq.read_table(pa.BufferReader(data))
+        with pq.ParquetFile(pa.BufferReader(data), pre_buffer=False) as parquet:
+            table = parquet.read(use_threads=False)
     except Exception as exc:  # pyarrow raises several types for broken files
         raise DatasetError(f"{path}: not a readable Parquet table ({exc})") from None
     problems = table_problems(table, n_frames)

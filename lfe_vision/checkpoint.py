@@ -4,7 +4,10 @@ Every long job of the project resumes the same way. Its *settings* (what a resum
 share) are recorded beside its *progress* under a ``format``/``version`` header; a resume reads
 them back, checks the header (``lfe_vision.fileformat.check_header``) and the settings (one
 comparison, ``differences``, naming each field that differs), and continues. Every write goes
-through ``lfe_vision.jsonfile.atomic_path``, so an interrupt leaves the last whole save.
+through ``lfe_vision.jsonfile.atomic_path``, so an interrupt leaves the last whole save, and
+Ctrl-C or SIGTERM arriving during a save takes effect right after it (``signals_deferred``): a
+save is never cut in half, not even between the two files of ``"json+npz"`` or the swap of
+``"dir"``, so the interrupted command stops at that safe point with its progress whole.
 
 Two shapes of progress, one record:
 
@@ -27,8 +30,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
+import threading
 import zipfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal
 
@@ -45,6 +51,38 @@ Layout = Literal["npz", "json+npz", "json", "dir"]
 LAYOUTS = ("npz", "json+npz", "json", "dir")
 _META = "meta"  # the NPZ entry holding the JSON state in the one-file layout
 _STATE, _ARRAYS = "state.json", "arrays.npz"  # inside a "dir" checkpoint
+
+
+#: The signals that end a command cleanly (Ctrl-C; SIGTERM as Ctrl-C, see
+#: ``sim_render.harness.shutdown.sigterm_as_interrupt``).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def signals_deferred() -> Iterator[None]:
+    """While inside, SIGINT and SIGTERM are held; the first one is re-raised on leaving.
+
+    So a save is whole or not done: the signal then acts as it would have (KeyboardInterrupt,
+    or the process's own SIGTERM action) right after the block. Python handlers run only in the
+    main thread, so elsewhere this is a no-op, as is a handler installed outside Python.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    if any(handler is None for handler in previous.values()):
+        yield
+        return
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if held:
+            signal.raise_signal(held[0])
 
 
 def as_json(obj: Any) -> Any:
@@ -143,6 +181,10 @@ class Checkpoint:
         doc = {"format": self.format, "version": self.version, **self.settings, **state}
         if files and self.layout != "dir":
             raise ConfigError(f"only a 'dir' checkpoint holds other files, not {self.layout!r}")
+        with signals_deferred():  # an interrupt takes effect once the save is whole
+            self._save(arrays, doc, files)
+
+    def _save(self, arrays: dict[str, np.ndarray], doc: dict, files: Mapping | None) -> None:
         if self.layout == "dir":
             self._save_dir(arrays, doc, files or {})
         elif self.layout == "json":
@@ -345,5 +387,6 @@ class RunCache:
             self.say(note if note is not None else f"  {key}: cached ({path})")
             return read_json(path, what="cached step", error=ConfigError)
         value = make()
-        write_json(path, value, indent=self.indent, default=json_default)
+        with signals_deferred():
+            write_json(path, value, indent=self.indent, default=json_default)
         return value

@@ -10,8 +10,8 @@ says yes to root on a read-only mount.
 beside the output while a command writes it: ``DIR/.lfe.lock`` for a folder output,
 ``.NAME.lock`` beside a file output ``NAME``. The lock file holds the holder's pid and command
 line (JSON); a second writer is refused at once with an ``OutputLockedError`` naming them. The
-kernel drops the lock when its holder dies, so a killed run never blocks the next one (a stale
-lock file is simply taken over). A process may take a lock it already holds again (nested
+kernel drops the lock when its holder dies, so a killed run never blocks the next one: the next
+writer takes the stale lock file over and says so on stderr, naming the dead holder. A process may take a lock it already holds again (nested
 calls). ``locks_outputs(out="dir", ...)`` decorates a harness entry point: it checks and locks
 the named arguments' paths (None: no such output) before the function's body runs.
 
@@ -130,6 +130,12 @@ def _acquire(lock: Path, path: Path, command: str, option: str) -> int:
         if not same:  # the previous holder removed this file while we waited for it
             os.close(fd)
             continue
+        stale = _holder(fd) if os.fstat(fd).st_size else None
+        if stale is not None:  # its holder died without releasing it (SIGKILL, power loss)
+            print(
+                f"lfe: removed the stale lock {lock} of {stale}, which ended without releasing it",
+                file=sys.stderr,
+            )
         doc = {"pid": os.getpid(), "command": command, "started": time.time()}
         try:
             os.ftruncate(fd, 0)

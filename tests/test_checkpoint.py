@@ -235,3 +235,34 @@ def test_run_cache_without_settings_is_content_addressed(tmp_path: Path) -> None
     cache = RunCache(tmp_path, None, print, folder="cells")  # any settings: keys say it all
     assert cache.get("k1", dict) == {"x": 1} and cache.get("k2", lambda: {"y": 2}) == {"y": 2}
     assert not (tmp_path / "run.json").exists()
+
+
+def test_a_signal_during_a_save_takes_effect_once_the_save_is_whole(tmp_path: Path) -> None:
+    """SIGTERM (as Ctrl-C) in the middle of a folder save: the save completes, then it stops."""
+    import signal
+
+    from lfe_vision.checkpoint import signals_deferred
+    from sim_render.harness.shutdown import sigterm_as_interrupt
+
+    ckpt = _ckpt(tmp_path, "dir")
+    steps: list[str] = []
+
+    def model_file(path: Path) -> None:
+        steps.append("model started")
+        signal.raise_signal(signal.SIGTERM)  # arrives while the checkpoint is half written
+        path.write_bytes(b"model")
+        steps.append("model written")
+
+    with sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
+        ckpt.save(_arrays(), {"step": 7}, files={"model.zip": model_file})
+    assert steps == ["model started", "model written"]
+    arrays, state = ckpt.load()  # the interrupted save is the whole new checkpoint
+    assert state["step"] == 7 and (ckpt.folder / "model.zip").read_bytes() == b"model"
+    # Outside a save a signal acts at once, and the handlers are the ones before the save.
+    with pytest.raises(KeyboardInterrupt), signals_deferred():
+        signal.raise_signal(signal.SIGINT)
+        steps.append("after SIGINT, still inside")
+    assert steps[-1] == "after SIGINT, still inside"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt):
+        signal.raise_signal(signal.SIGINT)

@@ -99,15 +99,25 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path: Path, kind: str)
 
 
 @pytest.mark.parametrize("kind", ["file", "dir"])
-def test_a_holder_killed_with_sigkill_no_longer_blocks(tmp_path: Path, kind: str) -> None:
+def test_a_holder_killed_with_sigkill_no_longer_blocks(
+    tmp_path: Path, kind: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     target = tmp_path / ("out.json" if kind == "file" else "out")
     proc = _hold(tmp_path, target, "lfe qlearn --out out.json", kind)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert lock_path(target, kind).exists()  # a stale lock file stays behind ...
+    capsys.readouterr()
     with output_lock(target, "lfe next", kind=kind) as lock:  # ... and is taken over
         assert json.loads(lock.read_text())["pid"] == os.getpid()
+    # ... saying so, naming the dead holder
+    err = capsys.readouterr().err
+    assert f"removed the stale lock {lock_path(target, kind)} of pid {proc.pid}" in err, err
+    assert "lfe qlearn --out out.json" in err
     assert not lock_path(target, kind).exists()  # a clean release removes it
+    with output_lock(target, "lfe again", kind=kind):  # no stale lock now: nothing said
+        pass
+    assert "stale" not in capsys.readouterr().err
 
 
 def test_nested_locks_of_one_process_and_the_decorator(tmp_path: Path) -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
 import sys
 
 #: Subcommand modules, in the order ``lfe --help`` lists them.
@@ -29,6 +30,26 @@ SUBCOMMANDS = (
     "dataset",
     "tune",
 )
+
+
+#: How an interrupted long command resumes: run it again with this flag added ("": the same
+#: command resumes by itself). Their checkpoints are docs/architecture.md's "Resume" table.
+RESUME_FLAGS = {
+    "build-states": "--resume",
+    "qlearn": "--resume",
+    "peers": "--resume",
+    "reproduce": "",
+    "robustness": "",
+}
+
+
+def resume_command(command: str, argv: list[str]) -> str | None:
+    """The command line that resumes ``lfe ARGV`` after an interrupt (None: not resumable)."""
+    flag = RESUME_FLAGS.get(command)
+    if flag is None:
+        return None
+    extra = [flag] if flag and flag not in argv else []
+    return shlex.join(["lfe", *argv, *extra])
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,15 +68,23 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``lfe`` console script."""
     from lfe_vision.errors import LfeError
+    from sim_render.harness.shutdown import sigterm_as_interrupt
 
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with sigterm_as_interrupt():  # SIGTERM (kill, a scheduler's stop) ends it like Ctrl-C
+            return int(args.func(args) or 0)
     except LfeError as exc:
         print(f"lfe {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"lfe {args.command}: interrupted", file=sys.stderr)
+        again = resume_command(args.command, argv)
+        if again is not None:
+            print(
+                f"lfe {args.command}: finished work is kept; resume with: {again}", file=sys.stderr
+            )
         return 130
     except OSError as exc:  # a full disk, a read-only filesystem, ... during the command
         import errno

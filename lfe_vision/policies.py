@@ -8,9 +8,10 @@ such a dict into a controller with the common interface ``reset()`` / ``act(fram
 rendered episodes, ``lfe replay``, ``lfe reproduce`` and ``lfe robustness`` run every method
 the same way.
 
-``rule_from_dict`` turns the same dict into its vectorised decision rule (``reset(n)``,
-``act(vectors, sides)`` for ``n`` robots at once on exact feature vectors), from the same table:
-the exact-feature episodes and failure breakdowns.
+``load_policy`` reads a file and checks all of it at once, naming the file in any error (what
+commands call before they start workers). ``rule_from_dict`` turns the same dict into its
+vectorised decision rule (``reset(n)``, ``act(vectors, sides)`` for ``n`` robots at once on
+exact feature vectors), from the same table: the exact-feature episodes and failure breakdowns.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from lfe_vision.errors import ConfigError, StateMapError
+from lfe_vision.errors import ConfigError, LfeError, StateMapError
 from lfe_vision.jsonfile import read_json
 
 #: Every saved-policy format: its controller and its vectorised decision rule, as
@@ -107,4 +108,26 @@ def load_policy_dict(path: str | Path) -> dict:
     d = read_json(path, what="policy file", error=StateMapError)
     if not isinstance(d, dict) or "format" not in d:
         raise StateMapError(f"{path} is not a policy file (no 'format' field)")
+    return d
+
+
+def load_policy(path: str | Path, policy: dict | None = None) -> dict:
+    """Read a saved policy file and check all of it now, before any work: errors name the file.
+
+    ``load_policy_dict`` reads it; the format's controller is then built once (``policy``: the
+    PolicyConfig overrides it will run with), so a bad state, weight or option is refused here
+    in one line naming ``path``, not later in a worker naming ``<dict>``. Returns the dict.
+    """
+    d = load_policy_dict(path)
+    if d["format"] == "lfe-state-map":  # its loader names the file and the state itself
+        from lfe_vision.states.statemap import StateMap
+
+        StateMap.from_dict(d, source=str(path))
+    try:
+        controller_from_dict(d, None, policy)
+    except LfeError as exc:
+        message = str(exc).replace("<dict>", str(path))
+        if str(path) not in message:
+            message = f"{path}: {message}"
+        raise type(exc)(message) from None
     return d

@@ -20,6 +20,11 @@ from lfe_vision.features import IMAGE_HEIGHT, IMAGE_WIDTH
 RGB = tuple[float, float, float]
 
 
+def _is_number(value: object) -> bool:
+    """A finite int or float, not a bool (JSON ``true`` is not a length)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _check_rgb(name: str, value: Any) -> None:
     if len(value) != 3 or not all(0.0 <= float(c) <= 1.0 for c in value):
         raise ConfigError(f"{name} must be three floats in [0, 1], got {value!r}")
@@ -82,7 +87,7 @@ class SceneConfig:
         ).split()
         for name in positive:
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            if not _is_number(value) or value <= 0:
                 raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
         non_negative = (
             "ball_friction ball_rolling_friction camera_setback light_intensity ambient "
@@ -90,21 +95,22 @@ class SceneConfig:
         ).split()
         for name in non_negative:
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            if not _is_number(value) or value < 0:
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not 1.0 <= self.camera_fovy_deg <= 170.0:
+        if not _is_number(self.camera_fovy_deg) or not 1.0 <= self.camera_fovy_deg <= 170.0:
             raise ConfigError(f"camera_fovy_deg must be in [1, 170], got {self.camera_fovy_deg!r}")
-        if not -89.0 <= self.camera_tilt_deg <= 89.0:
+        if not _is_number(self.camera_tilt_deg) or not -89.0 <= self.camera_tilt_deg <= 89.0:
             raise ConfigError(f"camera_tilt_deg must be in [-89, 89], got {self.camera_tilt_deg!r}")
         for name in ("image_width", "image_height", "physics_substeps", "max_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"{name} must be a positive int, got {value!r}")
-        if not isinstance(self.sensor_delay, int) or not 0 <= self.sensor_delay <= 30:
+        delay = self.sensor_delay
+        if not isinstance(delay, int) or isinstance(delay, bool) or not 0 <= delay <= 30:
             raise ConfigError(
                 f"sensor_delay must be an int in [0, 30] frames, got {self.sensor_delay!r}"
             )
-        if not 0.0 <= self.command_drop_prob < 1.0:
+        if not _is_number(self.command_drop_prob) or not 0.0 <= self.command_drop_prob < 1.0:
             raise ConfigError(
                 f"command_drop_prob must be in [0, 1), got {self.command_drop_prob!r}"
             )

@@ -79,6 +79,11 @@ def test_toml_and_json_give_the_same_recipe(tmp_path: Path) -> None:
         ({"randomise": {"light": 1.0}}, r"randomise.light must be a number in \[0.0, 1.0\)"),
         ({"randomise": {"noise_sigma": -1}}, r"randomise.noise_sigma must be a number"),
         ({"policy": "random"}, r"policy must be a table"),
+        ({"scene": {"sensor_delay": True}}, r"scene: sensor_delay must be an int in \[0, 30\]"),
+        ({"scene": {"motor_lag": False}}, r"scene: motor_lag must be a finite number >= 0"),
+        ({"scene": {"ball_radius": True}}, r"scene: ball_radius must be a positive finite"),
+        ({"scene": {"camera_tilt_deg": "20"}}, r"scene: camera_tilt_deg must be in"),
+        ({"scene": {"command_drop_prob": [0.1]}}, r"scene: command_drop_prob must be in"),
     ],
 )
 def test_bad_recipe_names_the_key(change: dict, match: str) -> None:
@@ -122,3 +127,33 @@ def test_episode_seeds_depend_on_seed_and_index_only() -> None:
         s.generate_state(2).tolist() for s in b
     ]
     assert episode_seeds(5, 2)["policy"].generate_state(1) != a["policy"].generate_state(1)
+
+
+@pytest.mark.parametrize(
+    ("doc", "match"),
+    [
+        (
+            {
+                "format": "lfe-state-map",
+                "version": 2,
+                "transform": "log-size-relative-pos-v1",
+                "states": [{}],
+            },
+            r"states\[0\]",
+        ),
+        ({"format": "lfe-q-table", "version": 1}, r"Q-table policy lacks"),
+        ({"format": "lfe-unknown"}, r"not a saved policy: format 'lfe-unknown'"),
+        ([1, 2], r"is not a policy file"),
+    ],
+    ids=["bad-state", "bad-q-table", "unknown-format", "not-a-policy"],
+)
+def test_a_recipes_policy_file_is_checked_when_the_recipe_is_loaded(tmp_path, doc, match):
+    """Field by field, as every loader: the policy's own error, naming the field and the file."""
+    import json
+
+    path = tmp_path / "policy.json"
+    path.write_text(json.dumps(doc))
+    policy = {"kind": "state_map", "path": str(path)}
+    with pytest.raises(ConfigError, match=r"recipe src: policy.path: .*" + match) as err:
+        Recipe.from_dict({**BASE, "policy": policy}, source="src")
+    assert str(path) in str(err.value)

@@ -279,3 +279,25 @@ def test_cli_robustness_bad_kalman(tmp_path, capsys, content):
     )
     assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert str(kal) in err
+
+
+@pytest.mark.parametrize("which", ["map", "method", "policy"])
+def test_cli_robustness_names_the_bad_file(tmp_path, capsys, which):
+    """Every file lfe robustness reads is named in its error (a bad map was ``<dict>``)."""
+    smap = write(tmp_path, good_map(), "map.json")
+    argv = ["robustness", "--out", str(tmp_path / "out"), "--quick", "--base-only"]
+    if which == "map":
+        doc = good_map()
+        state(mean=[NAN] * 5)(doc)
+        bad = write(tmp_path, doc, "bad_map.json")
+        argv += ["--state-map", str(bad)]
+    elif which == "method":
+        bad = write(tmp_path, {"format": "lfe-q-table", "version": 1}, "q.json")
+        argv += ["--state-map", str(smap), "--methods", f"q={bad}"]
+    else:
+        bad = write(tmp_path, {"holdx": 1}, "policy.json")
+        argv += ["--state-map", str(smap), "--policy", str(bad)]
+    code, err = run_cli(capsys, argv)
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert str(bad) in err and "<dict>" not in err, err
+    assert not (tmp_path / "out" / "cells").exists()  # refused before any episode

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from lfe_vision.actions import Action
-from lfe_vision.errors import ActionError, ConfigError, check_keys
+from lfe_vision.errors import ActionError, ConfigError, LfeError, check_keys
 from sim_render.config import SceneConfig
 
 #: Policies a recipe can name. ``state_map`` needs the state map of a later issue.
@@ -114,8 +114,9 @@ class PolicySpec:
 
     ``random``: draws one of ``actions`` uniformly and holds it for ``hold`` frames.
     ``repeat``: takes ``action`` on every frame.
-    ``state_map``: the ``lfe_vision.control.Controller`` of the state map saved at ``path``,
-    driving from the rendered frames through the default perception pipeline.
+    ``state_map``: the controller of the policy saved at ``path`` (any format of
+    ``lfe_vision.policies``, checked whole when the recipe is loaded), driving from the
+    rendered frames through the default perception pipeline.
     """
 
     kind: str = "random"
@@ -132,6 +133,12 @@ class PolicySpec:
                 raise ConfigError("policy.path is required when policy.kind is 'state_map'")
             if not Path(self.path).is_file():
                 raise ConfigError(f"policy.path: no state map file at {self.path!r}")
+            from lfe_vision.policies import load_policy
+
+            try:  # the whole policy, before anything is rendered
+                load_policy(self.path)
+            except LfeError as exc:
+                raise ConfigError(f"policy.path: {exc}") from None
         _check_int("policy.hold", self.hold, 1, MAX_FRAMES)
         if self.kind == "repeat":
             if self.action is None:

@@ -157,8 +157,9 @@ def robustness(
     processes); like ``workers`` it is not part of a cell's cache key.
     """
     from lfe_vision.errors import ConfigError
+    from lfe_vision.jsonfile import read_json
     from lfe_vision.perception import PerceptionConfig
-    from lfe_vision.policies import load_policy_dict
+    from lfe_vision.policies import load_policy
     from sim_render import PlacementSampler, SceneConfig
     from sim_render.harness.disturbances import CLEAN, DEFAULT, SWEEPS
     from sim_render.harness.protocol import HELD_OUT_SEED
@@ -187,12 +188,16 @@ def robustness(
     all_methods = [Method("proposed", Path(state_map)), *(methods or [])]
     if len({m.name for m in all_methods}) != len(all_methods):
         raise ConfigError(f"method names must be unique, got {[m.name for m in all_methods]}")
-    policies = {m.name: load_policy_dict(m.path) for m in all_methods}
+    pol = read_json(policy, what="PolicyConfig file", error=ConfigError) if policy else None
+    if pol is not None:
+        from lfe_vision.control import PolicyConfig
+
+        PolicyConfig.from_dict(pol, f"PolicyConfig file {policy}")  # checked, naming the file
+    policies = {m.name: load_policy(m.path, pol) for m in all_methods}  # errors name the file
     pcfg = PerceptionConfig.load(perception).to_dict() if perception else None
     from lfe_vision.perception.config import load_smoothing
 
     kal = load_smoothing(kalman) if kalman else None
-    pol = json.loads(Path(policy).read_text()) if policy else None
     if kal is not None:
         _perception_dict(pcfg, "kalman", kal)  # validate early
     # One placement list; a cell of n episodes takes its first n (the same starts everywhere).

@@ -68,6 +68,8 @@ BAD = [
     (["dataset", "view", "d", "--rrd", "x.rrd", "--episodes", "0,-1"], "--episodes"),
     (["tune", "--out", "p.json", "--seed", "-1"], "--seed"),
     (["tune", "--out", "p.json", "--frames", "0"], "--frames"),
+    (["study", "memory", "--out", "s", "--seeds", "0,-1"], "--seeds"),
+    (["study", "memory", "--out", "s", "--episodes", "0"], "--episodes"),
 ]
 
 
@@ -182,6 +184,7 @@ HARNESS = {
     "reproduce": ("sim_render.harness.reproduce", "reproduce", {}),
     "bench": ("sim_render.harness.benchmarks", "run_benchmark", {}),
     "tune": ("sim_render.harness.tune", "tune", {}),
+    "study": ("sim_render.harness.memory_study", "memory_study", {}),
 }
 #: Options whose default only the command has (the harness function requires the value).
 CLI_ONLY = {("demo", "out"), ("reproduce", "out")}

@@ -152,3 +152,36 @@ def test_update_rejects_vectors_of_the_wrong_shape(bad):
 def test_acted_rejects_actions_of_the_wrong_shape():
     with pytest.raises(FeatureError, match=r"memory expected \(n,\) values for 1 of 3"):
         Memory(3).acted(np.zeros(2, dtype=int), rows=np.array([1]))
+
+
+@pytest.mark.slow
+def test_memory_from_perception_equals_memory_from_exact_features(sim, renderer):
+    """A spin away from a view of both and back, seen on rendered frames and exactly."""
+    from lfe_vision.perception import Perception
+    from sim_render import PlacementSampler
+
+    perception = Perception()
+    scripts = [Action.FB] * 30 + [Action.BF] * 30 + [Action.FF] * 10
+    compared = 0
+    for placement in PlacementSampler(kind="visible", difficulty=(0.2, 0.6)).sample(3, seed=11):
+        sim.reset(placement, seed=0)
+        exact, seen = MemoryTracker(), MemoryTracker()
+        perception.reset()
+        lost = 0
+        for action in scripts:
+            truth = sim.observation()
+            a = exact.update(truth)
+            b = seen.update(perception.extract(renderer.render(sim.data)))
+            lost += not truth.ball_visible
+            # Periods and commands since each object was in view: equal, as both saw it go.
+            np.testing.assert_array_equal(a[[2, 3, 4, 8, 9, 10]], b[[2, 3, 4, 8, 9, 10]])
+            # What was last measured: within perception's tolerance (the object may have been
+            # cut by the border when last seen).
+            np.testing.assert_allclose(a[[0, 1, 5, 6]], b[[0, 1, 5, 6]], atol=4.0, rtol=0.03)
+            assert abs(a[7] - b[7]) <= 0.1 or np.isnan(a[7]) and np.isnan(b[7])
+            exact.acted(action)
+            seen.acted(action)
+            sim.step(action)
+            compared += 1
+        assert lost >= 5  # the spin really took the ball out of view
+    assert compared == 3 * len(scripts)

@@ -86,6 +86,7 @@ def _build(memory: bool) -> StateMap:
             min_trials=5,
             coverage_samples=5,
             memory=memory,
+            difficulty_schedule=(("unseen", 0.0, 1.0),),  # a kind whose levels use memory
         )
         .fit(_MemoryRunner())
         .state_map_
@@ -152,3 +153,82 @@ def test_the_nearest_default_uses_the_feature_part_where_memory_is_missing():
     # The ball never seen: no memory of it, no state of the key "goal/ball=unknown".
     actions, info = policy.act(goal_view, np.array([int(Side.UNKNOWN)]), np.array([R]))
     assert info["state"][0] == -1 and actions[0] == int(Action.BF)
+
+
+# -- starts reached by driving, and their search steps ------------------------------------------
+@pytest.fixture(scope="module")
+def runner():
+    from sim_render.harness.runners import FastTrialRunner
+
+    r = FastTrialRunner()
+    yield r
+    r.close()
+
+
+@pytest.mark.slow
+def test_spun_starts_remember_a_pure_spin(runner):
+    """A spin on the spot: turn = +-2 per period since an object left, drive 0, motors spinning."""
+    starts = runner.starts(40, seed=5, difficulty=(0.0, 1.0), kind="spun")
+    assert len(starts) == 40
+    for p in starts:
+        m = dict(zip(MEMORY_COLUMNS, p.seen_memory, strict=True))
+        assert p.motor_action in (int(Action.FB), int(Action.BF)) and p.preroll_steps >= 1
+        per = 2.0 if p.motor_action == int(Action.BF) else -2.0  # BF turns left
+        for obj in ("ball", "goal"):
+            assert m[f"{obj}_turn"] == per * m[f"{obj}_since"] and m[f"{obj}_drive"] == 0
+            assert m[f"{obj}_since"] <= p.preroll_steps
+        assert p.seen_sides is not None and Side.UNKNOWN not in p.seen_sides
+    # The spin turned some starts far enough that ball or goal left the view.
+    assert sum(m[COL["ball_since"]] > 0 or m[COL["goal_since"]] > 0 for m in
+               (p.seen_memory for p in starts)) >= 20  # fmt: skip
+
+
+@pytest.mark.slow
+def test_detour_starts_face_the_ball_from_round_it(runner):
+    from sim_render.placement import PlacementSampler
+
+    starts = runner.starts(20, seed=6, difficulty=(0.0, 1.0), kind="detour")
+    assert len(starts) == 20
+    for p in starts:
+        bearing = np.arctan2(p.ball_y - p.robot_y, p.ball_x - p.robot_x) - p.robot_yaw
+        bearing = (bearing + np.pi) % (2 * np.pi) - np.pi
+        assert abs(bearing) < np.radians(15)  # it ends facing the ball (motor lag: a few deg)
+        m = dict(zip(MEMORY_COLUMNS, p.seen_memory, strict=True))
+        assert m["ball_drive"] >= 0 and p.preroll_steps > 10
+    # Not the placements it started from: those stand behind the ball looking at the goal.
+    assert starts[0].robot_x not in [q.robot_x for q in PlacementSampler(kind="visible").sample(
+        50, seed=6)]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_search_steps_of_a_build_over_memory_equal_a_recount():
+    """Every world-period the simulator stepped, plus the drives again for further trials."""
+    from sim_render.harness.runners import FastTrialRunner
+    from sim_render.sim import Outcome
+
+    runner = FastTrialRunner()
+    stepped = []
+    step = runner.sim.step
+
+    def counting(actions):
+        stepped.append(int((runner.sim.outcome == int(Outcome.RUNNING)).sum()))
+        return step(actions)
+
+    runner.sim.step = counting
+    try:
+        b = StateSpaceBuilder(
+            starts_per_level=12,
+            max_levels=3,
+            min_points=10,
+            min_trials=2,
+            coverage_samples=20,
+            coverage_target=1.0,
+            memory=True,
+            difficulty_schedule=(("visible", 0, 0.4), ("visible", 0, 1), ("spun", 0, 0.5)),
+        ).fit(runner)
+    finally:
+        runner.close()
+    spun = b.report_[2]
+    assert spun.kind == "spun" and spun.drive_steps > spun.redrive_steps > 0
+    redrives = sum(r.redrive_steps for r in b.report_)
+    assert b.search_steps_ == sum(stepped) + redrives == sum(r.search_steps for r in b.report_)

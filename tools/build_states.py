@@ -71,8 +71,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--difficulty",
         type=parse_difficulty,
         help="LEM start schedule, one KIND:LO-HI per level (KIND: visible, turned, orbit, "
-        "anywhere; a bare LO-HI is visible), e.g. 0-0.4,0-1,orbit:0-1,anywhere:0-1; the "
-        "last entry holds for every later level",
+        "spun, detour, unseen, anywhere; a bare LO-HI is visible), e.g. "
+        "0-0.4,0-1,orbit:0-1,anywhere:0-1; the last entry holds for every later level",
     )
     p.add_argument(
         "--coverage",
@@ -85,6 +85,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--coverage-samples",
         type=positive_int,
         help="feasible starts of each kind the coverage is measured on",
+    )
+    p.add_argument(
+        "--memory",
+        action=argparse.BooleanOptionalAction,
+        help="states over memory (what left the view: the robot's own commands since) in the "
+        "levels whose starts the robot reached by driving or remembers nothing of "
+        "(spun, detour, unseen, anywhere)",
     )
     p.add_argument("--policy", type=Path, help="JSON of PolicyConfig fields the trials verify with")
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")

@@ -26,6 +26,7 @@ SUBCOMMANDS = (
     "peers",
     "robustness",
     "reproduce",
+    "study",
     "bench",
     "dataset",
     "tune",
@@ -40,6 +41,7 @@ RESUME_FLAGS = {
     "peers": "--resume",
     "reproduce": "",
     "robustness": "",
+    "study": "",
 }
 
 

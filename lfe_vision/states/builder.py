@@ -51,7 +51,18 @@ run.
 
 Search time is counted in control periods of every robot motion the build asks for: all trials,
 verification included, *and* the closed-loop coverage checks that decide when it stops
-(``search_steps_``; the checks' share is ``coverage_steps_``).
+(``search_steps_``; the checks' share is ``coverage_steps_``), and driving to starts the robot
+reaches by driving (``drive_steps`` per level: every period driven to look at the candidates,
+and again for every further trial from a start used, ``redrive_steps``).
+
+Memory (``memory=True``, ``lfe_vision.memory``): in the levels of ``MEMORY_KINDS`` (starts the
+robot drove to, ``spun`` and ``detour``, or where it remembers nothing, ``unseen`` and
+``anywhere``) a partial-view state lives over the visible components *and* the memory of each
+object out of view that was seen before (``views.dims_of_key(key, memory=True)``: the turn and
+drive commands since it was in view); placed ``turned`` and ``orbit`` starts carry only the
+last-seen sides, so their levels fit states without memory. ``MEMORY_SCHEDULE`` is the start
+schedule of such a build. The construction is the paper's either way: the same trials, target
+zones, verification, bounding by failed trials and kept-level rule.
 
 The map's metadata records the ``PolicyConfig`` the runner verified with (``policy_config``),
 so that it replays with the same controller.
@@ -96,7 +107,7 @@ from lfe_vision.states.views import (
 
 MODES = ("paper", "split")
 COVERAGES = ("closed_loop", "states")
-START_KINDS = ("visible", "turned", "orbit", "spun", "detour", "anywhere")
+START_KINDS = ("visible", "turned", "orbit", "spun", "detour", "return", "unseen", "anywhere")
 #: The default start schedule: (kind, lo, hi) per level; the last entry repeats.
 DEFAULT_SCHEDULE: tuple[tuple[str, float, float], ...] = (
     ("visible", 0.0, 0.4),
@@ -109,18 +120,21 @@ DEFAULT_SCHEDULE: tuple[tuple[str, float, float], ...] = (
     ("orbit", 0.0, 1.0),
     ("anywhere", 0.0, 1.0),
 )
-#: The schedule of a build over memory: the partial-view starts are reached by driving
-#: (``spun``: a spin away from a view of both; ``detour``: spin, drive, spin back), so that
-#: the robot's memory at the start is what it really remembers.
-MEMORY_SCHEDULE: tuple[tuple[str, float, float], ...] = (
-    ("visible", 0.0, 0.4),
-    ("visible", 0.0, 0.7),
-    ("visible", 0.0, 1.0),
-    ("visible", 0.3, 1.0),
+#: Start kinds whose levels fit states over memory in a build with ``memory``: the robot's
+#: memory there is what it really saw and did (``turned`` and ``orbit`` placements carry only
+#: the last-seen sides, so their levels fit states without memory).
+MEMORY_KINDS = ("spun", "detour", "return", "unseen", "anywhere")
+#: The schedule of a build over memory: the default schedule's placed levels (whose states
+#: need no memory), then levels whose starts carry real memory: ``spun`` (a spin away from a
+#: view of both) and ``detour`` (round the ball, to face it from elsewhere), both reached by
+#: driving, and ``unseen`` starts (placed turned away, remembering nothing), before ``anywhere``.
+MEMORY_SCHEDULE: tuple[tuple[str, float, float], ...] = DEFAULT_SCHEDULE[:-1] + (
     ("spun", 0.0, 0.5),
     ("detour", 0.0, 0.5),
     ("spun", 0.0, 1.0),
     ("detour", 0.0, 1.0),
+    ("unseen", 0.0, 0.5),
+    ("unseen", 0.0, 1.0),
     ("anywhere", 0.0, 1.0),
 )
 
@@ -177,6 +191,7 @@ class LevelReport:
     closed_loop_score: float | None = None
     kept: bool = True
     drive_steps: int = 0
+    redrive_steps: int = 0
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity ==
@@ -269,7 +284,7 @@ class StateSpaceBuilder:
         min_trials: int = 5,
         max_split: int = 3,
         reg: float = 1.0,
-        difficulty_schedule: tuple[tuple, ...] = DEFAULT_SCHEDULE,
+        difficulty_schedule: tuple[tuple, ...] | None = None,
         coverage_samples: int = 100,
         memory: bool = False,
         seed: int = 0,
@@ -322,9 +337,9 @@ class StateSpaceBuilder:
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
                 raise ConfigError(f"{name} must be in (0, 1], got {v!r}")
-        if not self.difficulty_schedule:
+        if self.difficulty_schedule is not None and not self.difficulty_schedule:
             raise ConfigError("difficulty_schedule must name at least one (lo, hi) range")
-        for entry in self.difficulty_schedule:
+        for entry in self._schedule():
             schedule_entry(entry)
 
     def params(self) -> dict[str, Any]:
@@ -338,8 +353,14 @@ class StateSpaceBuilder:
         d = {n: getattr(self, n) for n in names}
         if self.memory:  # recorded only when set, so maps without memory keep their metadata
             d["memory"] = True
-        d["difficulty_schedule"] = [list(schedule_entry(e)) for e in self.difficulty_schedule]
+        d["difficulty_schedule"] = [list(schedule_entry(e)) for e in self._schedule()]
         return json.loads(json.dumps(d))  # JSON types
+
+    def _schedule(self) -> tuple[tuple, ...]:
+        """The start schedule: as given, else the default (``MEMORY_SCHEDULE`` with memory)."""
+        if self.difficulty_schedule is not None:
+            return tuple(self.difficulty_schedule)
+        return MEMORY_SCHEDULE if self.memory else DEFAULT_SCHEDULE
 
     def _say(self, text: str) -> None:
         if self.progress is not None:
@@ -360,7 +381,7 @@ class StateSpaceBuilder:
         one is discarded first); removed when the build is complete.
         """
         self._validate()
-        schedule = [schedule_entry(e) for e in self.difficulty_schedule]
+        schedule = [schedule_entry(e) for e in self._schedule()]
         policy_config = getattr(runner, "policy_config", None)
         meta: dict[str, Any] = {"builder": self.params()}
         if policy_config is not None:
@@ -397,10 +418,13 @@ class StateSpaceBuilder:
             t0 = time.perf_counter()
             kind, lo, hi = schedule[index]
             partial = kind != "visible"
-            starts, look_steps = self._starts(runner, smap, level, kind, (lo, hi))
-            # Driving to a start counts: once to look at every candidate, and again for every
-            # further trial from a start that is used (each trial drives there anew).
-            drive_steps = look_steps + (N_ACTIONS - 1) * sum(_preroll(p) for p in starts)
+            driven = getattr(runner, "driven_steps", 0)
+            starts = self._starts(runner, smap, level, kind, (lo, hi))
+            # Driving to a start counts: every period driven to look at the candidates, and
+            # again for every further trial from a start that is used (each trial drives there
+            # anew; the runner starts those trials from where the first drive ended).
+            redrive_steps = (N_ACTIONS - 1) * sum(_preroll(p) for p in starts)
+            drive_steps = getattr(runner, "driven_steps", 0) - driven + redrive_steps
             total_steps += drive_steps
             tiled = [s for s in starts for _ in range(N_ACTIONS)]
             actions = np.tile(np.arange(N_ACTIONS), len(starts))
@@ -418,6 +442,9 @@ class StateSpaceBuilder:
                 partial=partial,
             )
             total_steps += res.search_steps
+            # States over memory only where the robot's memory is real: starts reached by
+            # driving or where it remembers nothing (placed starts carry only the sides).
+            self._memory_level = self.memory and kind in MEMORY_KINDS
             states, counts, rejected = self._fit_level(res, smap, level, len(starts))
             before = list(smap.states)
             if states:
@@ -479,6 +506,7 @@ class StateSpaceBuilder:
                 coverage=coverage,
                 search_steps=res.search_steps + cov_steps + drive_steps,
                 drive_steps=drive_steps,
+                redrive_steps=redrive_steps,
                 seconds=time.perf_counter() - t0,
                 state_coverage=state_cov,
                 coverage_steps=cov_steps,
@@ -657,19 +685,16 @@ class StateSpaceBuilder:
         level: int,
         kind: str,
         lo_hi: tuple[float, float],
-    ) -> tuple[list[Any], int]:
+    ) -> list[Any]:
         """Starts whose first view is outside every state found so far (the paper's step 2).
 
         Starts of partial-view levels (kinds other than ``visible``) must also show a partial
-        view: those are the views the level is for. Also returns the periods driven to look at
-        every candidate (``Placement.preroll_steps``: 0 for placed starts).
+        view: those are the views the level is for.
         """
         want = self.starts_per_level
         if not len(smap) and kind == "visible":
-            starts = runner.starts(want, seed=self.seed * 7919 + level, difficulty=lo_hi, kind=kind)
-            return starts, sum(_preroll(p) for p in starts)
+            return runner.starts(want, seed=self.seed * 7919 + level, difficulty=lo_hi, kind=kind)
         kept: list[Any] = []
-        looked = 0
         for attempt in range(8):
             cand = runner.starts(
                 4 * want,
@@ -677,7 +702,6 @@ class StateSpaceBuilder:
                 difficulty=lo_hi,
                 kind=kind,
             )
-            looked += sum(_preroll(p) for p in cand)
             first = runner.start_vectors(cand)
             ball_side, goal_side = runner.start_sides(cand)
             memory = runner.start_memory(cand) if self.memory else None
@@ -692,7 +716,7 @@ class StateSpaceBuilder:
             kept.extend(c for c, o in zip(cand, outside, strict=True) if o)
             if len(kept) >= want:
                 break
-        return kept[:want], looked
+        return kept[:want]
 
     # -------------------------------------------------------------------------------------
     def _fit_level(self, res: proto.TrialResults, smap: StateMap, level: int, n_starts: int):
@@ -729,12 +753,15 @@ class StateSpaceBuilder:
             in_key = keys == key
             if not (pos_row & in_key).any():
                 continue
-            dims = list(dims_of_key(key, self.memory))
+            dims = self._dims(key)
             found_key: list[State] = []
             for a in range(N_ACTIONS):
-                p_rows = pos_row & in_key & (row_action == a)
-                n_rows = neg_row & in_key & (row_action == a)
-                o_rows = ok_row & in_key & (row_action == a)
+                # Rows whose memory lacks what the key's states need (an object out of view
+                # since a placed start) cannot lie in a state over memory.
+                has = np.isfinite(z[:, dims]).all(axis=1)
+                p_rows = pos_row & in_key & (row_action == a) & has
+                n_rows = neg_row & in_key & (row_action == a) & has
+                o_rows = ok_row & in_key & (row_action == a) & has
                 n_trials = len(np.unique(trial[p_rows]))
                 info = {
                     "key": KEY_NAMES[key],
@@ -784,11 +811,12 @@ class StateSpaceBuilder:
 
     def _dims(self, key: int) -> list[int]:
         """State dimensions of a state of ``key`` in this build (memory or not)."""
-        return list(dims_of_key(key, self.memory))
+        return list(dims_of_key(key, getattr(self, "_memory_level", False)))
 
     def _uses_memory(self, key: int) -> bool:
         """Whether a state of ``key`` in this build lives over memory dimensions."""
-        return self.memory and dims_of_key(key, True) != dims_of_key(key, False)
+        memory = getattr(self, "_memory_level", False)
+        return memory and dims_of_key(key, True) != dims_of_key(key, False)
 
     def _precision_target(self, key: int) -> float:
         """Precision a state of ``key`` must reach (``partial_precision`` for partial views)."""

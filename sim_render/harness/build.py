@@ -15,7 +15,8 @@ from typing import Any
 from lfe_vision.outputs import locks_outputs
 
 #: Start kinds a schedule entry may name (``KIND:LO-HI``; a bare ``LO-HI`` is ``visible``).
-KINDS = ("visible", "turned", "orbit", "anywhere")
+#: ``lfe_vision.states.builder.START_KINDS``, written out so that ``lfe --help`` loads no SciPy.
+KINDS = ("visible", "turned", "orbit", "spun", "detour", "return", "unseen", "anywhere")
 
 #: ``build`` keyword -> ``StateSpaceBuilder`` hyperparameter.
 PARAMS = {
@@ -30,6 +31,7 @@ PARAMS = {
     "coverage": "coverage",
     "coverage_target": "coverage_target",
     "coverage_samples": "coverage_samples",
+    "memory": "memory",
 }
 
 

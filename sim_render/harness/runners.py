@@ -23,6 +23,7 @@ so a state is only credited with its action where that works whatever the robot 
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import replace
 
 import numpy as np
 
@@ -39,7 +40,7 @@ from sim_render.placement import TURN_MAX, Placement, PlacementSampler
 from sim_render.sim import Outcome, wrap_angle
 
 #: Start kinds the runner reaches by driving (``FastTrialRunner.driven_starts``).
-DRIVEN_KINDS = ("spun", "detour")
+DRIVEN_KINDS = ("spun", "detour", "return")
 #: Spin of ``spun`` starts at difficulty 0 and 1, in periods (about 5 degrees each).
 SPIN_PERIODS, SPIN_PERIODS_MAX = 8, 36
 #: Longest drive to a ``detour`` start (periods), and how close counts as there.
@@ -64,18 +65,18 @@ class _DetourDriver:
     3 is done.
     """
 
-    def __init__(self, target: np.ndarray, ball: np.ndarray) -> None:
-        self.target, self.ball = target, ball
+    def __init__(self, target: np.ndarray) -> None:
+        self.target = target
         self.phase = np.zeros(len(target), dtype=np.int64)
 
-    def actions(self, robot: np.ndarray) -> np.ndarray:
-        """This period's commands (m,) for robot poses (m, 3); advances the phases."""
+    def actions(self, robot: np.ndarray, ball: np.ndarray) -> np.ndarray:
+        """This period's commands (m,) for robot poses (m, 3) and balls (m, 2); advances phases."""
         to_target = self.target - robot[:, :2]
         dist = np.hypot(to_target[:, 0], to_target[:, 1])
         self.phase[(self.phase == 1) & (dist < ARRIVAL_TOLERANCE)] = 2
         aim = np.where(
-            (self.phase < 2)[:, None], to_target, self.ball - robot[:, :2]
-        )  # where to face
+            (self.phase < 2)[:, None], to_target, ball - robot[:, :2]
+        )  # where to face: the target point, then the ball where it is now
         err = wrap_angle(np.arctan2(aim[:, 1], aim[:, 0]) - robot[:, 2])
         facing = np.abs(err) < HEADING_TOLERANCE
         self.phase[(self.phase == 0) & facing] = 1
@@ -84,6 +85,35 @@ class _DetourDriver:
         out = np.where(self.phase == 1, int(Action.FF), spin)
         # Driving: steer back when the heading drifts off the target by more than the tolerance.
         drift = (self.phase == 1) & ~facing & (dist > ARRIVAL_TOLERANCE)
+        out[drift] = np.where(err[drift] > 0, int(Action.SF), int(Action.FS))
+        return out.astype(np.int64)
+
+
+class _ReturnDriver:
+    """Steers robots from a pose round the ball back to a pose behind it (``return`` starts).
+
+    Phases: 0 face the ball, 1 face the target point, 2 drive to it, 3 face the ball; 4 done.
+    The placement maker's own steering, as ``_DetourDriver``.
+    """
+
+    def __init__(self, target: np.ndarray) -> None:
+        self.target = target
+        self.phase = np.zeros(len(target), dtype=np.int64)
+
+    def actions(self, robot: np.ndarray, ball: np.ndarray) -> np.ndarray:
+        """This period's commands (m,) for robot poses (m, 3) and balls (m, 2); advances phases."""
+        to_target = self.target - robot[:, :2]
+        dist = np.hypot(to_target[:, 0], to_target[:, 1])
+        self.phase[(self.phase == 2) & (dist < ARRIVAL_TOLERANCE)] = 3
+        at_ball = (self.phase == 0) | (self.phase == 3)
+        aim = np.where(at_ball[:, None], ball - robot[:, :2], to_target)
+        err = wrap_angle(np.arctan2(aim[:, 1], aim[:, 0]) - robot[:, 2])
+        facing = np.abs(err) < HEADING_TOLERANCE
+        advance = facing & ((self.phase == 0) | (self.phase == 1) | (self.phase == 3))
+        self.phase[advance] += 1
+        spin = np.where(err > 0, int(Action.BF), int(Action.FB))
+        out = np.where(self.phase == 2, int(Action.FF), spin)
+        drift = (self.phase == 2) & ~facing & (dist > ARRIVAL_TOLERANCE)
         out[drift] = np.where(err[drift] > 0, int(Action.SF), int(Action.FS))
         return out.astype(np.int64)
 
@@ -109,6 +139,8 @@ class FastTrialRunner:
         self.stall_steps = stall_steps
         self.lost_steps = lost_steps
         self.random_motor_start = random_motor_start
+        #: Control periods driven to reach ``spun`` and ``detour`` starts so far (search time).
+        self.driven_steps = 0
 
     def close(self) -> None:
         """Release the thread pool."""
@@ -125,11 +157,15 @@ class FastTrialRunner:
     ) -> list[Placement]:
         """``n`` seeded placements of ``kind`` in the difficulty range.
 
-        ``spun`` and ``detour`` starts are reached by driving (``driven_starts``); the others
-        are placements of ``PlacementSampler``.
+        ``spun`` and ``detour`` starts are reached by driving (``driven_starts``); ``unseen``
+        starts are ``turned`` placements where the robot remembers nothing (a new episode
+        facing away from ball and goal); the others are placements of ``PlacementSampler``.
         """
         if kind in DRIVEN_KINDS:
             return self.driven_starts(n, seed=seed, difficulty=difficulty, kind=kind)
+        if kind == "unseen":  # placed turned away, remembering nothing: the episode starts here
+            turned = PlacementSampler(self.config, "turned", difficulty=difficulty)
+            return [replace(p, seen_sides=None) for p in turned.sample(n, seed=seed)]
         return PlacementSampler(self.config, kind, difficulty=difficulty).sample(n, seed=seed)
 
     def driven_starts(
@@ -142,20 +178,29 @@ class FastTrialRunner:
         in [0.5, 1] (about 20-40 degrees up to 90-180). ``detour``: it drives round the ball
         to the pose of an ``orbit`` placement of the same draw (its position rotated about the
         ball by ``DETOUR_MIN`` at difficulty 0 up to ``TURN_MAX`` at 1, times a draw in
-        [0.7, 1], either way, facing the ball): spin, drive, spin to face the ball
+        [0.7, 1], either way, facing the ball). ``return``: the reverse, the robot placed at
+        such an orbit pose looking at the goal turns to the ball, then drives back to the pose
+        behind the ball and turns to face it (``_ReturnDriver``); the start is taken on that
+        way back at a share of it drawn from the difficulty range, counted from the end
+        (difficulty 0: the last period, facing the ball from behind; 1: where it first faced
+        the ball), so that LEM levels learn the way back from its end.: spin, drive, spin to face the ball
         (``_DetourDriver``). The start is where it ends up, with the motors running the last
         command, the memory of what it saw on the way (``Placement.seen_memory``,
         ``seen_sides``) and the periods driven (``preroll_steps``). Drives that end the
-        episode (ball or robot out) or do not arrive are dropped.
+        episode (ball or robot out) or do not arrive are dropped; every period driven, dropped
+        ones included, adds to ``driven_steps``.
         """
         rng = np.random.default_rng(seed)
         out: list[Placement] = []
         sampler = PlacementSampler(self.config, "visible", difficulty=difficulty)
         for _ in range(8):
-            m = max(16, 2 * (n - len(out)))
+            m = n - len(out)
             base = sampler.sample(m, seed=int(rng.integers(0, 2**31)))
             d = rng.uniform(*difficulty, m)
-            out.extend(self._drive(base, kind, d, rng))
+            if kind == "return":
+                out.extend(self._drive_back(base, d, rng))
+            else:
+                out.extend(self._drive(base, kind, d, rng))
             if len(out) >= n:
                 break
         return out[:n]
@@ -180,18 +225,21 @@ class FastTrialRunner:
             target = (
                 ball + np.c_[cos * rel[:, 0] - sin * rel[:, 1], sin * rel[:, 0] + cos * rel[:, 1]]
             )
-            driver, limit = _DetourDriver(target, ball), DETOUR_MAX_PERIODS
+            driver, limit = _DetourDriver(target), DETOUR_MAX_PERIODS
         memory = Memory(m)
         memory.update(self.observe(rng, np.arange(m)))
         going = np.ones(m, dtype=bool)
         reached: list[Placement | None] = [None] * m
         for t in range(limit):
-            act = padded[:, t] if driver is None else driver.actions(sim.robot)
+            act = padded[:, t] if driver is None else driver.actions(sim.robot, sim.ball[:, :2])
             going &= sim.active
             if driver is not None:
                 going &= driver.phase < 3
             if not going.any():
                 break
+            # Only the robots still driving move (and count): the others have stopped.
+            sim.outcome[~going & sim.active] = int(Outcome.TIMEOUT)
+            self.driven_steps += int(going.sum())
             sim.step(np.where(going, act, int(Action.SS)))
             rows = np.flatnonzero(going)
             memory.acted(act[rows], rows)
@@ -199,7 +247,7 @@ class FastTrialRunner:
             if driver is None:
                 arrived = length == t + 1
             else:
-                driver.actions(sim.robot)  # the phase after this period's move
+                driver.actions(sim.robot, sim.ball[:, :2])  # the phase after this move
                 arrived = driver.phase == 3
             for i in np.flatnonzero(going & arrived & sim.active):
                 x, y, yaw = (float(v) for v in sim.robot[i])
@@ -217,6 +265,78 @@ class FastTrialRunner:
                 )
                 going[i] = False
         return [p for p in reached if p is not None]
+
+    def _drive_back(
+        self, behind: list[Placement], d: np.ndarray, rng: np.random.Generator
+    ) -> list[Placement]:
+        """``return`` starts: placed round the ball, driving back behind it (``driven_starts``)."""
+        c = self.config
+        m = len(behind)
+        turn = DETOUR_MIN + rng.uniform(0, 1, m) * (TURN_MAX - DETOUR_MIN)
+        turn *= rng.uniform(0.7, 1, m)
+        turn *= np.where(rng.random(m) < 0.5, -1.0, 1.0)
+        ball = np.array([p.ball for p in behind])
+        home = np.array([p.robot[:2] for p in behind])
+        rel = home - ball
+        cos, sin = np.cos(turn), np.sin(turn)
+        away = ball + np.c_[cos * rel[:, 0] - sin * rel[:, 1], sin * rel[:, 0] + cos * rel[:, 1]]
+        inside = (np.abs(away[:, 0]) < 0.5 * c.field_length - 0.2) & (
+            np.abs(away[:, 1]) < 0.5 * c.field_width - 0.2
+        )
+        rows = np.flatnonzero(inside)
+        if not len(rows):
+            return []
+        # Placed round the ball looking at the goal: it sees the goal, then turns to the ball.
+        yaw = np.arctan2(-away[rows, 1], c.goal_line_x - away[rows, 0])
+        starts = [
+            Placement(float(away[i, 0]), float(away[i, 1]), float(y), *map(float, ball[i]))
+            for i, y in zip(rows, yaw, strict=True)
+        ]
+        sim = self.sim
+        k = len(starts)
+        sim.reset(starts, seeds=rng.integers(0, 2**31, k))
+        driver = _ReturnDriver(home[rows])
+        memory = Memory(k)
+        memory.update(self.observe(rng, np.arange(k)))
+        # Record the drive from the moment the robot faces the ball; the start is taken at a
+        # share ``d`` of the rest from its end (d = 0: at the end, the easiest).
+        snaps: list[list[tuple]] = [[] for _ in range(k)]
+        going = np.ones(k, dtype=bool)
+        for t in range(DETOUR_MAX_PERIODS):
+            act = driver.actions(sim.robot, sim.ball[:, :2])
+            going &= sim.active & (driver.phase < 4)
+            if not going.any():
+                break
+            sim.outcome[~going & sim.active] = int(Outcome.TIMEOUT)
+            sim.step(np.where(going, act, int(Action.SS)))
+            idx = np.flatnonzero(going)
+            memory.acted(act[idx], idx)
+            memory.update(self.observe(rng, idx)[idx], idx)
+            cols = memory.columns()
+            for i in idx:
+                if driver.phase[i] >= 1 and sim.active[i]:
+                    sides = (int(memory.ball[i]), int(memory.goal[i]))
+                    pose, ball_xy = sim.robot[i].copy(), sim.ball[i, :2].copy()
+                    snaps[i].append((t + 1, pose, ball_xy, int(act[i]), cols[i].copy(), sides))
+        driver.actions(sim.robot, sim.ball[:, :2])
+        out = []
+        for i in range(k):
+            if driver.phase[i] < 4 or not snaps[i]:
+                continue  # never got back
+            j = len(snaps[i]) - 1 - int(round(d[rows[i]] * (len(snaps[i]) - 1)))
+            t, robot, ball_xy, act, cols, sides = snaps[i][j]
+            self.driven_steps += t
+            out.append(
+                Placement(
+                    *map(float, robot),
+                    *map(float, ball_xy),
+                    motor_action=act,
+                    seen_sides=sides,
+                    seen_memory=tuple(float(v) for v in cols),
+                    preroll_steps=t,
+                )
+            )
+        return out
 
     def start_vectors(self, starts: list[Placement]) -> np.ndarray:
         """Ground-truth vectors seen at each placement (their sides: ``start_sides``)."""

@@ -12,7 +12,7 @@ RAY_STAMP := $(VENV)/.installed-ray
 # each; docs/peers.md has the full-scale command).
 PEER_STEPS ?= 200000
 
-.PHONY: demo test test-fast test-peers test-ray test-soak peers lint bench clean
+.PHONY: demo test test-fast test-peers test-ray test-soak test-chaos peers lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,11 +28,11 @@ demo: $(STAMP)
 XDIST := -n auto --dist loadfile
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray" --durations=15
+	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray and not chaos" --durations=15
 
 # The edit loop (under 2 minutes): everything but the end-to-end tests marked slow.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray and not slow"
+	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray and not slow and not chaos"
 
 $(PEERS_STAMP): pyproject.toml $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,peers]'
@@ -66,6 +66,11 @@ test-ray: $(RAY_STAMP)
 SOAK_RUNS ?= 200
 test-soak: $(STAMP)
 	$(BIN)/python tests/soak.py --runs $(SOAK_RUNS) --jobs 2 --record out/soak.json
+
+# A tiny lfe reproduce SIGKILLed at 5 random moments and resumed after each must end with the
+# uninterrupted run's table1.json (docs/reliability.md, "Chaos"; several minutes).
+test-chaos: $(STAMP)
+	$(BIN)/python -m pytest -q -m chaos
 
 lint: $(STAMP)
 	$(BIN)/ruff check lfe_vision sim_render tools tests

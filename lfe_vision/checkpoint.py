@@ -109,6 +109,34 @@ def differences(
     return found
 
 
+def replace_folder(path: str | Path, fill: Callable[[Path], Any]) -> Any:
+    """Fill a fresh folder beside ``path``, then swap it in whole; returns ``fill``'s result.
+
+    The one folder swap of the project (a ``"dir"`` checkpoint, ``lfe dataset export``):
+    ``fill(PATH.new)`` writes the content into an empty ``PATH.new`` (leftovers of a killed run
+    are removed first); when it raises, ``PATH.new`` is removed and ``path`` is untouched. Then
+    the old ``path`` (if any) is renamed to ``PATH.old``, ``PATH.new`` to ``path``, and
+    ``PATH.old`` removed, with SIGINT/SIGTERM held for those renames: at every moment ``path``
+    is either the old whole folder, absent (the old one whole at ``PATH.old``), or the new one.
+    """
+    path = Path(path)
+    new, old = path.with_name(path.name + ".new"), path.with_name(path.name + ".old")
+    shutil.rmtree(new, ignore_errors=True)
+    new.mkdir(parents=True)
+    try:
+        result = fill(new)
+    except BaseException:
+        shutil.rmtree(new, ignore_errors=True)  # the last whole folder stays
+        raise
+    with signals_deferred():
+        if path.exists():
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(path, old)
+        os.replace(new, path)
+        shutil.rmtree(old, ignore_errors=True)
+    return result
+
+
 class Checkpoint:
     """A run's checkpoint at ``path``; see the module docstring.
 
@@ -206,24 +234,16 @@ class Checkpoint:
         self, arrays: dict, doc: dict, files: Mapping[str, Callable[[Path], Any]]
     ) -> None:
         """Write a new folder, then swap it in: the old one stays whole until the swap."""
-        new, old = self.path.with_name(self.path.name + ".new"), self._previous()
-        shutil.rmtree(new, ignore_errors=True)
-        new.mkdir(parents=True)
-        try:
+
+        def fill(new: Path) -> None:
             for name, write in files.items():
                 write(new / name)
             if arrays:
                 with atomic_path(new / _ARRAYS) as tmp, open(tmp, "wb") as fh:
                     np.savez(fh, **arrays)
             write_json(new / _STATE, doc, default=json_default)
-        except BaseException:
-            shutil.rmtree(new, ignore_errors=True)  # the last whole checkpoint stays
-            raise
-        if self.path.exists():
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(self.path, old)
-        os.replace(new, self.path)
-        shutil.rmtree(old, ignore_errors=True)
+
+        replace_folder(self.path, fill)
         self.folder = self.path
 
     def remove(self) -> None:

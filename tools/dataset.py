@@ -1,16 +1,14 @@
-"""``lfe dataset``: make, verify, summarise, replay and view rendered datasets.
+"""``lfe dataset``: make, verify, summarise, replay, view and export rendered datasets.
 
 The format is described in ``datasets/README.md``. The work: ``make`` is
-``sim_render.harness.dataset_writer.make_dataset``, the other actions are ``lfe_vision.dataset``
-functions. Examples::
+``sim_render.harness.dataset_writer.make_dataset``, ``export`` is
+``sim_render.harness.dataset_export.export``, the others are ``lfe_vision.dataset`` functions::
 
-    lfe dataset make datasets/recipes/random_walk.toml --out out/random_walk
-    lfe dataset make datasets/recipes/random_walk.toml --out out/random_walk --resume
-    lfe dataset make datasets/recipes/random_walk.toml --out out/rw1 --workers 1
+    lfe dataset make datasets/recipes/random_walk.toml --out out/random_walk [--resume]
     lfe dataset verify out/random_walk            # exit status 1 when anything is wrong
-    lfe dataset info datasets/reference/reference_clean --json
-    lfe dataset replay datasets/reference/reference_clean --config perception.json --json
+    lfe dataset replay datasets/reference/reference_clean --config perception.json --json  # info
     lfe dataset view datasets/reference/reference_clean --rrd out/reference.rrd
+    lfe dataset export datasets/reference/reference_clean --format coco --out out/coco  # lerobot
 """
 
 from __future__ import annotations
@@ -29,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``dataset`` subcommand and its actions."""
     p = sub.add_parser(
         "dataset",
-        help="rendered datasets: make, verify, info, replay, view",
+        help="rendered datasets: make, verify, info, replay, view, export",
         description=__doc__.splitlines()[0],
     )
     actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
@@ -70,6 +68,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--raw", action="store_true", help="raw frames instead of JPEG in the recording")
     w.set_defaults(func=cmd_view)
 
+    e = actions.add_parser("export", help="as COCO (detectors) or LeRobot v3 (policies)")
+    e.add_argument("dir", type=Path)
+    e.add_argument("--format", choices=("coco", "lerobot"), required=True)
+    e.add_argument("--out", type=Path, required=True, help="new folder to write")
+    e.add_argument("--quiet", action="store_true", help="no progress lines")
+    e.add_argument("--json", action="store_true", help="print a JSON summary")
+    e.set_defaults(func=cmd_export)
+
 
 def _perception(config: Path | None) -> Any:
     from lfe_vision.perception import Perception, PerceptionConfig
@@ -82,14 +88,9 @@ def cmd_make(args: argparse.Namespace) -> int:
     from sim_render.harness.dataset_writer import format_make, make_dataset
     from sim_render.harness.recipe import load_recipe
 
-    result = make_dataset(
-        load_recipe(args.recipe),
-        args.out,
-        workers=args.workers,
-        resume=args.resume,
-        progress=None if args.quiet else sys.stderr,
-        backend=make_backend(args.backend, args.address),
-    )
+    recipe, backend = load_recipe(args.recipe), make_backend(args.backend, args.address)
+    opts = {"workers": args.workers, "resume": args.resume, "backend": backend}
+    result = make_dataset(recipe, args.out, progress=None if args.quiet else sys.stderr, **opts)
     print(json.dumps(result.to_dict(), indent=2) if args.json else format_make(result))
     return 0
 
@@ -136,4 +137,13 @@ def cmd_view(args: argparse.Namespace) -> int:
         jpeg_quality=None if args.raw else 90,
     )
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB); open it with: rerun {path}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """Check the source, then write the export (docs/datasets.md)."""
+    from sim_render.harness.dataset_export import export, format_export
+
+    result = export(args.dir, args.format, args.out, progress=None if args.quiet else sys.stderr)
+    print(json.dumps(result, indent=2) if args.json else format_export(result))
     return 0

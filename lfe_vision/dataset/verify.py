@@ -82,8 +82,13 @@ class _Collector:
         self.problems.append(Problem(path, message))
 
 
-def verify_dataset(path: str | Path) -> VerifyReport:
-    """Check every file of the dataset at ``path``; never raises for a bad dataset."""
+def verify_dataset(path: str | Path, *, images: bool = True) -> VerifyReport:
+    """Check every file of the dataset at ``path``; never raises for a bad dataset.
+
+    ``images=False`` skips decoding the PNGs (the slowest check, about 5 ms a frame) and keeps
+    everything else, checksums included: a PNG whose size and SHA-256 equal its record holds
+    the bytes the writer encoded. ``lfe dataset export`` checks its source this way.
+    """
     root = Path(path)
     out = _Collector()
     if not root.is_dir():
@@ -106,7 +111,7 @@ def verify_dataset(path: str | Path) -> VerifyReport:
             continue
         names.add(rec["name"])
         frames += rec["n_frames"]
-        _verify_episode(root, rec, shape, out)
+        _verify_episode(root, rec, shape, out, images)
     ep_root = root / EPISODES_DIR
     if ep_root.is_dir():
         for child in sorted(ep_root.iterdir()):
@@ -130,7 +135,9 @@ def _unnamed(exc: DatasetError, path: Path) -> str:
     return str(exc).replace(f" {path}", "", 1)
 
 
-def _verify_episode(root: Path, rec: dict, shape: tuple[int, int], out: _Collector) -> None:
+def _verify_episode(
+    root: Path, rec: dict, shape: tuple[int, int], out: _Collector, images: bool
+) -> None:
     name = rec["name"]
     folder = root / EPISODES_DIR / name
     rel_folder = f"{EPISODES_DIR}/{name}"
@@ -160,7 +167,7 @@ def _verify_episode(root: Path, rec: dict, shape: tuple[int, int], out: _Collect
         out.nbytes += len(data)
         problem = file_problem(data, entry)
         bad = [] if problem is None else [problem]
-        if rel.endswith(".png"):
+        if rel.endswith(".png") and images:
             try:
                 decode_png(data, shown, labels=rel.startswith(SEGMENTATION_DIR), shape=shape)
             except DatasetError as exc:

@@ -74,6 +74,7 @@ from lfe_vision.errors import ConfigError, DatasetError, RenderError
 from lfe_vision.features import FEATURE_NAMES, SideTracker
 from lfe_vision.fileformat import check_header
 from lfe_vision.outputs import DIR_LOCK, locks_outputs
+from lfe_vision.progress import EpisodeProgress
 from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.camera import CameraIntrinsics
 from sim_render.config import SceneConfig
@@ -362,37 +363,6 @@ def format_make(result: MakeResult) -> str:
     )
 
 
-class _Progress:
-    """Progress on a stream: an updating line on a terminal, a line every few seconds otherwise."""
-
-    def __init__(self, stream: IO[str] | None, total: int, done: int, frames_hint: int) -> None:
-        self.stream, self.total, self.done = stream, total, done
-        self.start = time.perf_counter()
-        self.frames = 0
-        self.frames_hint = frames_hint
-        self.last = 0.0
-        self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
-
-    def update(self, frames: int) -> None:
-        self.done += 1
-        self.frames += frames
-        now = time.perf_counter()
-        if self.stream is None or (
-            not self.tty and now - self.last < 2.0 and self.done < self.total
-        ):
-            return
-        self.last = now
-        dt = now - self.start
-        fps = self.frames / dt if dt > 0 else 0.0
-        left = (self.total - self.done) * self.frames_hint / fps if fps > 0 else float("nan")
-        line = (
-            f"make: {self.done}/{self.total} episodes, {self.frames} frames written, "
-            f"{fps:.1f} frames/s, ETA {left:.0f} s"
-        )
-        end = "\n" if not self.tty or self.done == self.total else ""
-        print(("\r" if self.tty else "") + line, end=end, file=self.stream, flush=True)
-
-
 def _episode_intact(folder: Path, record: dict[str, Any]) -> bool:
     return all(file_problem(folder / rel, entry) is None for rel, entry in record["files"].items())
 
@@ -495,7 +465,7 @@ def make_dataset(
     records = _prepare(recipe, out, resume, progress)
     todo = [i for i in range(recipe.episodes) if i not in records]
     n_workers = max(1, min(n_workers, len(todo)))
-    bar = _Progress(progress, recipe.episodes, len(records), recipe.frames)
+    bar = EpisodeProgress(progress, recipe.episodes, len(records), recipe.frames)
     frames = 0
     try:
         if todo and backend is not None and backend.name == "ray":

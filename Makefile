@@ -1,18 +1,20 @@
 # Two set-up commands: `make demo` and `make test`. Both create .venv when it is missing and
 # install the project into it (editable, with the test extra) first. `make peers` and
 # `make test-peers` add the [peers] extra (Stable-Baselines3 and a CPU build of torch);
-# `make test-ray` the [ray] extra (the ray execution backend, docs/cluster.md).
+# `make test-ray` the [ray] extra (the ray execution backend, docs/cluster.md); `make test-export`
+# the [export] extra (lfe dataset export: pycocotools, pandas, Hugging Face datasets).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PEERS_STAMP := $(VENV)/.installed-peers
 RAY_STAMP := $(VENV)/.installed-ray
+EXPORT_STAMP := $(VENV)/.installed-export
 # Training steps of each peer in `make peers` (the comparison at a small scale, about a minute
 # each; docs/peers.md has the full-scale command).
 PEER_STEPS ?= 200000
 
-.PHONY: demo test test-fast test-peers test-ray test-soak test-chaos peers lint bench clean
+.PHONY: demo test test-fast test-peers test-ray test-export test-soak test-chaos peers lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,11 +30,11 @@ demo: $(STAMP)
 XDIST := -n auto --dist loadfile
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray and not chaos" --durations=15
+	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray and not export and not chaos" --durations=15
 
 # The edit loop (under 2 minutes): everything but the end-to-end tests marked slow.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray and not slow and not chaos"
+	$(BIN)/python -m pytest -q $(XDIST) -m "not peers and not ray and not export and not slow and not chaos"
 
 $(PEERS_STAMP): pyproject.toml $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,peers]'
@@ -59,6 +61,14 @@ test-ray: $(RAY_STAMP)
 	else \
 	  $(BIN)/python -m pytest -q -m ray; \
 	fi
+
+$(EXPORT_STAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,export]'
+	touch $(EXPORT_STAMP)
+
+# COCO and LeRobot exports read back with pycocotools and Hugging Face datasets (docs/datasets.md).
+test-export: $(EXPORT_STAMP)
+	$(BIN)/python -m pytest -q -m export
 
 # Exit statuses under load (docs/reliability.md, "Exit status tells the truth"): every command
 # that loads pyarrow, SOAK_RUNS fresh runs each (2 at a time) on the committed reference

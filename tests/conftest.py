@@ -1,8 +1,9 @@
 """Shared fixtures: one default scene per session (compiling and GL set-up are not free).
 
-A run that leaves out the ``peers`` or ``ray`` tests (``make test``: ``-m "not peers and not
-ray"``) also hides those extras' packages, so that it behaves here as on a fresh machine where
-they are not installed: a test outside the marker that needs one fails here too.
+A run that leaves out the ``peers``, ``ray`` or ``export`` tests (``make test``: ``-m "not peers
+and not ray and not export"``) also hides those extras' packages, so that it behaves here as on
+a fresh machine where they are not installed: a test outside the marker that needs one fails
+here too.
 """
 
 from __future__ import annotations
@@ -15,7 +16,11 @@ import pytest
 from sim_render import SceneConfig, SoccerSim
 
 #: Marker -> the optional packages its tests need (the ``[peers]`` and ``[ray]`` extras).
-EXTRAS = {"peers": ("stable_baselines3", "torch"), "ray": ("ray",)}
+EXTRAS = {
+    "peers": ("stable_baselines3", "torch"),
+    "ray": ("ray",),
+    "export": ("pycocotools", "datasets", "pandas"),
+}
 
 
 class _HiddenExtras(importlib.abc.MetaPathFinder):

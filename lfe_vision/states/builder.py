@@ -381,6 +381,7 @@ class StateSpaceBuilder:
         one is discarded first); removed when the build is complete.
         """
         self._validate()
+        self._memory_level = False  # whether the level being fitted makes states over memory
         schedule = [schedule_entry(e) for e in self._schedule()]
         policy_config = getattr(runner, "policy_config", None)
         meta: dict[str, Any] = {"builder": self.params()}
@@ -811,12 +812,11 @@ class StateSpaceBuilder:
 
     def _dims(self, key: int) -> list[int]:
         """State dimensions of a state of ``key`` in this build (memory or not)."""
-        return list(dims_of_key(key, getattr(self, "_memory_level", False)))
+        return list(dims_of_key(key, self._memory_level))
 
     def _uses_memory(self, key: int) -> bool:
         """Whether a state of ``key`` in this build lives over memory dimensions."""
-        memory = getattr(self, "_memory_level", False)
-        return memory and dims_of_key(key, True) != dims_of_key(key, False)
+        return self._memory_level and dims_of_key(key, True) != dims_of_key(key, False)
 
     def _precision_target(self, key: int) -> float:
         """Precision a state of ``key`` must reach (``partial_precision`` for partial views)."""

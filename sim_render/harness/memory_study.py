@@ -251,8 +251,13 @@ def memory_markdown(doc: dict[str, Any]) -> str:
         if "vision_visible" in r:
             vis, anyw = r["vision_visible"], r["vision_anywhere"]
             vision = f"{vis['success_rate']:.1%} / {anyw['success_rate']:.1%}"
+        states = (
+            "none (a network)"
+            if r["variant"].startswith("peer:")
+            else f"{r['n_states']} ({r['memory_states']})"
+        )
         lines.append(
-            f"| {r['variant']} | {r['seed']} | {r['n_states']} ({r['memory_states']}) "
+            f"| {r['variant']} | {r['seed']} | {states} "
             f"| {r['search_steps'] / 1e6:.2f} M | {pct(r['exact_visible'])} "
             f"| {pct(r['exact_anywhere'])} | {vision} |"
         )
@@ -266,7 +271,7 @@ def memory_markdown(doc: dict[str, Any]) -> str:
             f"| | {s['search_steps']['mean'] / 1e6:.2f} M | {span(s['exact_visible'])} "
             f"| {span(s['exact_anywhere'])} | |"
         )
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n"
 
 
 def memory_failures_markdown(doc: dict[str, Any]) -> str:
@@ -278,7 +283,7 @@ def memory_failures_markdown(doc: dict[str, Any]) -> str:
         for r in doc["rows"]
         if "failures_anywhere" in r
     }
-    return failures_markdown(first)
+    return failures_markdown(first).rstrip("\n") + "\n"
 
 
 def memory_findings_markdown(doc: dict[str, Any]) -> str:
@@ -335,7 +340,7 @@ def memory_findings_markdown(doc: dict[str, Any]) -> str:
             f"{best['exact_anywhere']['success_rate']:.1%}; the build over memory (seed "
             f"{seeds[0]}) beats every peer beyond the 95 % intervals: {verdict(beats)}."
         )
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n"
 
 
 def memory_summary_markdown(doc: dict[str, Any]) -> str:
@@ -350,5 +355,5 @@ def memory_summary_markdown(doc: dict[str, Any]) -> str:
         f"{mem['exact_anywhere']['min']:.1%}-{mem['exact_anywhere']['max']:.1%}) against "
         f"{base['exact_anywhere']['mean']:.1%} without memory, and "
         f"{mem['exact_visible']['mean']:.1%} against {base['exact_visible']['mean']:.1%} from "
-        "`visible` ones ([the study](docs/results.md#memory))."
+        "`visible` ones ([the study](docs/results.md#memory)).\n"
     )

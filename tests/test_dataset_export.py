@@ -365,3 +365,15 @@ def test_an_existing_output_is_refused(tmp_path):
     with pytest.raises(DatasetError, match="already exists"):
         _export("coco", tmp_path / "out")
     assert (tmp_path / "out" / "keep.txt").read_text() == "mine"
+
+
+def test_the_bench_source_is_a_valid_dataset(tmp_path):
+    from lfe_vision.dataset import verify_dataset
+    from sim_render.harness.bench_export import tiled_source
+
+    src = tiled_source(tmp_path / "tiled", 5)
+    report = verify_dataset(src)
+    assert report.ok, report.problems
+    ds = Dataset.open(src)
+    assert len(ds) == 5 and ds.n_frames == 200
+    assert set(ds[4].steps()["episode"]) == {4}

@@ -9,6 +9,7 @@ Examples::
     lfe bench sim --json
     lfe bench sim --json --out out/bench_sim.json
     lfe bench dataset --backend ray --json     # docs/cluster.md
+    lfe bench export --format lerobot --json   # docs/datasets.md
 """
 
 from __future__ import annotations
@@ -41,13 +42,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=default_of(run_benchmark, "backend"),
         help="dataset: ray vs local",
     )
+    p.add_argument("--format", choices=("coco", "lerobot"), help="export: the format (coco)")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     """Run one benchmark target and print its result."""
     result = run_benchmark(
-        args.target, repeats=args.repeats, quick=args.quick, out=args.out, backend=args.backend
+        args.target,
+        repeats=args.repeats,
+        quick=args.quick,
+        out=args.out,
+        backend=args.backend,
+        format=args.format,
     )
     print(json.dumps(result, indent=2, sort_keys=True) if args.json else format_benchmark(result))
     return 0

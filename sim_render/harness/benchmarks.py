@@ -1,6 +1,7 @@
 """The ``lfe bench`` targets: name -> harness module with ``run(settings) -> dict``.
 
-Each target (``bench_sim``, ``bench_states``, ``bench_dataset``, ``bench_perception``)
+Each target (``bench_sim``, ``bench_states``, ``bench_dataset``, ``bench_perception``,
+``bench_export``)
 compares against a baseline measured in the same run (a ratio): these machines are shared.
 """
 
@@ -20,6 +21,7 @@ TARGETS = {
     "states": "bench_states",
     "dataset": "bench_dataset",
     "perception": "bench_perception",
+    "export": "bench_export",
 }
 
 
@@ -31,10 +33,12 @@ def run_benchmark(
     quick: bool = False,
     out: Path | None = None,
     backend: str = "local",
+    format: str | None = None,
 ) -> dict:
     """Run one target (median of ``repeats`` runs); also write its JSON to ``out`` if given.
 
     ``backend``: ``ray`` compares the ray execution backend with the local one (``dataset``).
+    ``format``: the export format measured by ``export`` (``coco`` when None).
     """
     from lfe_vision.errors import ConfigError
 
@@ -45,7 +49,10 @@ def run_benchmark(
     module = importlib.import_module(f"sim_render.harness.{TARGETS[target]}")
     if backend != "local" and target != "dataset":
         raise ConfigError(f"--backend {backend} applies to the dataset benchmark only")
-    result = module.run(SimpleNamespace(repeats=repeats, quick=quick, backend=backend))
+    if format is not None and target != "export":
+        raise ConfigError(f"--format {format} applies to the export benchmark only")
+    settings = SimpleNamespace(repeats=repeats, quick=quick, backend=backend, format=format)
+    result = module.run(settings)
     if out is not None:
         write_text_atomic(out, json.dumps(result, indent=2, sort_keys=True) + "\n")
     return result

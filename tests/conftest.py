@@ -63,3 +63,22 @@ def renderer(sim: SoccerSim):
     r = Renderer(sim.model, sim.config)
     yield r
     r.close()
+
+
+def count_stepped(runner) -> list[int]:
+    """Make ``runner.sim.step`` record how many worlds each call steps; the list it fills.
+
+    An independent recount of every world-period a trial runner's simulator stepped, for the
+    builder's search-step accounting tests.
+    """
+    from sim_render.sim import Outcome
+
+    stepped: list[int] = []
+    step = runner.sim.step
+
+    def counting(actions):
+        stepped.append(int((runner.sim.outcome == int(Outcome.RUNNING)).sum()))
+        return step(actions)
+
+    runner.sim.step = counting
+    return stepped

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import count_stepped
 
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.control import MapPolicy, PolicyConfig
@@ -204,17 +205,9 @@ def test_detour_starts_face_the_ball_from_round_it(runner):
 def test_search_steps_of_a_build_over_memory_equal_a_recount():
     """Every world-period the simulator stepped, plus the drives again for further trials."""
     from sim_render.harness.runners import FastTrialRunner
-    from sim_render.sim import Outcome
 
     runner = FastTrialRunner()
-    stepped = []
-    step = runner.sim.step
-
-    def counting(actions):
-        stepped.append(int((runner.sim.outcome == int(Outcome.RUNNING)).sum()))
-        return step(actions)
-
-    runner.sim.step = counting
+    stepped = count_stepped(runner)
     try:
         b = StateSpaceBuilder(
             starts_per_level=12,

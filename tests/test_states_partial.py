@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import count_stepped
 
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.control import MapPolicy, PolicyConfig, map_policy_config
@@ -163,17 +164,9 @@ def _all_fail(res):
 def test_search_steps_equal_a_recount_of_every_period_stepped():
     """Trials, verification and coverage checks: every world-period the simulator stepped."""
     from sim_render.harness.runners import FastTrialRunner
-    from sim_render.sim import Outcome
 
     runner = FastTrialRunner()
-    stepped = []
-    step = runner.sim.step
-
-    def counting(actions):
-        stepped.append(int((runner.sim.outcome == int(Outcome.RUNNING)).sum()))
-        return step(actions)
-
-    runner.sim.step = counting
+    stepped = count_stepped(runner)
     try:
         b = StateSpaceBuilder(
             starts_per_level=12,

@@ -57,65 +57,51 @@ def _spin_plan(d: float, rng: np.random.Generator) -> np.ndarray:
     return np.full(max(1, k), spin)
 
 
-class _DetourDriver:
-    """Steers robots round the ball to a point of an orbit about it, then to face it.
+FACE_TARGET, DRIVE, FACE_BALL = 0, 1, 2
+
+
+class _Driver:
+    """Steers robots through a plan of steps: face the target point, drive to it, face the ball.
 
     The placement maker's own steering (it knows the true poses, as ``PlacementSampler``
-    does): spin towards the target point, drive to it, spin to face the ball. Phases 0, 1, 2;
-    3 is done.
+    does), for starts reached by driving: ``DETOUR_PLAN`` round the ball to an orbit point,
+    ``RETURN_PLAN`` from there back behind the ball. ``phase`` counts the steps done per robot;
+    a robot is done at ``len(plan)``.
     """
 
-    def __init__(self, target: np.ndarray) -> None:
-        self.target = target
+    def __init__(self, target: np.ndarray, plan: tuple[int, ...]) -> None:
+        self.target, self.plan = target, np.array(plan)
         self.phase = np.zeros(len(target), dtype=np.int64)
+
+    @property
+    def done(self) -> np.ndarray:
+        """Robots that finished the plan."""
+        return self.phase >= len(self.plan)
 
     def actions(self, robot: np.ndarray, ball: np.ndarray) -> np.ndarray:
         """This period's commands (m,) for robot poses (m, 3) and balls (m, 2); advances phases."""
         to_target = self.target - robot[:, :2]
         dist = np.hypot(to_target[:, 0], to_target[:, 1])
-        self.phase[(self.phase == 1) & (dist < ARRIVAL_TOLERANCE)] = 2
-        aim = np.where(
-            (self.phase < 2)[:, None], to_target, ball - robot[:, :2]
-        )  # where to face: the target point, then the ball where it is now
+        step = self.plan[np.minimum(self.phase, len(self.plan) - 1)]
+        arrived = ~self.done & (step == DRIVE) & (dist < ARRIVAL_TOLERANCE)
+        self.phase[arrived] += 1
+        step = self.plan[np.minimum(self.phase, len(self.plan) - 1)]
+        aim = np.where((step == FACE_BALL)[:, None], ball - robot[:, :2], to_target)
         err = wrap_angle(np.arctan2(aim[:, 1], aim[:, 0]) - robot[:, 2])
         facing = np.abs(err) < HEADING_TOLERANCE
-        self.phase[(self.phase == 0) & facing] = 1
-        self.phase[(self.phase == 2) & facing] = 3
+        self.phase[~self.done & (step != DRIVE) & facing] += 1
+        step = self.plan[np.minimum(self.phase, len(self.plan) - 1)]
         spin = np.where(err > 0, int(Action.BF), int(Action.FB))  # BF turns left (yaw grows)
-        out = np.where(self.phase == 1, int(Action.FF), spin)
+        out = np.where(step == DRIVE, int(Action.FF), spin)
         # Driving: steer back when the heading drifts off the target by more than the tolerance.
-        drift = (self.phase == 1) & ~facing & (dist > ARRIVAL_TOLERANCE)
+        drift = (step == DRIVE) & ~facing & (dist > ARRIVAL_TOLERANCE)
         out[drift] = np.where(err[drift] > 0, int(Action.SF), int(Action.FS))
         return out.astype(np.int64)
 
 
-class _ReturnDriver:
-    """Steers robots from a pose round the ball back to a pose behind it (``return`` starts).
-
-    Phases: 0 face the ball, 1 face the target point, 2 drive to it, 3 face the ball; 4 done.
-    The placement maker's own steering, as ``_DetourDriver``.
-    """
-
-    def __init__(self, target: np.ndarray) -> None:
-        self.target = target
-        self.phase = np.zeros(len(target), dtype=np.int64)
-
-    def actions(self, robot: np.ndarray, ball: np.ndarray) -> np.ndarray:
-        """This period's commands (m,) for robot poses (m, 3) and balls (m, 2); advances phases."""
-        to_target = self.target - robot[:, :2]
-        dist = np.hypot(to_target[:, 0], to_target[:, 1])
-        self.phase[(self.phase == 2) & (dist < ARRIVAL_TOLERANCE)] = 3
-        at_ball = (self.phase == 0) | (self.phase == 3)
-        aim = np.where(at_ball[:, None], ball - robot[:, :2], to_target)
-        err = wrap_angle(np.arctan2(aim[:, 1], aim[:, 0]) - robot[:, 2])
-        facing = np.abs(err) < HEADING_TOLERANCE
-        advance = facing & ((self.phase == 0) | (self.phase == 1) | (self.phase == 3))
-        self.phase[advance] += 1
-        spin = np.where(err > 0, int(Action.BF), int(Action.FB))
-        out = np.where(self.phase == 2, int(Action.FF), spin)
-        drift = (self.phase == 2) & ~facing & (dist > ARRIVAL_TOLERANCE)
-        out[drift] = np.where(err[drift] > 0, int(Action.SF), int(Action.FS))
-        return out.astype(np.int64)
+#: Round the ball to an orbit point, facing the ball there; and back behind the ball from it.
+DETOUR_PLAN = (FACE_TARGET, DRIVE, FACE_BALL)
+RETURN_PLAN = (FACE_BALL, FACE_TARGET, DRIVE, FACE_BALL)
 
 
 class FastTrialRunner:
@@ -178,17 +164,17 @@ class FastTrialRunner:
         in [0.5, 1] (about 20-40 degrees up to 90-180). ``detour``: it drives round the ball
         to the pose of an ``orbit`` placement of the same draw (its position rotated about the
         ball by ``DETOUR_MIN`` at difficulty 0 up to ``TURN_MAX`` at 1, times a draw in
-        [0.7, 1], either way, facing the ball). ``return``: the reverse, the robot placed at
-        such an orbit pose looking at the goal turns to the ball, then drives back to the pose
-        behind the ball and turns to face it (``_ReturnDriver``); the start is taken on that
-        way back at a share of it drawn from the difficulty range, counted from the end
-        (difficulty 0: the last period, facing the ball from behind; 1: where it first faced
-        the ball), so that LEM levels learn the way back from its end.: spin, drive, spin to face the ball
-        (``_DetourDriver``). The start is where it ends up, with the motors running the last
-        command, the memory of what it saw on the way (``Placement.seen_memory``,
-        ``seen_sides``) and the periods driven (``preroll_steps``). Drives that end the
-        episode (ball or robot out) or do not arrive are dropped; every period driven, dropped
-        ones included, adds to ``driven_steps``.
+        [0.7, 1], either way), facing the ball (``_Driver``, ``DETOUR_PLAN``). ``return``: the
+        reverse; the robot placed at such an orbit pose looking at the goal turns to the ball,
+        then drives back to the pose behind the ball and turns to face it (``RETURN_PLAN``);
+        the start is taken on that way back at a share of it drawn from the difficulty range,
+        counted from the end (difficulty 0: the last period, facing the ball from behind; 1:
+        where it first faced the ball), so that LEM levels learn the way back from its end.
+        The start is where the robot is then, with the motors running the last command, the
+        memory of what it saw on the way (``Placement.seen_memory``, ``seen_sides``) and the
+        periods driven (``preroll_steps``). Drives that end the episode (ball or robot out) or
+        do not arrive are dropped; every period driven to a start, dropped drives included,
+        adds to ``driven_steps`` (for ``return`` starts, the periods up to the start taken).
         """
         rng = np.random.default_rng(seed)
         out: list[Placement] = []
@@ -225,7 +211,7 @@ class FastTrialRunner:
             target = (
                 ball + np.c_[cos * rel[:, 0] - sin * rel[:, 1], sin * rel[:, 0] + cos * rel[:, 1]]
             )
-            driver, limit = _DetourDriver(target), DETOUR_MAX_PERIODS
+            driver, limit = _Driver(target, DETOUR_PLAN), DETOUR_MAX_PERIODS
         memory = Memory(m)
         memory.update(self.observe(rng, np.arange(m)))
         going = np.ones(m, dtype=bool)
@@ -234,7 +220,7 @@ class FastTrialRunner:
             act = padded[:, t] if driver is None else driver.actions(sim.robot, sim.ball[:, :2])
             going &= sim.active
             if driver is not None:
-                going &= driver.phase < 3
+                going &= ~driver.done
             if not going.any():
                 break
             # Only the robots still driving move (and count): the others have stopped.
@@ -248,7 +234,7 @@ class FastTrialRunner:
                 arrived = length == t + 1
             else:
                 driver.actions(sim.robot, sim.ball[:, :2])  # the phase after this move
-                arrived = driver.phase == 3
+                arrived = driver.done
             for i in np.flatnonzero(going & arrived & sim.active):
                 x, y, yaw = (float(v) for v in sim.robot[i])
                 bx, by = (float(v) for v in sim.ball[i, :2])
@@ -295,20 +281,22 @@ class FastTrialRunner:
         sim = self.sim
         k = len(starts)
         sim.reset(starts, seeds=rng.integers(0, 2**31, k))
-        driver = _ReturnDriver(home[rows])
+        driver = _Driver(home[rows], RETURN_PLAN)
         memory = Memory(k)
         memory.update(self.observe(rng, np.arange(k)))
         # Record the drive from the moment the robot faces the ball; the start is taken at a
         # share ``d`` of the rest from its end (d = 0: at the end, the easiest).
         snaps: list[list[tuple]] = [[] for _ in range(k)]
         going = np.ones(k, dtype=bool)
+        periods = np.zeros(k, dtype=np.int64)  # driven by each robot
         for t in range(DETOUR_MAX_PERIODS):
             act = driver.actions(sim.robot, sim.ball[:, :2])
-            going &= sim.active & (driver.phase < 4)
+            going &= sim.active & ~driver.done
             if not going.any():
                 break
             sim.outcome[~going & sim.active] = int(Outcome.TIMEOUT)
             sim.step(np.where(going, act, int(Action.SS)))
+            periods += going
             idx = np.flatnonzero(going)
             memory.acted(act[idx], idx)
             memory.update(self.observe(rng, idx)[idx], idx)
@@ -321,8 +309,9 @@ class FastTrialRunner:
         driver.actions(sim.robot, sim.ball[:, :2])
         out = []
         for i in range(k):
-            if driver.phase[i] < 4 or not snaps[i]:
-                continue  # never got back
+            if not driver.done[i] or not snaps[i]:
+                self.driven_steps += int(periods[i])  # it drove, but never got back
+                continue
             j = len(snaps[i]) - 1 - int(round(d[rows[i]] * (len(snaps[i]) - 1)))
             t, robot, ball_xy, act, cols, sides = snaps[i][j]
             self.driven_steps += t

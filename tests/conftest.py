@@ -17,7 +17,7 @@ from sim_render import SceneConfig, SoccerSim
 
 #: Marker -> the optional packages its tests need (the ``[peers]`` and ``[ray]`` extras).
 EXTRAS = {
-    "peers": ("stable_baselines3", "torch"),
+    "peers": ("stable_baselines3", "sb3_contrib", "torch"),
     "ray": ("ray",),
     "export": ("pycocotools", "datasets", "pandas"),
 }

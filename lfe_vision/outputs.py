@@ -11,9 +11,10 @@ beside the output while a command writes it: ``DIR/.lfe.lock`` for a folder outp
 ``.NAME.lock`` beside a file output ``NAME``. The lock file holds the holder's pid and command
 line (JSON); a second writer is refused at once with an ``OutputLockedError`` naming them. The
 kernel drops the lock when its holder dies, so a killed run never blocks the next one: the next
-writer takes the stale lock file over and says so on stderr, naming the dead holder. A process may take a lock it already holds again (nested
-calls). ``locks_outputs(out="dir", ...)`` decorates a harness entry point: it checks and locks
-the named arguments' paths (None: no such output) before the function's body runs.
+writer takes the stale lock file over and says so on stderr, naming the dead holder. A process
+may take a lock it already holds again (nested calls). ``locks_outputs(out="dir", ...)``
+decorates a harness entry point: it checks and locks the named arguments' paths (None: no such
+output) before the function's body runs.
 
 The lock file is written in place, not by ``jsonfile.atomic_path``: its inode is the lock.
 """

@@ -249,8 +249,9 @@ def test_lerobot_round_trip_through_hf_datasets(lerobot_dir, source, tmp_path):
 
 
 def test_lerobot_episodes_tasks_and_stats(lerobot_dir, source, tmp_path):
-    import datasets
     import pandas as pd
+
+    import datasets
 
     eps = datasets.Dataset.from_parquet(
         sorted(str(p) for p in lerobot_dir.glob(LEROBOT_EPISODES_GLOB)),

@@ -225,3 +225,12 @@ def test_search_steps_of_a_build_over_memory_equal_a_recount():
     assert spun.kind == "spun" and spun.drive_steps > spun.redrive_steps > 0
     redrives = sum(r.redrive_steps for r in b.report_)
     assert b.search_steps_ == sum(stepped) + redrives == sum(r.search_steps for r in b.report_)
+    # The ledger: each level's parts sum to its steps, and what was simulated to the recount.
+    parts = ("trial_steps", "verify_steps", "coverage_steps", "drive_steps")
+    for r in b.report_:
+        led = r.ledger()
+        assert sum(led[p] for p in parts) == led["search_steps"] == r.search_steps
+    assert sum(r.trial_steps + r.verify_steps + r.coverage_steps for r in b.report_) + sum(
+        r.drive_steps - r.redrive_steps for r in b.report_
+    ) == sum(stepped)
+    assert b.report_[1].verify_steps > 0  # level 2's trials were verified in closed loop

@@ -167,7 +167,7 @@ def schedule_entry(entry: Any) -> tuple[str, float, float]:
 
 @dataclass(frozen=True)
 class LevelReport:
-    """What one level added."""
+    """What one level added, and the steps it cost (``ledger``)."""
 
     level: int
     starts: int
@@ -192,6 +192,24 @@ class LevelReport:
     kept: bool = True
     drive_steps: int = 0
     redrive_steps: int = 0
+    trial_steps: int = 0
+    verify_steps: int = 0
+
+    def ledger(self) -> dict[str, Any]:
+        """Where the level's search steps went; the four parts sum to ``search_steps``."""
+        return {
+            "level": self.level,
+            "kind": self.kind,
+            "kept": self.kept,
+            "trials": self.trials,
+            "trial_steps": self.trial_steps,
+            "verify_steps": self.verify_steps,
+            "coverage_steps": self.coverage_steps,
+            "drive_steps": self.drive_steps,
+            "search_steps": self.search_steps,
+            "coverage": self.coverage,
+            "coverage_anywhere": self.coverage_anywhere,
+        }
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity ==
@@ -506,6 +524,8 @@ class StateSpaceBuilder:
                 rejected=rejected,
                 coverage=coverage,
                 search_steps=res.search_steps + cov_steps + drive_steps,
+                trial_steps=int(res.steps.sum()),
+                verify_steps=int(res.verify_steps.sum()),
                 drive_steps=drive_steps,
                 redrive_steps=redrive_steps,
                 seconds=time.perf_counter() - t0,

@@ -155,6 +155,8 @@ def format_build(summary: dict) -> str:
         lines.append(
             f"  S{lv['level']} ({lv['kind']}): {len(lv['states'])} states [{acts or '-'}] "
             f"coverage {lv['coverage']:.1%}, {lv['successes']}/{lv['trials']} trials ok, "
-            f"{lv['search_steps']:,} steps"
+            f"{lv['search_steps']:,} steps (trials {lv.get('trial_steps', 0):,}, verification "
+            f"{lv.get('verify_steps', 0):,}, checks {lv['coverage_steps']:,}, driving "
+            f"{lv.get('drive_steps', 0):,})"
         )
     return "\n".join(lines)

@@ -82,3 +82,15 @@ def count_stepped(runner) -> list[int]:
 
     runner.sim.step = counting
     return stepped
+
+
+def run_lfe(args: list[str], capsys) -> tuple[int, str, str]:
+    """``lfe ARGS`` in this process: its exit status, stdout and stderr (argparse errors too)."""
+    from lfe_vision.tools.cli import main
+
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse's own usage errors
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err

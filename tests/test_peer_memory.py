@@ -15,6 +15,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import run_lfe
 
 from lfe_vision.baselines.peer_config import PeerConfig
 from lfe_vision.memory import Memory
@@ -138,17 +139,6 @@ def test_saved_policy_acts_as_the_model_on_its_training_observations(sb3, tmp_pa
     assert (replay(PeerPolicy.load(path).rule(), broken) != want).any(), broken
 
 
-def _lfe(args, capsys):
-    from lfe_vision.tools.cli import main
-
-    try:
-        code = main(args)
-    except SystemExit as exc:  # argparse's own usage errors
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
 def test_short_memory_ppo_run_end_to_end(sb3, tmp_path, capsys, renderer, sim):
     """``lfe peers ppo --observation memory`` trains, validates, tests, saves; the file runs on
     exact features and on frames (its controller keeps the robot's memory)."""
@@ -163,7 +153,7 @@ def test_short_memory_ppo_run_end_to_end(sb3, tmp_path, capsys, renderer, sim):
     args = ["peers", "ppo", "--observation", "memory", "--steps", "4096", "--envs", "4",
             "--eval-interval", "2048", "--eval-episodes", "4", "--test-episodes", "6",
             "--anywhere-share", "0.3", "--threads", "1", "--out", str(out)]  # fmt: skip
-    code, stdout, err = _lfe(args, capsys)
+    code, stdout, err = run_lfe(args, capsys)
     assert code == 0, err
     report = json.loads((out / "report.json").read_text())
     assert report["observation"] == "memory" and report["steps"] >= 4096 - 4 * 4
@@ -203,7 +193,7 @@ def test_recurrent_ppo_by_its_cli_name(sb3, tmp_path, capsys):
     out = tmp_path / "lstm"
     args = ["peers", "recurrent-ppo", "--steps", "2048", "--envs", "2", "--eval-episodes", "2",
             "--test-episodes", "0", "--threads", "1", "--out", str(out)]  # fmt: skip
-    code, stdout, err = _lfe(args, capsys)
+    code, stdout, err = run_lfe(args, capsys)
     assert code == 0, err
     assert "MlpLstmPolicy" in stdout
     d = load_policy_dict(out / "policy.json")

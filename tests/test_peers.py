@@ -11,6 +11,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import run_lfe
 
 from lfe_vision.actions import Action
 from lfe_vision.baselines.peer_config import PeerConfig
@@ -228,22 +229,11 @@ def test_fast_evaluation_runs_the_loaded_rule_like_the_model(easy_run, tmp_path)
     np.testing.assert_array_equal(a["steps"], b["steps"])
 
 
-def _lfe(args, capsys):
-    from lfe_vision.tools.cli import main
-
-    try:
-        code = main(args)
-    except SystemExit as exc:  # argparse's own usage errors
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
 def test_pixels_ppo_runs(sb3, tmp_path, capsys, renderer, sim):
     from lfe_vision.baselines.peers import PixelPeerController
 
     out = tmp_path / "pix"
-    code, stdout, err = _lfe(
+    code, stdout, err = run_lfe(
         [
             "peers",
             "ppo",
@@ -294,12 +284,12 @@ def test_resume_continues_the_run(sb3, tmp_path, capsys):
         "--threads",
         "1",
     ]
-    code, _, err = _lfe([*common, "--steps", "4000"], capsys)
+    code, _, err = run_lfe([*common, "--steps", "4000"], capsys)
     assert code == 0, err
     first = json.loads((out / "report.json").read_text())
     assert (out / "checkpoint" / "model.zip").exists()
     assert (out / "checkpoint" / "replay_buffer.pkl").exists()
-    code, _, err = _lfe([*common, "--steps", "8000", "--resume"], capsys)
+    code, _, err = run_lfe([*common, "--steps", "8000", "--resume"], capsys)
     assert code == 0, err
     assert "resuming dqn at" in err
     second = json.loads((out / "report.json").read_text())
@@ -309,12 +299,12 @@ def test_resume_continues_the_run(sb3, tmp_path, capsys):
     assert second["decisions"] > first["decisions"]
     assert second["episodes"] >= first["episodes"]
     # Other settings than the checkpoint's: a clear error naming them.
-    code, _, err = _lfe([*common, "--steps", "8000", "--resume", "--seed", "3"], capsys)
+    code, _, err = run_lfe([*common, "--steps", "8000", "--resume", "--seed", "3"], capsys)
     errors = [line for line in err.splitlines() if line.startswith("lfe peers: error: ")]
     assert code == 2 and len(errors) == 1 and "config.seed: saved 0, now 3" in errors[0]
     # A damaged model in the checkpoint: the loader's one-line error naming the folder.
     (out / "checkpoint" / "model.zip").write_bytes(b"not a zip")
-    code, _, err = _lfe([*common, "--steps", "12000", "--resume"], capsys)
+    code, _, err = run_lfe([*common, "--steps", "12000", "--resume"], capsys)
     errors = [line for line in err.splitlines() if line.startswith("lfe peers: error: ")]
     assert code == 2 and len(errors) == 1, err
     assert f"peer checkpoint {out / 'checkpoint'} is unreadable" in errors[0]
@@ -334,7 +324,7 @@ def test_bad_arguments_give_one_line_errors(sb3, tmp_path, capsys, args, match):
     """One error line (argparse may print its usage line before it), exit 2, nothing trained."""
     import re
 
-    code, _, err = _lfe(["peers", *args, "--out", str(tmp_path / "x")], capsys)
+    code, _, err = run_lfe(["peers", *args, "--out", str(tmp_path / "x")], capsys)
     assert code == 2 and "Traceback" not in err
     errors = [ln for ln in err.strip().splitlines() if not ln.startswith(("usage:", " "))]
     assert len(errors) == 1 and errors[0].startswith("lfe peers: error: ")
@@ -349,7 +339,7 @@ def test_runs_are_seeded(sb3, tmp_path, capsys):
 
     def run(name: str, seed: int) -> tuple[dict, bytes]:
         out = tmp_path / name
-        code, _, err = _lfe(
+        code, _, err = run_lfe(
             [
                 "peers",
                 "ppo",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.abc
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -94,3 +95,38 @@ def run_lfe(args: list[str], capsys) -> tuple[int, str, str]:
         code = exc.code
     out = capsys.readouterr()
     return code, out.out, out.err
+
+
+# -- a policy or checkpoint file that would run code when unpickled ----------------------------
+class _Payload:
+    """Unpickling this runs ``exec(code)`` (what a malicious file would do)."""
+
+    def __init__(self, code: str) -> None:
+        self.code = code
+
+    def __reduce__(self):
+        return (exec, (self.code,))
+
+
+def craft_payload(model_zip: bytes, marker: Path) -> bytes:
+    """The SB3 zip with a ``:serialized:`` entry in ``data`` that creates ``marker``."""
+    import base64
+    import io
+    import json
+    import pickle
+    import zipfile
+
+    payload = pickle.dumps(_Payload(f"open({str(marker)!r}, 'w').write('ran')"))
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(model_zip)) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.infolist():
+            blob = src.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(blob)
+                data["payload"] = {
+                    ":type:": "<class 'object'>",
+                    ":serialized:": base64.b64encode(payload).decode(),
+                }
+                blob = json.dumps(data).encode()
+            dst.writestr(item, blob)
+    return out.getvalue()

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_lfe
+from conftest import craft_payload, run_lfe
 
 from lfe_vision.actions import Action
 from lfe_vision.baselines.peer_config import PeerConfig
@@ -287,10 +287,15 @@ def test_resume_continues_the_run(sb3, tmp_path, capsys):
     code, _, err = run_lfe([*common, "--steps", "4000"], capsys)
     assert code == 0, err
     first = json.loads((out / "report.json").read_text())
-    assert (out / "checkpoint" / "model.zip").exists()
-    assert (out / "checkpoint" / "replay_buffer.pkl").exists()
+    model_zip = out / "checkpoint" / "model.zip"
+    buffer = np.load(out / "checkpoint" / "replay_buffer.npz", allow_pickle=False)
+    assert buffer["observations"].shape[0] > 0 and int(buffer["pos"]) > 0  # arrays, no pickle
+    # The checkpoint's SB3 data now carries a payload: resuming must not run it.
+    marker = tmp_path / "payload-ran"
+    model_zip.write_bytes(craft_payload(model_zip.read_bytes(), marker))
     code, _, err = run_lfe([*common, "--steps", "8000", "--resume"], capsys)
     assert code == 0, err
+    assert not marker.exists()
     assert "resuming dqn at" in err
     second = json.loads((out / "report.json").read_text())
     assert second["resumed"] and second["steps"] > first["steps"]

@@ -11,16 +11,15 @@ Marked ``peers`` (needs Stable-Baselines3, ``make test-peers``).
 
 from __future__ import annotations
 
-import base64
 import io
 import json
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import craft_payload
 
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.baselines.peer_config import PeerConfig
@@ -30,36 +29,6 @@ from lfe_vision.states.statemap import State, StateMap
 
 pytestmark = pytest.mark.peers
 LFE = [str(Path(sys.executable).parent / "lfe")]
-
-
-class _Payload:
-    """Unpickling this runs ``exec(code)`` (what a malicious file would do)."""
-
-    def __init__(self, code: str) -> None:
-        self.code = code
-
-    def __reduce__(self):
-        return (exec, (self.code,))
-
-
-def _craft(model_zip: bytes, marker: Path) -> bytes:
-    """The SB3 zip with a ``:serialized:`` entry in ``data`` that creates ``marker``."""
-    import pickle
-
-    payload = pickle.dumps(_Payload(f"open({str(marker)!r}, 'w').write('ran')"))
-    out = io.BytesIO()
-    with zipfile.ZipFile(io.BytesIO(model_zip)) as src, zipfile.ZipFile(out, "w") as dst:
-        for item in src.infolist():
-            blob = src.read(item.filename)
-            if item.filename == "data":
-                data = json.loads(blob)
-                data["payload"] = {
-                    ":type:": "<class 'object'>",
-                    ":serialized:": base64.b64encode(payload).decode(),
-                }
-                blob = json.dumps(data).encode()
-            dst.writestr(item, blob)
-    return out.getvalue()
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +55,7 @@ def files(tmp_path_factory):
     marker = folder / "payload-ran"
     clean = PeerPolicy.from_model(model, cfg.to_dict())
     crafted = PeerPolicy.from_dict({**clean.to_dict()})
-    crafted.model_zip = _craft(clean.model_zip, marker)
+    crafted.model_zip = craft_payload(clean.model_zip, marker)
     smap = StateMap([State(np.array([5.0, 0, 4.5, 0, 0]), np.eye(5) * 0.3, int(Action.FF), 1, 7.0)])
     return {
         "clean": clean.save(folder / "clean.json"),

@@ -66,8 +66,11 @@ from sim_render.harness.protocol import HELD_OUT_EPISODES, HELD_OUT_SEED, VALIDA
 from sim_render.placement import Placement, PlacementSampler
 
 CHECKPOINT_FORMAT = "lfe-peer-checkpoint"
-CHECKPOINT_VERSION = 1
-MODEL_FILE, BUFFER_FILE = "model.zip", "replay_buffer.pkl"  # in the checkpoint folder
+CHECKPOINT_VERSION = 2
+MODEL_FILE, BUFFER_FILE = "model.zip", "replay_buffer.npz"  # in the checkpoint folder
+#: The replay buffer's arrays saved and restored (DQN), and SB3's counters kept in state.json.
+BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+SB3_COUNTERS = ("num_timesteps", "_n_updates", "_episode_num", "_n_calls", "exploration_rate")
 
 Progress = Callable[[str], None]
 
@@ -260,9 +263,9 @@ class PeerRun:
 
                 self.env = VecFrameStack(self._features, cfg.frame_stack)
 
-    def _new_model(self) -> None:
+    def _new_model(self, steps: int = 0) -> None:
         cfg = self.config
-        self._make_env(0)
+        self._make_env(steps)
         cls = learner_class(cfg.learner)
         self.model = cls(
             cfg.policy_name,
@@ -332,7 +335,7 @@ class PeerRun:
         """Write ``OUT/checkpoint/``: the SB3 model, DQN's replay buffer and the run's state."""
         files: dict[str, Callable[[Path], Any]] = {MODEL_FILE: self.model.save}
         if self.config.learner == "dqn":
-            files[BUFFER_FILE] = self.model.save_replay_buffer
+            files[BUFFER_FILE] = self._save_buffer
         env = self._features
         episodes, goals = self._episodes()
         state = {
@@ -346,13 +349,20 @@ class PeerRun:
             "episodes": episodes,
             "goals": goals,
             "start_rng": (env.rng.bit_generator.state if env is not None else None),
+            "sb3": {k: getattr(self.model, k) for k in SB3_COUNTERS if hasattr(self.model, k)},
         }
         ckpt = self.checkpoint()
         ckpt.save({}, state, files=files)
         return ckpt.path
 
     def load_checkpoint(self) -> None:
-        """Restore the model, buffer, curve and counters from ``OUT/checkpoint/``."""
+        """Restore the model, buffer, curve and counters from ``OUT/checkpoint/``.
+
+        Nothing is unpickled: the model is built anew from the run's config and only its
+        parameters are read from ``model.zip`` (SB3's ``set_parameters``, ``torch.load`` with
+        ``weights_only``); SB3's counters come from ``state.json``, DQN's replay buffer from
+        plain arrays (``replay_buffer.npz``).
+        """
         cfg = self.config
         ckpt = self.checkpoint()
         loaded = ckpt.load()
@@ -362,12 +372,13 @@ class PeerRun:
         reading = ckpt.file(MODEL_FILE)
         try:
             steps = int(state["steps"])
-            self._make_env(steps)
-            cls = learner_class(cfg.learner)
-            self.model = cls.load(reading, env=self.env, device="cpu")
+            self._new_model(steps)
+            self.model.set_parameters(str(reading), exact_match=True, device="cpu")
+            for name, value in state["sb3"].items():
+                setattr(self.model, name, type(getattr(self.model, name))(value))
             if cfg.learner == "dqn":
                 reading = ckpt.file(BUFFER_FILE)
-                self.model.load_replay_buffer(reading)
+                self._load_buffer(reading)
             reading = ckpt.file("state.json")
             # SB3's load re-seeds everything with the run seed; a resumed run is seeded from the
             # run seed and its step count instead, so it does not replay the first run's draws.
@@ -390,6 +401,22 @@ class PeerRun:
             raise
         except READ_ERRORS as exc:  # a damaged model, buffer or state
             raise ckpt.unreadable(exc, reading) from None
+
+    def _save_buffer(self, path: Path) -> None:
+        """DQN's replay buffer as plain arrays (``BUFFER_ARRAYS``, position, fullness)."""
+        buf = self.model.replay_buffer
+        arrays = {k: getattr(buf, k) for k in BUFFER_ARRAYS if getattr(buf, k, None) is not None}
+        with open(path, "wb") as f:
+            np.savez(f, pos=buf.pos, full=buf.full, **arrays)
+
+    def _load_buffer(self, path: Path) -> None:
+        """Fill the new model's replay buffer from ``_save_buffer``'s arrays (no pickle)."""
+        buf = self.model.replay_buffer
+        with np.load(path, allow_pickle=False) as z:
+            for k in BUFFER_ARRAYS:
+                if k in z.files:
+                    getattr(buf, k)[...] = z[k]
+            buf.pos, buf.full = int(z["pos"]), bool(z["full"])
 
     # -- the whole run ---------------------------------------------------------------------------
     def fit(self, *, resume: bool = False) -> dict:

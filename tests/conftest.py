@@ -48,6 +48,22 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 @pytest.fixture(scope="session")
+def sb3():
+    """Stable-Baselines3 (with sb3-contrib and torch, one thread) for the peers' tests.
+
+    Missing, it fails the test, never skips it: the peers are part of the project.
+    """
+    try:
+        import sb3_contrib  # noqa: F401
+        import stable_baselines3
+        import torch
+    except ImportError as exc:
+        pytest.fail(f"the [peers] extra is missing ({exc}); pip install -e '.[test,peers]'")
+    torch.set_num_threads(1)
+    return stable_baselines3
+
+
+@pytest.fixture(scope="session")
 def config() -> SceneConfig:
     return SceneConfig()
 

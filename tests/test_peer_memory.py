@@ -32,18 +32,6 @@ KINDS = {
 }
 
 
-@pytest.fixture(scope="module")
-def sb3():
-    try:
-        import sb3_contrib  # noqa: F401
-        import stable_baselines3
-        import torch
-    except ImportError as exc:  # fail, never skip: the peers are part of the project
-        pytest.fail(f"the [peers] extra is missing ({exc}); pip install -e '.[test,peers]'")
-    torch.set_num_threads(1)
-    return stable_baselines3
-
-
 def _trajectory(run, decisions: int, seed: int):
     """Step the run's training env with random actions; per decision the model's own choice
     (on SB3's observation) and what a robot has then (vectors, Memory)."""

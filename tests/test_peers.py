@@ -30,17 +30,6 @@ EASY = (0.0, 0.3)
 HARD = (0.5, 1.0)
 
 
-@pytest.fixture(scope="module")
-def sb3():
-    try:
-        import stable_baselines3
-        import torch
-    except ImportError as exc:  # fail, never skip: the peers are part of the project
-        pytest.fail(f"the [peers] extra is missing ({exc}); pip install -e '.[test,peers]'")
-    torch.set_num_threads(1)
-    return stable_baselines3
-
-
 class UniformRandom:
     """A uniformly random action every period (the vectorised rule shape)."""
 

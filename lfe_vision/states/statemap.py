@@ -31,13 +31,12 @@ import numpy as np
 from lfe_vision import fileformat
 from lfe_vision.actions import Action
 from lfe_vision.errors import ActionError, StateMapError
-from lfe_vision.features import Features
+from lfe_vision.features import N_FEATURES, Features
 from lfe_vision.jsonfile import read_json, write_json
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.transform import transform, transform_with_memory
 from lfe_vision.states.views import (
     KEY_NAMES,
-    VIEW_DIMS,
     VIEW_NAMES,
     dims_of_key,
     keys_of,
@@ -391,7 +390,7 @@ class StateMap:
             if not s.memory:
                 out.append(s)
                 continue
-            idx = [i for i, d in enumerate(s.dims) if d < len(VIEW_DIMS[0])]
+            idx = [i for i, d in enumerate(s.dims) if d < N_FEATURES]
             out.append(
                 State(
                     s.mean[idx],

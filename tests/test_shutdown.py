@@ -229,3 +229,35 @@ def test_spawn_pool_workers_die_when_the_parent_is_killed(tmp_path: Path) -> Non
             pass
         proc.wait()
         proc.stdout.close()
+
+
+LATE_SIGTERM = """
+import atexit, os, signal, sys, time
+from lfe_vision.tools import cli
+
+def late_sigterm():  # the command has ended and its status is decided: teardown is under way
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(5)
+    sys.stderr.write("teardown went on after SIGTERM\\n")
+
+if __name__ == "__main__":
+    atexit.register(late_sigterm)
+    sys.argv = ["lfe", *sys.argv[1:]]
+    cli.console_main()
+"""
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [(["dataset", "info", "no-such-dataset"], 2), (["dataset", "--help"], 0)],
+    ids=["error", "help"],
+)
+def test_sigterm_after_the_command_ended_exits_with_its_status(tmp_path, argv, expected) -> None:
+    """A SIGTERM during teardown neither kills the process by signal nor waits for teardown."""
+    script = tmp_path / "late.py"
+    script.write_text(LATE_SIGTERM)
+    res = subprocess.run(
+        [sys.executable, str(script), *argv], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert res.returncode == expected, res.stderr[-2000:]
+    assert "teardown went on" not in res.stderr and "Traceback" not in res.stderr

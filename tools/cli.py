@@ -13,8 +13,11 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import shlex
+import signal
 import sys
 
 #: Subcommand modules, in the order ``lfe --help`` lists them.
@@ -67,20 +70,61 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``lfe`` console script."""
+def console_main() -> None:
+    """The ``lfe`` console script: ``main``, with SIGTERM handled for the process's whole life.
+
+    While the command runs, SIGTERM ends it like Ctrl-C (status 130, resume hint). Once the
+    command has ended, its status is decided and its files are written: a SIGTERM then (during
+    the interpreter's teardown, which can take a second with native libraries loaded) ends the
+    process at once with that status instead of the default action's "killed by SIGTERM".
+    """
+    status: list[int | None] = [None]
+
+    def on_sigterm(signum, frame) -> None:
+        if status[0] is None:
+            raise KeyboardInterrupt(f"signal {signum}")
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, RuntimeError, ValueError):  # closed, or flushed by the main thread
+                pass
+        os._exit(status[0])
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        sys.exit(main(status=status))
+    except SystemExit as exc:  # also argparse's --help and usage errors, before any status
+        if status[0] is None:
+            status[0] = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+        raise
+
+
+def main(argv: list[str] | None = None, *, status: list[int | None] | None = None) -> int:
+    """Run ``lfe ARGV`` and return its exit status (the console script is ``console_main``).
+
+    ``status``: a one-item list the status is written into the moment it is known (the console
+    script's SIGTERM handler reads it); without it SIGTERM acts as Ctrl-C only while the command
+    runs, and the caller's handler is restored afterwards (``lfe`` run inside another program).
+    """
     from lfe_vision.errors import LfeError
     from sim_render.harness.shutdown import sigterm_as_interrupt
 
+    # SIGTERM (kill, a scheduler's stop) ends the command like Ctrl-C; the console script's
+    # handler does so already
+    during = sigterm_as_interrupt() if status is None else contextlib.nullcontext()
+    status = [None] if status is None else status
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     try:
-        with sigterm_as_interrupt():  # SIGTERM (kill, a scheduler's stop) ends it like Ctrl-C
-            return int(args.func(args) or 0)
+        with during:
+            status[0] = int(args.func(args) or 0)
+        return status[0]
     except LfeError as exc:
+        status[0] = 2
         print(f"lfe {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        status[0] = 130
         print(f"lfe {args.command}: interrupted", file=sys.stderr)
         again = resume_command(args.command, argv)
         if again is not None:
@@ -89,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         return 130
     except OSError as exc:  # a full disk, a read-only filesystem, ... during the command
+        status[0] = 2
         import errno
 
         writing = exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG)
@@ -100,4 +145,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -34,6 +34,7 @@ BAD = [
     (["build-states", "--out", "m.json", "--coverage-target", "nan"], "--coverage-target"),
     (["build-states", "--out", "m.json", "--coverage-samples", "0"], "--coverage-samples"),
     (["build-states", "--out", "m.json", "--max-split", "x"], "--max-split"),
+    (["build-states", "--out", "m.json", "--pilot", "0"], "--pilot"),
     (["replay", "--state-map", "m.json", "--episodes", "0"], "--episodes"),
     (["replay", "--state-map", "m.json", "--seed", "-1"], "--seed"),
     (["replay", "--state-map", "m.json", "--workers", "0"], "--workers"),

@@ -118,9 +118,10 @@ def test_search_steps_and_report(small_build):
     assert small_build.search_steps_ == sum(r.search_steps for r in rep) > 0
     assert 0.0 < small_build.coverage_ <= 1.0
     assert 0.0 < small_build.state_coverage_ <= 1.0
-    assert [r.coverage_steps > 0 for r in rep] == [
-        bool(r.states) or i == 0 for i, r in enumerate(rep)
-    ]
+    # A check runs after the first level and after every level that adds states (of those,
+    # only the episodes the new states change: it may cost nothing).
+    assert rep[0].coverage_steps > 0
+    assert all(r.coverage_steps == 0 for r in rep[1:] if not r.states)
     assert small_build.stopped_because_ in ("max_levels", "a level added nothing")
     assert small_build.state_map_.metadata["search_steps"] == small_build.search_steps_
 

@@ -93,6 +93,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         "levels whose starts the robot reached by driving or remembers nothing of "
         "(spun, detour, unseen, anywhere)",
     )
+    p.add_argument(
+        "--pilot",
+        type=positive_probability,
+        metavar="SHARE",
+        help="from level 2 on, run this share of a level's starts first and abandon the level "
+        "when none succeeds or their states lower the closed-loop success (default 1: no pilot)",
+    )
+    p.add_argument(
+        "--reuse-checks",
+        action=argparse.BooleanOptionalAction,
+        help="coverage checks rerun only the episodes the new states change (default: on; "
+        "the map and its figures are the same either way, docs/states.md)",
+    )
     p.add_argument("--policy", type=Path, help="JSON of PolicyConfig fields the trials verify with")
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")
     p.add_argument(

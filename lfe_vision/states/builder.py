@@ -76,10 +76,9 @@ same map as an uninterrupted one.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -90,6 +89,7 @@ from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.checkpoint import READ_ERRORS, Checkpoint
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_FEATURES
+from lfe_vision.jsonfile import as_json
 from lfe_vision.states import runner as proto
 from lfe_vision.states.boundary import BOUNDARIES, full_boundary
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
@@ -105,6 +105,8 @@ from lfe_vision.states.views import (
     views_of,
 )
 
+#: Seeds the trials of a level's starts after its pilot (``StateSpaceBuilder.pilot_share``).
+PILOT_SEED_OFFSET = 1_000_003
 MODES = ("paper", "split")
 COVERAGES = ("closed_loop", "states")
 START_KINDS = ("visible", "turned", "orbit", "spun", "detour", "return", "unseen", "anywhere")
@@ -194,6 +196,8 @@ class LevelReport:
     redrive_steps: int = 0
     trial_steps: int = 0
     verify_steps: int = 0
+    pilot_trials: int = 0
+    abandoned: bool = False
 
     def ledger(self) -> dict[str, Any]:
         """Where the level's search steps went; the four parts sum to ``search_steps``."""
@@ -201,6 +205,7 @@ class LevelReport:
             "level": self.level,
             "kind": self.kind,
             "kept": self.kept,
+            "abandoned": self.abandoned,
             "trials": self.trials,
             "trial_steps": self.trial_steps,
             "verify_steps": self.verify_steps,
@@ -210,6 +215,17 @@ class LevelReport:
             "coverage": self.coverage,
             "coverage_anywhere": self.coverage_anywhere,
         }
+
+
+@dataclass(frozen=True)
+class Pilot:
+    """What a level's pilot did: its trials, its coverage check's cost, and whether it gave up."""
+
+    trials: int = 0
+    check_steps: int = 0
+    abandoned: bool = False
+    why: str = ""
+    log: proto.EpisodeLog | None = None
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity ==
@@ -305,6 +321,8 @@ class StateSpaceBuilder:
         difficulty_schedule: tuple[tuple, ...] | None = None,
         coverage_samples: int = 100,
         memory: bool = False,
+        reuse_checks: bool = True,
+        pilot_share: float = 1.0,
         seed: int = 0,
         progress: Callable[[str], None] | None = None,
     ) -> None:
@@ -326,6 +344,8 @@ class StateSpaceBuilder:
         self.difficulty_schedule = difficulty_schedule
         self.coverage_samples = coverage_samples
         self.memory = memory
+        self.reuse_checks = reuse_checks
+        self.pilot_share = pilot_share
         self.seed = seed
         self.progress = progress
 
@@ -351,7 +371,9 @@ class StateSpaceBuilder:
                 raise ConfigError(f"{name} must be a positive int, got {v!r}")
         if not isinstance(self.memory, bool):
             raise ConfigError(f"memory must be true or false, got {self.memory!r}")
-        for name in ("coverage_target", "precision_target", "partial_precision"):
+        if not isinstance(self.reuse_checks, bool):
+            raise ConfigError(f"reuse_checks must be true or false, got {self.reuse_checks!r}")
+        for name in ("coverage_target", "precision_target", "partial_precision", "pilot_share"):
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
                 raise ConfigError(f"{name} must be in (0, 1], got {v!r}")
@@ -366,13 +388,14 @@ class StateSpaceBuilder:
             "mode boundary gaussian_quantile "
             "starts_per_level max_levels max_trial_steps verify coverage coverage_target "
             "precision_target partial_precision "
-            "min_points min_trials max_split reg difficulty_schedule coverage_samples seed"
+            "min_points min_trials max_split reg difficulty_schedule coverage_samples "
+            "reuse_checks pilot_share seed"
         ).split()
         d = {n: getattr(self, n) for n in names}
         if self.memory:  # recorded only when set, so maps without memory keep their metadata
             d["memory"] = True
         d["difficulty_schedule"] = [list(schedule_entry(e)) for e in self._schedule()]
-        return json.loads(json.dumps(d))  # JSON types
+        return as_json(d)
 
     def _schedule(self) -> tuple[tuple, ...]:
         """The start schedule: as given, else the default (``MEMORY_SCHEDULE`` with memory)."""
@@ -418,6 +441,7 @@ class StateSpaceBuilder:
         check_memory = runner.start_memory(check_starts) if self.memory else None
         reports: list[LevelReport] = []
         self._kept: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []
+        self._check_log: proto.EpisodeLog | None = None  # the last kept map's coverage check
         total_steps = 0
         coverage = 0.0
         score = -1.0  # pooled closed-loop success of the map so far (visible + anywhere)
@@ -439,45 +463,42 @@ class StateSpaceBuilder:
             partial = kind != "visible"
             driven = getattr(runner, "driven_steps", 0)
             starts = self._starts(runner, smap, level, kind, (lo, hi))
+            self._memory_level = self.memory and kind in MEMORY_KINDS
+            self._say(
+                f"level {level}: {len(starts) * N_ACTIONS} trials from {len(starts)} {kind} "
+                f"starts (difficulty {lo}-{hi})"
+            )
+            res, pilot = self._trials(runner, smap, level, starts, partial, check_starts, score)
             # Driving to a start counts: every period driven to look at the candidates, and
             # again for every further trial from a start that is used (each trial drives there
             # anew; the runner starts those trials from where the first drive ended).
-            redrive_steps = (N_ACTIONS - 1) * sum(_preroll(p) for p in starts)
+            used = starts[: len(res) // N_ACTIONS]
+            redrive_steps = (N_ACTIONS - 1) * sum(_preroll(p) for p in used)
             drive_steps = getattr(runner, "driven_steps", 0) - driven + redrive_steps
-            total_steps += drive_steps
-            tiled = [s for s in starts for _ in range(N_ACTIONS)]
-            actions = np.tile(np.arange(N_ACTIONS), len(starts))
-            self._say(
-                f"level {level}: {len(tiled)} trials from {len(starts)} {kind} starts "
-                f"(difficulty {lo}-{hi})"
-            )
-            res = runner.run(
-                tiled,
-                actions,
-                target=None if level == 1 else smap,
-                verify=self.verify and level > 1,
-                max_steps=self.max_trial_steps,
-                seed=self.seed * 104_729 + level,
-                partial=partial,
-            )
-            total_steps += res.search_steps
-            # States over memory only where the robot's memory is real: starts reached by
-            # driving or where it remembers nothing (placed starts carry only the sides).
-            self._memory_level = self.memory and kind in MEMORY_KINDS
-            states, counts, rejected = self._fit_level(res, smap, level, len(starts))
+            total_steps += drive_steps + res.search_steps
+            states, counts, rejected = self._fit_level(res, smap, level, len(used))
+            if pilot.abandoned:
+                rejected = rejected + [
+                    {"key": KEY_NAMES[st.key], "action": Action(st.action).name, "why": pilot.why}
+                    for st in states
+                ]
+                states = []
             before = list(smap.states)
             if states:
                 smap.add(states)
-            cov_steps, kept = 0, True
+            cov_steps, kept = pilot.check_steps, not pilot.abandoned
             cov_anywhere = reports[-1].coverage_anywhere if reports else 0.0
             level_score = None
             if self.coverage == "closed_loop":
                 if states or not reports:
-                    self._say(f"level {level}: coverage check, {len(check_starts)} episodes")
-                    scored, periods = runner.closed_loop(
-                        check_starts, smap, seed=self.seed * 104_729 + 50_000
+                    scored, periods, run_steps, log = self._coverage_check(
+                        runner, check_starts, smap, previous=pilot.log
                     )
-                    cov_steps = int(np.sum(periods))
+                    cov_steps += run_steps
+                    self._say(
+                        f"level {level}: coverage check, {len(check_starts)} episodes "
+                        f"({run_steps:,} periods run)"
+                    )
                     n_vis = len(feasible_starts)
                     level_score = float(np.mean(scored)) if len(scored) else 0.0
                     if states and level_score < score:
@@ -494,6 +515,7 @@ class StateSpaceBuilder:
                             float(np.mean(scored[n_vis:])) if len(scored) > n_vis else 0.0
                         )
                         score = level_score
+                        self._check_log = log
             if not kept:
                 rejected = rejected + [
                     {
@@ -509,7 +531,7 @@ class StateSpaceBuilder:
             geometric_ok = all(v >= self.coverage_target for v in view_cov.values())
             if self.coverage == "states":
                 coverage = min(view_cov.values())
-            total_steps += cov_steps
+            total_steps += cov_steps  # the pilot's check included
             rep = LevelReport(
                 level=level,
                 starts=len(starts),
@@ -537,6 +559,8 @@ class StateSpaceBuilder:
                 coverage_anywhere=cov_anywhere,
                 closed_loop_score=level_score,
                 kept=kept,
+                pilot_trials=pilot.trials,
+                abandoned=pilot.abandoned,
                 successes_by_action={
                     Action(a).name: int(res.success[res.actions == a].sum())
                     for a in range(N_ACTIONS)
@@ -568,19 +592,17 @@ class StateSpaceBuilder:
         stopped = self._stop_reason(reports)
         self._say(f"stopped: {stopped}")
         smap.metadata.update(
-            json.loads(
-                json.dumps(
-                    {
-                        "search_steps": int(total_steps),
-                        "stopped_because": stopped,
-                        "coverage": coverage,
-                        "coverage_measure": self.coverage,
-                        "state_coverage": reports[-1].state_coverage if reports else 0.0,
-                        "view_coverage": reports[-1].view_coverage if reports else {},
-                        "coverage_steps": sum(r.coverage_steps for r in reports),
-                        "levels": [asdict(r) for r in reports],
-                    }
-                )
+            as_json(
+                {
+                    "search_steps": int(total_steps),
+                    "stopped_because": stopped,
+                    "coverage": coverage,
+                    "coverage_measure": self.coverage,
+                    "state_coverage": reports[-1].state_coverage if reports else 0.0,
+                    "view_coverage": reports[-1].view_coverage if reports else {},
+                    "coverage_steps": sum(r.coverage_steps for r in reports),
+                    "levels": [asdict(r) for r in reports],
+                }
             )
         )
         self.state_map_ = smap
@@ -595,6 +617,86 @@ class StateSpaceBuilder:
         if checkpoint is not None:
             self._checkpoint(Path(checkpoint)).remove()
         return self
+
+    def _coverage_check(
+        self,
+        runner: proto.TrialRunner,
+        starts: list[Any],
+        smap: StateMap,
+        *,
+        previous: proto.EpisodeLog | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, int, proto.EpisodeLog | None]:
+        """The closed-loop coverage check: ``(scored, periods, periods run, log)``.
+
+        With ``reuse_checks`` and a runner that keeps logs (``closed_loop_log``), only the
+        episodes the new states would change are run; the others are the episodes of an
+        earlier check (``previous``, else the last kept map's) again, and cost nothing: nobody
+        acts.
+        """
+        seed = self.seed * 104_729 + 50_000
+        if self.reuse_checks and hasattr(runner, "closed_loop_log"):
+            previous = getattr(self, "_check_log", None) if previous is None else previous
+            log, ran = runner.closed_loop_log(starts, smap, seed=seed, previous=previous)
+            return log.scored, log.steps, int(log.steps[ran].sum()), log
+        scored, periods = runner.closed_loop(starts, smap, seed=seed)
+        return np.asarray(scored), np.asarray(periods), int(np.sum(periods)), None
+
+    def _trials(
+        self,
+        runner: proto.TrialRunner,
+        smap: StateMap,
+        level: int,
+        starts: list[Any],
+        partial: bool,
+        check_starts: list[Any],
+        score: float,
+    ) -> tuple[proto.TrialResults, Pilot]:
+        """One trial per (start, action) of the level, a pilot share of the starts first.
+
+        The pilot (``pilot_share`` of the starts, from level 2 on, with closed-loop coverage)
+        abandons the level when none of its trials succeeded, or when the states fitted on
+        it lower the closed-loop success of the map (the check the whole level would face);
+        otherwise the other starts' trials follow, and the level goes on as without a pilot.
+        """
+
+        def run(part: list[Any], seed: int) -> proto.TrialResults:
+            return runner.run(
+                [s for s in part for _ in range(N_ACTIONS)],
+                np.tile(np.arange(N_ACTIONS), len(part)),
+                target=None if level == 1 else smap,
+                verify=self.verify and level > 1,
+                max_steps=self.max_trial_steps,
+                seed=seed,
+                partial=partial,
+            )
+
+        seed = self.seed * 104_729 + level
+        k = int(np.ceil(self.pilot_share * len(starts)))
+        if level == 1 or self.coverage != "closed_loop" or k >= len(starts):
+            return run(starts, seed), Pilot()
+        res = run(starts[:k], seed)
+        pilot = Pilot(trials=len(res))
+        if not res.success.any():
+            why = f"its pilot ({len(res)} trials) had no success"
+            self._say(f"level {level}: {why}: abandoned")
+            return res, replace(pilot, abandoned=True, why=why)
+        n_kept = len(self._kept)
+        states, _, _ = self._fit_level(res, smap, level, k)
+        del self._kept[n_kept:]  # a trial fit: its positives are not kept
+        if states:
+            scored, _, steps, log = self._coverage_check(
+                runner, check_starts, StateMap([*smap.states, *states], smap.metadata)
+            )
+            pilot = replace(pilot, check_steps=steps, log=log)
+            if float(np.mean(scored)) < score:
+                why = (
+                    f"its pilot's states ({len(res)} trials) lowered the closed-loop success "
+                    f"({float(np.mean(scored)):.1%} < {score:.1%})"
+                )
+                self._say(f"level {level}: {why}: abandoned")
+                return res, replace(pilot, abandoned=True, why=why)
+        rest = run(starts[k:], seed + PILOT_SEED_OFFSET)
+        return proto.TrialResults.concat(res, rest), pilot
 
     @staticmethod
     def _next_index(rep: LevelReport, schedule: list[tuple[str, float, float]]) -> int:
@@ -644,7 +746,7 @@ class StateSpaceBuilder:
         return Checkpoint(
             path,
             format="lfe-build-checkpoint",
-            version=2,
+            version=3,
             settings={"builder": self.params()},
             ignore=("max_levels",),
             what="build checkpoint",
@@ -671,6 +773,9 @@ class StateSpaceBuilder:
             "levels": kept.levels,
             "keys": kept.keys,
         }
+        check_log = getattr(self, "_check_log", None)
+        if check_log is not None:
+            arrays.update(check_log.arrays("check_"))
         state = {
             "state_map": smap.to_dict(),
             "levels": [asdict(r) for r in reports],
@@ -692,11 +797,13 @@ class StateSpaceBuilder:
             reports = [LevelReport(**r) for r in doc["levels"]]
             vec, act, lev, key = (arrays[k] for k in ("vectors", "actions", "levels", "keys"))
             steps, cov, finished = int(doc["search_steps"]), float(doc["coverage"]), doc["finished"]
+            check_log = proto.EpisodeLog.from_arrays(arrays, "check_")
         except READ_ERRORS as exc:
             raise ckpt.unreadable(exc) from None
         self._kept = [
             (vec[lev == lv], act[lev == lv], int(lv), key[lev == lv]) for lv in np.unique(lev)
         ]
+        self._check_log = check_log
         return smap, reports, steps, cov, finished
 
     def _starts(

@@ -63,12 +63,110 @@ class TrialResults:
         """Control periods spent by all trials (the paper's search time)."""
         return int(self.steps.sum() + self.verify_steps.sum())
 
+    @classmethod
+    def concat(cls, first: TrialResults, second: TrialResults) -> TrialResults:
+        """The trials of ``first`` then those of ``second`` as one batch."""
+
+        def join(a: np.ndarray | None, b: np.ndarray | None, rows_a: int, rows_b: int, fill):
+            if a is None and b is None:
+                return None
+            a = np.full(rows_a, fill) if a is None else a
+            b = np.full(rows_b, fill) if b is None else b
+            return np.concatenate([a, b])
+
+        na, nb = len(first.vectors), len(second.vectors)
+        memory = None
+        if first.memory is not None or second.memory is not None:
+            width = (first.memory if first.memory is not None else second.memory).shape[1]
+            memory = np.concatenate(
+                [
+                    np.full((na, width), np.nan) if first.memory is None else first.memory,
+                    np.full((nb, width), np.nan) if second.memory is None else second.memory,
+                ]
+            )
+        return cls(
+            np.concatenate([first.actions, second.actions]),
+            np.concatenate([first.outcome, second.outcome]),
+            np.concatenate([first.steps, second.steps]),
+            np.concatenate([first.verify_steps, second.verify_steps]),
+            np.concatenate([first.offsets, second.offsets[1:] + first.offsets[-1]]),
+            np.concatenate([first.vectors, second.vectors]).reshape(-1, first.vectors.shape[1]),
+            join(first.ball_side, second.ball_side, na, nb, 0),
+            join(first.goal_side, second.goal_side, na, nb, 0),
+            memory,
+        )
+
     def trial_index(self) -> np.ndarray:
         """Trial number of every row of ``vectors``."""
         return np.repeat(np.arange(len(self.actions)), np.diff(self.offsets))
 
     def __len__(self) -> int:
         return len(self.actions)
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
+class EpisodeLog:
+    """What a batch of episodes saw and did, period by period (a runner's ``closed_loop_log``).
+
+    ``seen`` (T, n, 5): the features the policy was given (after the sensor delay);
+    ``actions`` (T, n): what it chose; ``active`` (T, n): which episodes were still running
+    (their actions moved the robot); ``scored`` and ``steps`` (n,): whether each episode
+    scored, and in how many periods it ended.
+    Enough to tell, without running them again, which episodes another policy would have
+    driven the same way (``sim_render.harness.policy_eval.same_course``).
+    """
+
+    seen: np.ndarray
+    actions: np.ndarray
+    active: np.ndarray
+    scored: np.ndarray
+    steps: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.scored)
+
+    def arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """The log as named arrays (for an NPZ checkpoint); ``from_arrays`` reads them back."""
+        return {
+            f"{prefix}{k}": getattr(self, k)
+            for k in ("seen", "actions", "active", "scored", "steps")
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], prefix: str) -> EpisodeLog | None:
+        """The log saved by ``arrays`` (None when the arrays hold none)."""
+        if f"{prefix}scored" not in arrays:
+            return None
+        return cls(
+            *(
+                np.asarray(arrays[f"{prefix}{k}"])
+                for k in ("seen", "actions", "active", "scored", "steps")
+            )
+        )
+
+    @classmethod
+    def merge(cls, base: EpisodeLog, rows: np.ndarray, part: EpisodeLog) -> EpisodeLog:
+        """``base`` with the episodes ``rows`` replaced by those of ``part`` (in that order)."""
+        t = max(len(base.seen), len(part.seen))
+
+        def pad(a: np.ndarray, fill) -> np.ndarray:
+            extra = np.full((t - len(a), *a.shape[1:]), fill, dtype=a.dtype)
+            return np.concatenate([a, extra]) if len(extra) else a.copy()
+
+        seen, actions, active = (
+            pad(base.seen, np.nan),
+            pad(base.actions, 0),
+            pad(base.active, False),
+        )
+        p_seen, p_actions, p_active = (
+            pad(part.seen, np.nan),
+            pad(part.actions, 0),
+            pad(part.active, False),
+        )
+        seen[:, rows], actions[:, rows], active[:, rows] = p_seen, p_actions, p_active
+        scored, steps = base.scored.copy(), base.steps.copy()
+        scored[rows], steps[rows] = part.scored, part.steps
+        return cls(seen, actions, active, scored, steps)
 
 
 class TrialRunner(Protocol):

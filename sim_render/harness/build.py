@@ -32,6 +32,8 @@ PARAMS = {
     "coverage_target": "coverage_target",
     "coverage_samples": "coverage_samples",
     "memory": "memory",
+    "pilot": "pilot_share",
+    "reuse_checks": "reuse_checks",
 }
 
 
@@ -158,5 +160,7 @@ def format_build(summary: dict) -> str:
             f"{lv['search_steps']:,} steps (trials {lv.get('trial_steps', 0):,}, verification "
             f"{lv.get('verify_steps', 0):,}, checks {lv['coverage_steps']:,}, driving "
             f"{lv.get('drive_steps', 0):,})"
+            + (" abandoned after its pilot" if lv.get("abandoned") else "")
+            + ("" if lv.get("kept", True) else " not kept")
         )
     return "\n".join(lines)

@@ -32,11 +32,13 @@ from sim_render.harness.protocol import HELD_OUT_EPISODES, HELD_OUT_SEED
 from sim_render.harness.provenance import provenance
 
 #: Builder variants: name -> (label, builder keyword arguments beyond the defaults).
+#: Both run every coverage-check episode (``reuse_checks`` False), as the builder did when the
+#: committed study was measured: the same maps, and the search steps it reports.
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    "memoryless": ("the builder's defaults (no memory)", {}),
+    "memoryless": ("the builder's defaults (no memory)", {"reuse_checks": False}),
     "memory": (
         "states over memory in the levels after the default's placed ones (MEMORY_SCHEDULE)",
-        {"memory": True, "max_levels": 16},
+        {"memory": True, "max_levels": 16, "reuse_checks": False},
     ),
 }
 #: The builder seeds every variant is built with.

@@ -372,6 +372,51 @@ class FastTrialRunner:
         )
         return res["outcome"] == int(Outcome.SCORED), res["steps"]
 
+    def closed_loop_log(
+        self,
+        starts: list[Placement],
+        target: StateMap,
+        *,
+        seed: int = 0,
+        previous: proto.EpisodeLog | None = None,
+    ) -> tuple[proto.EpisodeLog, np.ndarray]:
+        """``closed_loop`` with a record, running only the episodes ``target`` would change.
+
+        ``previous``: the log of another map's episodes from the same ``starts`` and ``seed``
+        (the last check's). An episode along which ``target``'s controller would choose every
+        logged action (``policy_eval.same_course``) is that episode again, so it is not run;
+        the others are, from rest, in full. Returns the log of ``target``'s episodes and which
+        of them were run (the robot acted: search). Without noise-free exact observations
+        (feature noise, perception of frames) every episode is run.
+        """
+        from sim_render.harness.policy_eval import (  # it imports this module
+            episode_seeds,
+            run_policy_fast,
+            same_course,
+        )
+
+        n = len(starts)
+        replayable = type(self).observe is FastTrialRunner.observe and self.noise.is_zero
+        if previous is not None and replayable and len(previous) == n:
+            rerun = ~same_course(MapPolicy(target, self.policy_config), previous, starts)
+        else:
+            previous, rerun = None, np.ones(n, dtype=bool)
+        rows = np.flatnonzero(rerun)
+        if not len(rows):
+            return previous, rerun
+        res = run_policy_fast(
+            MapPolicy(target, self.policy_config),
+            [starts[i] for i in rows],
+            config=self.config,
+            seed=seed,
+            sim=self.sim,
+            observe=lambda rng: self.observe(rng, np.flatnonzero(self.sim.active)),
+            world_seeds=episode_seeds(seed, n)[rows],
+            record=True,
+        )
+        log = res["log"] if previous is None else proto.EpisodeLog.merge(previous, rows, res["log"])
+        return log, rerun
+
     def observe(self, rng: np.random.Generator, rows: np.ndarray) -> np.ndarray:
         """Current (noisy) features of the worlds ``rows``; NaN for the others."""
         out = np.full((self.sim.n, N_FEATURES), np.nan)
@@ -557,6 +602,51 @@ class RenderedTrialRunner(FastTrialRunner):
         self._renderer = Renderer(self.sim.model, self.config)
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._mujoco = mujoco
+
+    def closed_loop_log(
+        self,
+        starts: list[Placement],
+        target: StateMap,
+        *,
+        seed: int = 0,
+        previous: proto.EpisodeLog | None = None,
+    ) -> tuple[proto.EpisodeLog, np.ndarray]:
+        """``closed_loop`` with a record, running only the episodes ``target`` would change.
+
+        ``previous``: the log of another map's episodes from the same ``starts`` and ``seed``
+        (the last check's). An episode along which ``target``'s controller would choose every
+        logged action (``policy_eval.same_course``) is that episode again, so it is not run;
+        the others are, from rest, in full. Returns the log of ``target``'s episodes and which
+        of them were run (the robot acted: search). Without noise-free exact observations
+        (feature noise, perception of frames) every episode is run.
+        """
+        from sim_render.harness.policy_eval import (  # it imports this module
+            episode_seeds,
+            run_policy_fast,
+            same_course,
+        )
+
+        n = len(starts)
+        replayable = type(self).observe is FastTrialRunner.observe and self.noise.is_zero
+        if previous is not None and replayable and len(previous) == n:
+            rerun = ~same_course(MapPolicy(target, self.policy_config), previous, starts)
+        else:
+            previous, rerun = None, np.ones(n, dtype=bool)
+        rows = np.flatnonzero(rerun)
+        if not len(rows):
+            return previous, rerun
+        res = run_policy_fast(
+            MapPolicy(target, self.policy_config),
+            [starts[i] for i in rows],
+            config=self.config,
+            seed=seed,
+            sim=self.sim,
+            observe=lambda rng: self.observe(rng, np.flatnonzero(self.sim.active)),
+            world_seeds=episode_seeds(seed, n)[rows],
+            record=True,
+        )
+        log = res["log"] if previous is None else proto.EpisodeLog.merge(previous, rows, res["log"])
+        return log, rerun
 
     def observe(self, rng: np.random.Generator, rows: np.ndarray) -> np.ndarray:
         """Perceived features of the ``rows`` worlds (NaN elsewhere)."""

@@ -1,0 +1,171 @@
+"""Search spent where it pays: coverage checks that rerun only what changed, a level's pilot.
+
+A coverage check after a level reruns only the episodes whose course the new states change
+(``FastTrialRunner.closed_loop_log``): checked against full runs of the same map (same
+outcomes, periods and logs, fewer episodes run, every period run recounted in the simulator)
+and, in a build, against a build without reuse (the same map, the same coverage figures,
+fewer periods). A level's pilot abandons a level that can add nothing after a quarter of its
+trials, and a level whose pilot succeeds goes on to all of its trials.
+"""
+
+import numpy as np
+import pytest
+from conftest import count_stepped
+
+from lfe_vision.actions import N_ACTIONS, Action
+from lfe_vision.control import PolicyConfig
+from lfe_vision.states import runner as proto
+from lfe_vision.states.builder import StateSpaceBuilder
+from lfe_vision.states.statemap import StateMap
+
+NAN = np.nan
+SMALL = dict(
+    starts_per_level=12,
+    max_levels=3,
+    min_points=10,
+    min_trials=2,
+    coverage_samples=20,
+    coverage_target=1.0,
+    difficulty_schedule=(("visible", 0, 0.4), ("visible", 0, 1), ("turned", 0, 0.5)),
+)
+
+
+@pytest.fixture(scope="module")
+def runner():
+    from sim_render.harness.runners import FastTrialRunner
+
+    r = FastTrialRunner()
+    yield r
+    r.close()
+
+
+@pytest.fixture(scope="module")
+def small_build(runner):
+    return StateSpaceBuilder(**SMALL).fit(runner)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
+
+
+def test_a_reused_check_equals_a_full_run_of_the_new_map(runner, small_build):
+    smap = small_build.state_map_
+    assert len(set(smap.levels)) >= 2, "the build should give states of several levels"
+    first = StateMap([s for s in smap.states if s.level == min(smap.levels)], smap.metadata)
+    starts = runner.starts(40, seed=5, difficulty=(0.0, 1.0), kind="visible")
+    starts += runner.starts(40, seed=6, difficulty=(0.0, 1.0), kind="anywhere")
+    old, ran_old = runner.closed_loop_log(starts, first, seed=3)
+    assert ran_old.all()  # nothing to reuse: every episode runs
+    scored, steps = runner.closed_loop(starts, smap, seed=3)
+    full, _ = runner.closed_loop_log(starts, smap, seed=3)
+    stepped = count_stepped(runner)
+    try:
+        reused, ran = runner.closed_loop_log(starts, smap, seed=3, previous=old)
+    finally:
+        del runner.sim.step  # the counting wrapper is an instance attribute
+    np.testing.assert_array_equal(reused.scored, scored)
+    np.testing.assert_array_equal(reused.steps, steps)
+    # The same course, period by period, while each episode ran (after its end what the
+    # policy would do no longer moves anything).
+    np.testing.assert_array_equal(reused.active, full.active)
+    on = full.active
+    assert _same(reused.seen[on], full.seen[on])
+    np.testing.assert_array_equal(reused.actions[on], full.actions[on])
+    assert 0 < ran.sum() < len(starts), "some episodes change course, not all"
+    assert sum(stepped) == int(steps[ran].sum())  # only the rerun episodes moved the robot
+    # An episode reused is one whose course the new map leaves alone.
+    same = ~ran
+    assert (reused.steps[same] == old.steps[same]).all()
+    assert (reused.scored[same] == old.scored[same]).all()
+
+
+def test_a_build_reusing_its_checks_gives_the_same_map_for_fewer_periods(runner, small_build):
+    plain = StateSpaceBuilder(**SMALL, reuse_checks=False).fit(runner)
+    a, b = small_build, plain
+    assert [s.to_dict() for s in a.state_map_.states] == [s.to_dict() for s in b.state_map_.states]
+    for ra, rb in zip(a.report_, b.report_, strict=True):
+        assert (ra.coverage, ra.coverage_anywhere, ra.kept) == (
+            rb.coverage,
+            rb.coverage_anywhere,
+            rb.kept,
+        )
+        assert ra.coverage_steps <= rb.coverage_steps
+    assert a.coverage_steps_ < b.coverage_steps_
+    assert a.search_steps_ == b.search_steps_ - (b.coverage_steps_ - a.coverage_steps_)
+
+
+# -- the pilot, on constructed trials ------------------------------------------------------------
+class _LevelRunner:
+    """Made-up trials: FF scores from every start of level 1; later levels as ``later`` says.
+
+    ``later="nothing"``: every trial fails (a level that can add nothing); ``"works"``: the
+    trials of BF succeed from every start, with vectors in a cluster of their own.
+    """
+
+    policy_config = PolicyConfig()
+
+    def __init__(self, later: str) -> None:
+        self.later = later
+        self.trials_asked: list[int] = []
+        self.checks = 0
+
+    def starts(self, n, *, seed, difficulty, kind):
+        return list(range(n))
+
+    def start_vectors(self, starts):
+        return np.full((len(starts), 5), NAN)
+
+    def start_sides(self, starts):
+        return np.zeros(len(starts), int), np.zeros(len(starts), int)
+
+    def closed_loop(self, starts, target, *, seed):
+        self.checks += 1
+        n = len(starts)  # more states, more scored: a level is kept when it adds states
+        return np.arange(n) < min(n, 2 * len(target)), np.full(n, 10)
+
+    def run(self, starts, actions, *, target, verify, max_steps, seed, partial):
+        self.trials_asked.append(len(starts))
+        rng = np.random.default_rng(seed)
+        n, rows = len(starts), 6
+        level_one = target is None
+        win = Action.FF if level_one else Action.BF
+        centre = (
+            np.array([30.0, 0.0, 100.0, 0.0, 0.0])
+            if level_one
+            else np.array([10.0, 80.0, 40.0, -90.0, 0.3])
+        )
+        ok = (actions == int(win)) & (level_one or self.later == "works")
+        vectors = centre * (1 + 0.05 * rng.standard_normal((n * rows, 5)))
+        return proto.TrialResults(
+            actions=np.asarray(actions),
+            outcome=np.where(ok, proto.OK, proto.FAILED),
+            steps=np.full(n, rows),
+            verify_steps=np.zeros(n, dtype=np.int64),
+            offsets=np.arange(n + 1) * rows,
+            vectors=vectors,
+        )
+
+
+@pytest.mark.parametrize("later", ["nothing", "works"])
+def test_a_pilot_abandons_only_a_level_that_adds_nothing(later):
+    runner = _LevelRunner(later)
+    b = StateSpaceBuilder(
+        starts_per_level=40, max_levels=2, min_points=10, min_trials=3, coverage_samples=5,
+        pilot_share=0.25,
+        difficulty_schedule=(("visible", 0, 1),),
+    ).fit(runner)  # fmt: skip
+    full = 40 * N_ACTIONS
+    assert runner.trials_asked[0] == full  # level 1 has no pilot: nothing to compare with
+    second = b.report_[1]
+    if later == "nothing":
+        assert runner.trials_asked[1:] == [full // 4]  # a quarter, then no more
+        assert second.abandoned and not second.kept and second.trials == full // 4
+        assert second.states == [] and len(b.state_map_) == 1
+    else:
+        assert sum(runner.trials_asked[1:]) == full  # the pilot's trials and the rest's
+        assert not second.abandoned and second.kept and second.trials == full
+        assert [s["action"] for s in second.states] == ["BF"]
+    ledger = second.ledger()
+    parts = ("trial_steps", "verify_steps", "coverage_steps", "drive_steps")
+    assert sum(ledger[k] for k in parts) == ledger["search_steps"]
+    assert b.search_steps_ == sum(r.search_steps for r in b.report_)

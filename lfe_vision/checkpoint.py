@@ -42,7 +42,7 @@ import numpy as np
 
 from lfe_vision.errors import ConfigError, LfeError, StateMapError
 from lfe_vision.fileformat import check_header
-from lfe_vision.jsonfile import atomic_path, json_default, read_json, write_json
+from lfe_vision.jsonfile import as_json, atomic_path, json_default, read_json, write_json
 
 #: What reading a damaged checkpoint raises (truncated zip, bad JSON, missing keys ...).
 READ_ERRORS = (OSError, KeyError, TypeError, ValueError, EOFError, zipfile.BadZipFile)
@@ -83,11 +83,6 @@ def signals_deferred() -> Iterator[None]:
             signal.signal(sig, handler)
         if held:
             signal.raise_signal(held[0])
-
-
-def as_json(obj: Any) -> Any:
-    """``obj`` as it reads back from JSON (tuples as lists, NumPy values as Python ones)."""
-    return json.loads(json.dumps(obj, default=json_default))
 
 
 def differences(

@@ -74,6 +74,31 @@ def write_figure(fig: Any, path: str | Path, **savefig: Any) -> Path:
     return path
 
 
+def as_json(obj: Any, *, strict: bool = False) -> Any:
+    """``obj`` as it reads back from JSON (the one numpy-to-JSON conversion).
+
+    NumPy values become Python ones, tuples lists, keys strings; with ``strict``, NaN and
+    infinities become None (what strict JSON can hold). ``json_default`` is the same for
+    ``json.dumps``.
+    """
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): as_json(v, strict=strict) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [as_json(v, strict=strict) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return None if strict and not np.isfinite(value) else value
+    if obj is None or isinstance(obj, (int, str)):
+        return obj
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
 def json_default(x: Any) -> Any:
     """``json.dumps(default=...)`` for NumPy values: arrays as lists, scalars as numbers."""
     import numpy as np

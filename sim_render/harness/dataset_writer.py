@@ -73,6 +73,7 @@ from lfe_vision.dataset.format import (
 from lfe_vision.errors import ConfigError, DatasetError, RenderError
 from lfe_vision.features import FEATURE_NAMES, SideTracker
 from lfe_vision.fileformat import check_header
+from lfe_vision.jsonfile import as_json
 from lfe_vision.outputs import DIR_LOCK, locks_outputs
 from lfe_vision.progress import EpisodeProgress
 from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
@@ -146,7 +147,7 @@ def dataset_metadata(
         "description": recipe.description,
         "seed": recipe.seed,
         "recipe": recipe.to_dict(),
-        "scene_config": json.loads(json.dumps(config.to_dict())),
+        "scene_config": as_json(config.to_dict()),
         "camera": {
             "focal_px": intr.focal_px,
             "width": intr.width,

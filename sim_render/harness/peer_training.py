@@ -56,7 +56,7 @@ from lfe_vision.baselines.qlearning import search_time
 from lfe_vision.checkpoint import READ_ERRORS, Checkpoint
 from lfe_vision.errors import ConfigError, LfeError, StateMapError
 from lfe_vision.evaluation import summarize_episodes
-from lfe_vision.jsonfile import write_json
+from lfe_vision.jsonfile import as_json, write_json
 from lfe_vision.outputs import locks_outputs
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
@@ -594,21 +594,8 @@ def train_peer(
         report["held_out"] = held_out(model, config, scene, episodes=test_episodes, threads=threads)
     report["config"] = config.to_dict()
     report["path"] = str(out / "policy.json")
-    report = json_safe(report)
+    report = as_json(report, strict=True)
     policy = PeerPolicy.from_model(model, config.to_dict(), report=report)
     policy.save(out / "policy.json")
     write_json(out / "report.json", report, indent=2, allow_nan=False)
     return report
-
-
-def json_safe(obj: Any) -> Any:
-    """``obj`` with numpy scalars and arrays as Python values and NaN or inf as None."""
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, (np.integer, np.bool_)):
-        return obj.item()
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if np.isfinite(obj) else None
-    return obj

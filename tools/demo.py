@@ -54,7 +54,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=default_of(run_demo, "record"),
         help="episodes to record",
     )
-    p.add_argument("--no-table", action="store_true", help="skip step 4 (Table 1, small)")
+    p.add_argument(
+        "--memory",
+        action=argparse.BooleanOptionalAction,
+        default=default_of(run_demo, "memory"),
+        help="also build and replay a map with states over memory (step 2)",
+    )
+    p.add_argument("--no-table", action="store_true", help="skip step 5 (Table 1, small)")
     p.set_defaults(func=main)
 
 
@@ -67,6 +73,7 @@ def main(args: argparse.Namespace) -> int:
         levels=args.levels,
         episodes=args.episodes,
         record=args.record,
+        memory=args.memory,
         table=not args.no_table,
         say=lambda s: print(s, file=sys.stderr, flush=True),
     )

@@ -1,6 +1,7 @@
 """The whole pipeline at a small scale on the default scene (``lfe demo``, ``make demo``).
 
-Build a state map (``harness.build``), replay it with vision in the loop from held-out
+Build a state map (``harness.build``) and one with states over memory (``memory=True``, what
+left the view: ``lfe_vision.memory``), replay both with vision in the loop from held-out
 ``visible`` and ``anywhere`` placements (``harness.replay``), record the first episodes and
 write the first one's onboard frames as PNGs, then Table 1 at the small scale
 (``harness.reproduce``).
@@ -13,6 +14,12 @@ from pathlib import Path
 
 from lfe_vision.outputs import locks_outputs
 
+#: Levels of the demo's build over memory (``MEMORY_SCHEDULE`` has 15 entries; the memory
+#: study's setting) and its starts per level: a small scale (the full one takes minutes more;
+#: its measured figures are docs/results.md's "Memory").
+MEMORY_LEVELS = 16
+MEMORY_STARTS = 30
+
 
 @locks_outputs(out="dir")
 def run_demo(
@@ -23,6 +30,7 @@ def run_demo(
     levels: int | None = None,
     episodes: int = 40,
     record: int = 2,
+    memory: bool = True,
     table: bool = True,
     say=print,
 ) -> dict:
@@ -36,7 +44,7 @@ def run_demo(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    say("1/4 building a state map (the builder's defaults where not given)")
+    say("1/5 building a state map (the builder's defaults where not given)")
     built = build(
         out / "state_map.json",
         starts=starts,
@@ -48,17 +56,40 @@ def run_demo(
         f"    {built['n_states']} states {built['views']}, {built['search_steps']:,} search "
         f"steps, coverage {built['coverage']:.1%}, stopped: {built['stopped_because']}"
     )
-    summaries = {}
-    for kind in ("visible", "anywhere"):
-        say(f"2/4 replaying {episodes} {kind} episodes with vision in the loop")
-        summaries[kind] = replay(
-            out / "state_map.json",
-            episodes=episodes,
-            placements=kind,
-            progress=lambda d, n: say(f"    {d}/{n} episodes"),
+    maps = {"memoryless": out / "state_map.json"}
+    memory_built = None
+    if memory:
+        say(
+            f"2/5 building a state map over memory at a small scale ({starts or MEMORY_STARTS} "
+            "starts per level; MEMORY_SCHEDULE: driven and unseen starts)"
         )
-        summaries[kind].pop("episodes_detail")
-    say(f"3/4 recording {record} episodes")
+        maps["memory"] = out / "state_map_memory.json"
+        memory_built = build(
+            maps["memory"],
+            starts=starts or MEMORY_STARTS,
+            max_levels=levels or MEMORY_LEVELS,
+            seed=seed,
+            memory=True,
+            progress=lambda s: say("    " + s),
+        )
+        say(
+            f"    {memory_built['n_states']} states {memory_built['views']}, "
+            f"{memory_built['search_steps']:,} search steps"
+        )
+    replays: dict[str, dict] = {}
+    for name, path in maps.items():
+        replays[name] = {}
+        for kind in ("visible", "anywhere"):
+            say(f"3/5 replaying the {name} map: {episodes} {kind} episodes, vision in the loop")
+            replays[name][kind] = replay(
+                path,
+                episodes=episodes,
+                placements=kind,
+                progress=lambda d, n: say(f"    {d}/{n} episodes"),
+            )
+            replays[name][kind].pop("episodes_detail")
+    summaries = replays["memoryless"]
+    say(f"4/5 recording {record} episodes")
     smap = StateMap.load(out / "state_map.json")
     rrd = record_episodes(smap, out / "replay.rrd", episodes=record, seed=HELD_OUT_SEED)
     frames = out / "frames"
@@ -67,7 +98,7 @@ def run_demo(
     if table:
         from sim_render.harness.reproduce import reproduce
 
-        say("4/4 Table 1 at the small scale (every method, vision in the loop)")
+        say("5/5 Table 1 at the small scale (every method, vision in the loop)")
         table1 = reproduce(
             out / "reproduce", scale="small", restart=True, say=lambda s: say("    " + s)
         )
@@ -79,6 +110,16 @@ def run_demo(
         "search_steps": built["search_steps"],
         "views": built["views"],
         "replay": summaries,
+        "memory": None
+        if memory_built is None
+        else {
+            "state_map": str(maps["memory"]),
+            "n_states": memory_built["n_states"],
+            "starts": starts or MEMORY_STARTS,
+            "search_steps": memory_built["search_steps"],
+            "views": memory_built["views"],
+            "replay": replays["memory"],
+        },
         "rrd": str(rrd),
         "frames": n_frames,
         "frames_dir": str(frames),
@@ -120,6 +161,20 @@ def format_demo(res: dict) -> str:
             f"{r['success_rate']:.1%} (95% CI {lo:.1%}-{hi:.1%}); periods: state "
             f"{r['state_share']:.1%}, hold {r['hold_share']:.1%}, rule {r['fallback_share']:.1%}; "
             f"failures {r['failure_causes'] or 'none'}"
+        )
+    mem = res.get("memory")
+    if mem is not None:
+        lines.append(
+            f"state map over memory ({mem['starts']} starts per level): {mem['n_states']} "
+            f"states {mem['views']}, {mem['search_steps']:,} search steps -> {mem['state_map']}"
+        )
+        lines.append(
+            "success with vision in the loop, without / with memory: "
+            + "; ".join(
+                f"{kind} {res['replay'][kind]['success_rate']:.1%} / "
+                f"{mem['replay'][kind]['success_rate']:.1%}"
+                for kind in res["replay"]
+            )
         )
     lines.append(
         f"recording: {res['rrd']} (view with: rerun {res['rrd']}); "

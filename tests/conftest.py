@@ -82,6 +82,15 @@ def renderer(sim: SoccerSim):
     r.close()
 
 
+def tree_bytes(root: Path) -> dict[str, bytes]:
+    """Every file under ``root`` by its relative path: the bytes a byte-identical tree repeats."""
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
 def count_stepped(runner) -> list[int]:
     """Make ``runner.sim.step`` record how many worlds each call steps; the list it fills.
 

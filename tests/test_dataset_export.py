@@ -8,7 +8,6 @@ Needs the ``[export]`` extra (``make test-export``).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from conftest import tree_bytes
 
 from lfe_vision.actions import Action
 from lfe_vision.dataset import OUTCOME_NAMES, Dataset
@@ -39,14 +39,6 @@ LEROBOT_DEFAULT_FEATURES = {
     "index": "int64",
     "task_index": "int64",
 }
-
-
-def _tree(root: Path) -> dict[str, str]:
-    return {
-        p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(root.rglob("*"))
-        if p.is_file()
-    }
 
 
 def _export(fmt: str, out: Path) -> dict:
@@ -156,7 +148,7 @@ def test_coco_carries_actions_outcomes_and_features(coco_dir, source):
 
 def test_coco_export_is_deterministic(coco_dir, tmp_path):
     _export("coco", tmp_path / "again")
-    assert _tree(tmp_path / "again") == _tree(coco_dir)
+    assert tree_bytes(tmp_path / "again") == tree_bytes(coco_dir)
 
 
 # --- LeRobot ---------------------------------------------------------------------------------
@@ -280,7 +272,7 @@ def test_lerobot_episodes_tasks_and_stats(lerobot_dir, source, tmp_path):
 
 def test_lerobot_export_is_deterministic(lerobot_dir, tmp_path):
     _export("lerobot", tmp_path / "again")
-    assert _tree(tmp_path / "again") == _tree(lerobot_dir)
+    assert tree_bytes(tmp_path / "again") == tree_bytes(lerobot_dir)
 
 
 def test_lerobot_data_files_roll_over_and_still_read_whole(source, tmp_path):
@@ -318,7 +310,7 @@ def test_a_killed_exports_leftover_is_replaced(tmp_path, coco_dir):
     (tmp_path / "out.new" / "annotations.json").write_text("{}")  # a killed run's staging
     _export("coco", tmp_path / "out")
     assert not (tmp_path / "out.new").exists()
-    assert _tree(tmp_path / "out") == _tree(coco_dir)
+    assert tree_bytes(tmp_path / "out") == tree_bytes(coco_dir)
 
 
 def test_a_damaged_source_is_refused_before_anything_is_written(tmp_path):

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import tree_bytes
 
 from lfe_vision.dataset import OUTCOME_NAMES, SEGMENTATION_LABELS, Dataset, verify_dataset
 from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
@@ -44,14 +45,6 @@ def small_recipe(**change) -> Recipe:
     }
     values.update(change)
     return Recipe.from_dict(values)
-
-
-def tree_bytes(root: Path) -> dict[str, bytes]:
-    return {
-        p.relative_to(root).as_posix(): p.read_bytes()
-        for p in sorted(root.rglob("*"))
-        if p.is_file()
-    }
 
 
 @pytest.fixture(scope="module")

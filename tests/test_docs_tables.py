@@ -199,7 +199,7 @@ def test_committed_results_record_the_command_and_commit_that_wrote_them():
     for path in sorted(RESULTS.glob("*.json")):
         prov = json.loads(path.read_text())["provenance"]
         assert prov["command"].startswith("lfe "), path
-        assert len(prov["commit"]) == 40 and int(prov["commit"], 16) >= 0, path
+        assert re.fullmatch(r"[0-9a-f]{40}", prov["commit"]), path
 
 
 def test_learning_curves_are_drawn_from_every_learned_row():

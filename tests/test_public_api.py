@@ -35,8 +35,10 @@ def test_the_names_a_user_builds_with_import_from_the_top():
     for name in lfe_vision.__all__:
         assert getattr(lfe_vision, name) is not None
     assert PerceptionConfig().to_dict()["format"]
-    assert isinstance(PolicyConfig(), PolicyConfig) and len(StateMap()) == 0
-    assert Features().vector().shape == (5,) and int(Action.FF) >= 0
+    assert PolicyConfig.from_dict(PolicyConfig().to_dict()) == PolicyConfig()
+    assert len(StateMap()) == 0
+    assert np.isnan(Features().vector()).all()  # nothing measured: every feature unknown
+    assert [a.name for a in Action][:3] == ["FF", "FS", "FB"]
     with pytest.raises(AttributeError, match="no attribute 'Nope'"):
         lfe_vision.Nope  # noqa: B018
 

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import tree_bytes
 
 from lfe_vision.dataset import Dataset
 from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
@@ -126,14 +127,6 @@ def _kill_run(tmp_path: Path, out: Path, sig: int) -> tuple[subprocess.Popen, st
     return proc, err, left
 
 
-def _tree(root: Path) -> dict[str, bytes]:
-    return {
-        p.relative_to(root).as_posix(): p.read_bytes()
-        for p in sorted(root.rglob("*"))
-        if p.is_file()
-    }
-
-
 def _whole_episodes(out: Path) -> list[str]:
     names = sorted(p.name for p in (out / "episodes").iterdir())
     for name in names:
@@ -169,7 +162,7 @@ def test_sigterm_is_ctrl_c_and_resume_equals_an_uninterrupted_run(tmp_path: Path
     fresh = tmp_path / "fresh"
     make_dataset(Recipe.from_dict(RECIPE), fresh, workers=1, progress=None)
     Dataset.open(out)
-    assert _tree(out) == _tree(fresh)
+    assert tree_bytes(out) == tree_bytes(fresh)
 
 
 def test_sigterm_as_interrupt_raises_keyboard_interrupt_and_restores_the_handler() -> None:

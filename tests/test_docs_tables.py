@@ -40,6 +40,7 @@ MARKER = re.compile(
 GENERATORS = {
     "sim_render.harness.table1.table_markdown": T.table_markdown,
     "sim_render.harness.table1.table_rows_markdown": T.table_rows_markdown,
+    "sim_render.harness.table1.headline_markdown": T.headline_markdown,
     "sim_render.harness.table1_findings.findings_markdown": F.findings_markdown,
     "sim_render.harness.table1.failures_markdown": lambda t: T.failures_markdown(t["failures"]),
     "sim_render.harness.table1_findings.summary_markdown": F.summary_markdown,
@@ -55,7 +56,7 @@ GENERATORS = {
 #: Every page with generated blocks: (generator, JSON) of each block, in page order.
 PAGES = {
     "README.md": [
-        ("table_rows_markdown", TABLE1),
+        ("headline_markdown", TABLE1),
         ("table1_findings.summary_markdown", TABLE1),
         ("memory_study.memory_summary_markdown", MEMORY),
     ],
@@ -231,3 +232,13 @@ def test_the_robustness_comparison_follows_the_numbers():
     md = R.against_table1_markdown(better, table)
     assert "the learned map scores highest (95.0 %)" in md and "PPO scores above" not in md
     assert "the learned map -0.7 points (94.3 % to 95.0 %)" in md
+
+
+def test_the_readme_headline_table_is_six_columns_and_says_which_rows_use_a_rule():
+    table = _load(TABLE1)
+    lines = [ln for ln in (ROOT / "README.md").read_text().splitlines() if ln.startswith("|")]
+    assert lines and all(ln.count("|") - 1 <= 6 for ln in lines)
+    rows = lines[2:]
+    assert len(rows) == len(table["rows"])
+    for line, row in zip(rows, table["rows"], strict=True):
+        assert ("a rule of ours acts" in line) == bool(row["uses_rule"]), line

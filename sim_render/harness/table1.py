@@ -94,6 +94,31 @@ def table_rows_markdown(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def headline_markdown(table: dict) -> str:
+    """The README's headline table, six columns: Table 1's main figures and the paper's.
+
+    Method, states, search steps, success with vision in the loop from ``visible`` and from
+    ``anywhere`` placements, the paper's states / search / success. Rows that let a
+    hand-written rule act say so in their method cell; the full table (every column) is
+    ``table_rows_markdown``.
+    """
+    lines = [
+        "| method | states | search steps | success from `visible` | success from `anywhere` | "
+        "paper: states / search / success |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for r in table["rows"]:
+        paper = PAPER.get(r["method"])
+        ref = f"{paper[0]} / {paper[1] / 1e6:.0f} M / {paper[2]:.1f} %" if paper else "-"
+        rule = " (a rule of ours acts)" if r.get("uses_rule") else ""
+        lines.append(
+            f"| {r['label']}{rule} | {r.get('states_note') or r['n_states']} | "
+            f"{_steps(r['search_steps'])} | {r['vision_visible']['success_rate']:.1%} | "
+            f"{r['vision_anywhere']['success_rate']:.1%} | {ref} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def table_markdown(table: dict) -> str:
     """Table 1 as a markdown table with the paper's numbers beside it, its legend, reach."""
     from lfe_vision.curves import reach_markdown

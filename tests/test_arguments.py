@@ -17,8 +17,8 @@ from lfe_vision.tools import cli
 
 from sim_render.harness import arguments
 
-#: (argv, option named in the error). At least one per subcommand; the known bad cases of
-#: issue 16 (``--base-episodes 0``, ``--max-steps 0``, ``--seed -1``, ``replay --episodes 0``,
+#: (argv, option named in the error). At least one per subcommand; the bad cases once
+#: found (``--base-episodes 0``, ``--max-steps 0``, ``--seed -1``, ``replay --episodes 0``,
 #: ``qlearn --eval-episodes 0``, ``--workers 0``, ``--threads 0``, ``--repeats 0``) included.
 BAD = [
     (["demo", "--episodes", "0"], "--episodes"),

@@ -151,7 +151,7 @@ def test_the_new_peers_settings():
 def test_a_file_without_frame_stack_is_memoryless_and_scales_follow_the_observation():
     from lfe_vision.baselines.peers import FEATURE_SCALE, MEMORY_SCALE
 
-    old = PeerPolicy.from_dict(_file(obs_scale=None))  # written before issue 22: no frame_stack
+    old = PeerPolicy.from_dict(_file(obs_scale=None))  # a file older than frame stacking
     assert old.observation == "features" and old.frame_stack == 1
     np.testing.assert_array_equal(old.obs_scale, FEATURE_SCALE)
     mem = PeerPolicy.from_dict(_file(observation="memory", obs_scale=None))

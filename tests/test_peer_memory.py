@@ -1,4 +1,4 @@
-"""The peers that see what left the view (issue 22): PPO and DQN on the memory observation, PPO
+"""The peers that see what left the view: PPO and DQN on the memory observation, PPO
 on stacked frames, RecurrentPPO (LSTM). Marked ``peers`` (they need the ``[peers]`` extra).
 
 The saved policy must run the network it trained on a robot: given what a robot has (the feature

@@ -1,4 +1,4 @@
-"""Accuracy on 300 rendered frames against the simulator's exact ground truth (issue 3)."""
+"""Accuracy on 300 rendered frames against the simulator's exact ground truth."""
 
 import numpy as np
 import pytest

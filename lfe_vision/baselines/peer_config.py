@@ -25,8 +25,8 @@ What the network sees (``observation``): ``"features"`` (the 9 columns of
 ``lfe_vision.memory``, what left the view), ``"stack"`` (the last ``frame_stack`` feature
 observations of the robot's decisions, SB3's ``VecFrameStack``) or ``"pixels"`` (PPO's
 ``CnnPolicy``). ``recurrent_ppo`` is sb3-contrib's ``RecurrentPPO`` (``MlpLstmPolicy``, an
-LSTM of ``lstm_hidden_size`` units) on the memoryless features. The partial-observability
-answers of issue 22.
+LSTM of ``lstm_hidden_size`` units) on the memoryless features. The answers to partial
+observability.
 
 The network's own settings (``learner_kwargs``) are Stable-Baselines3's constructor arguments;
 they are plain data here, so this module needs neither torch nor Stable-Baselines3.

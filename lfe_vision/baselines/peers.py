@@ -32,7 +32,7 @@ File (JSON)::
      "versions": {"stable_baselines3": ..., "torch": ...}}
 
 ``observation`` and ``frame_stack`` say what the network needs; a file without ``frame_stack``
-(written before issue 22) means 1, and ``"features"`` is the memoryless observation.
+(older than frame stacking) means 1, and ``"features"`` is the memoryless observation.
 
 Loading reads only the network's weights from the zip (``inference_network``): a policy file
 may come from someone else and never runs code. Loading needs the ``[peers]`` extra

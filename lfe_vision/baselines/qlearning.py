@@ -1,6 +1,6 @@
 """Tabular Q-learning on the hand-made 319-state space: the previous work (paper Section 2).
 
-A fair baseline, per issue 6 (a naive version, discounting per action and without hysteresis,
+A fair baseline (a naive version, discounting per action and without hysteresis,
 learned nothing in 30M steps in a feasibility study):
 
 - **Reward** 1 when the ball enters the goal, else 0.

@@ -3,8 +3,8 @@
 Each repeat renders the same recipe (random actions held 5 frames, light and colour
 randomisation, no pixel noise, no segmentation) into a fresh temporary folder, first with one
 worker (in this process), then with all cores (spawned workers, start-up included). The median
-frames/s of each is reported, and the speed-up as the median of the per-repeat ratios. Targets
-(issue 4): all workers >= 1.6x one worker on 2 cores, and >= 60 frames/s with all workers.
+frames/s of each is reported, and the speed-up as the median of the per-repeat ratios. Targets:
+all workers >= 1.6x one worker on 2 cores, and >= 60 frames/s with all workers.
 The machine is shared: ``load_average_1min`` (before, after) tells how busy it was.
 
 Examples::

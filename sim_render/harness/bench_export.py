@@ -10,7 +10,7 @@ peak RSS is taken from the kernel (``wait4``). Reported: the medians of both spe
 median of the per-repeat ratios export / read, and the peak RSS of the export at the workload's
 size (2,000 frames) and at ten times it (20,000 frames): equal RSS means memory bounded by one
 episode, not by the dataset.
-Targets (issue 26): >= 200 frames/s for COCO, >= 100 frames/s for LeRobot.
+Targets: >= 200 frames/s for COCO, >= 100 frames/s for LeRobot.
 
 Examples::
 

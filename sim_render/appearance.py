@@ -61,6 +61,16 @@ class AppearanceApplier:
         self._rgba0 = model.mat_rgba.copy()
         self._diffuse0 = model.light_diffuse.copy()
 
+    def rebase(self) -> None:
+        """Take the model's current lights and floor colour as the originals.
+
+        For ``sim_render.rig.AppearanceRig``, which sets a preset's lights and floor each
+        episode: call after its ``draw`` so the factors scale the drawn look.
+        """
+        self._diffuse0 = self.model.light_diffuse.copy()
+        i = self._mat["floor"]
+        self._rgba0[i] = self.model.mat_rgba[i]
+
     def apply(self, appearance: Appearance) -> None:
         """Set the model's colours and light from the originals times the factors."""
         m = self.model

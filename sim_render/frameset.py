@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,7 +37,10 @@ from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.camera import GroundTruth
 from sim_render.config import SceneConfig
 from sim_render.placement import Placement, PlacementSampler
+from sim_render.presets import AppearancePreset
+from sim_render.presets import preset as resolve_preset
 from sim_render.render import Renderer
+from sim_render.rig import AppearanceRig
 from sim_render.sim import SoccerSim
 
 #: Fractions of the placement kinds in a frame set (see the module docstring).
@@ -49,6 +52,9 @@ DEFAULT_MIX: dict[str, float] = {
     "near_goal": 0.15,
 }
 KINDS = tuple(DEFAULT_MIX)
+
+#: Second seed word of the stream a preset draws its per-frame factors and sensor noise from.
+LOOK_STREAM = 25
 
 _YAW_GRID = np.radians(np.linspace(-75.0, 75.0, 301))  # candidate yaw offsets for border kinds
 
@@ -64,6 +70,7 @@ class EvalFrame:
     placement: Placement
     kind: str
     appearance: Appearance
+    look: dict = field(default_factory=dict)  # what the preset drew (sim_render.rig), {} if nothing
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity ==
@@ -81,6 +88,8 @@ class FrameSet:
     kinds: tuple[str, ...]
     appearances: tuple[Appearance, ...]
     seed: int
+    preset: str = "studio"
+    looks: tuple[dict, ...] = ()  # per frame: what the preset drew ({} for studio)
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -95,6 +104,7 @@ class FrameSet:
             self.placements[i],
             self.kinds[i],
             self.appearances[i],
+            self.looks[i] if self.looks else {},
         )
 
     def __iter__(self) -> Iterator[EvalFrame]:
@@ -187,6 +197,7 @@ def iter_frames(
     mix: Mapping[str, float] | None = None,
     appearance: bool = True,
     segmentation: bool = True,
+    preset: str | AppearancePreset | None = None,
 ) -> Iterator[EvalFrame]:
     """Render ``n`` evaluation frames one by one (see the module docstring).
 
@@ -198,6 +209,9 @@ def iter_frames(
             order of ``KINDS``, with the kinds interleaved by a seeded shuffle.
         appearance: randomise light, colours and add pixel noise (else the scene's own look).
         segmentation: also render the segmentation labels (about 10 ms a frame).
+        preset: the look (``sim_render.presets``; studio when None). Its per-episode factors
+            and its camera model draw from their own stream (seeded by ``seed``), so every
+            preset sees the same placements and studio frames are unchanged.
     """
     if not isinstance(n, int) or n < 0:
         raise ConfigError(f"n must be an int >= 0, got {n!r}")
@@ -205,7 +219,9 @@ def iter_frames(
     rng = np.random.default_rng(seed)
     kinds = _kind_counts(n, fractions)
     rng.shuffle(kinds)
-    sim = SoccerSim(scene)
+    sim = SoccerSim(scene, preset)
+    look_rng = np.random.default_rng([seed, LOOK_STREAM])
+    rig = AppearanceRig(sim)
     maker = _PlacementMaker(sim, rng)
     applier = AppearanceApplier(sim.model)
     renderer = Renderer(sim.model, sim.config)
@@ -213,12 +229,16 @@ def iter_frames(
         for kind in kinds:
             placement = maker.make(kind)
             look = Appearance.sample(rng) if appearance else Appearance()
+            episode = rig.draw(look_rng)
+            if sim.appearance.varies:
+                applier.rebase()
             applier.apply(look)
             features = sim.reset(placement)
             geometry = sim.camera.compute(sim.robot.copy(), sim.ball.copy())
             frame = add_pixel_noise(renderer.render(sim.data), look.noise_sigma, rng)
+            frame = episode.sensor.apply(frame, look_rng)
             seg = renderer.segmentation(sim.data) if segmentation else None
-            yield EvalFrame(frame, seg, features, geometry, placement, kind, look)
+            yield EvalFrame(frame, seg, features, geometry, placement, kind, look, episode.record)
     finally:
         applier.apply(Appearance())
         renderer.close()
@@ -232,6 +252,7 @@ def render_frameset(
     mix: Mapping[str, float] | None = None,
     appearance: bool = True,
     segmentation: bool = True,
+    preset: str | AppearancePreset | None = None,
 ) -> FrameSet:
     """Render ``n`` evaluation frames into arrays; arguments as for ``iter_frames``."""
     cfg = scene or SceneConfig()
@@ -246,6 +267,7 @@ def render_frameset(
         mix=mix,
         appearance=appearance,
         segmentation=segmentation,
+        preset=preset,
     )
     for i, r in enumerate(frame_iter):
         frames[i] = r.frame
@@ -265,6 +287,8 @@ def render_frameset(
         kinds=tuple(r.kind for r in records),
         appearances=tuple(r.appearance for r in records),
         seed=seed,
+        preset=resolve_preset(preset).name,
+        looks=tuple(r.look for r in records),
     )
 
 

@@ -1,8 +1,9 @@
 """Off-screen rendering of the onboard camera: 480x512x3 uint8 RGB frames and segmentation.
 
-Segmentation labels (``SEG_*``): 0 background/floor/lines, 1 ball, 2 left pole (+y), 3 right
-pole (-y), 4 crossbar. "Left"/"right" here are the poles' names in the world (as seen from the
-field); image order can differ.
+Segmentation labels (``SEG_*``): 0 background/floor/lines/clutter, 1 ball, 2 left pole (+y), 3
+right pole (-y), 4 crossbar, 5 distractor (objects of an appearance preset whose colours are close
+to the ball's or the goal's, ``sim_render.presets.DISTRACTORS``). "Left"/"right" here are the
+poles' names in the world (as seen from the field); image order can differ.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import numpy as np
 
 from sim_render.config import SceneConfig
 from sim_render.gl import make_renderer, mujoco
+from sim_render.presets import DISTRACTOR_PREFIX
 from sim_render.scene import (
     BALL_GEOM,
     CAMERA_NAME,
@@ -21,12 +23,14 @@ from sim_render.scene import (
 )
 
 SEG_BACKGROUND, SEG_BALL, SEG_POLE_LEFT, SEG_POLE_RIGHT, SEG_CROSSBAR = 0, 1, 2, 3, 4
+SEG_DISTRACTOR = 5
 SEG_NAMES = {
     SEG_BACKGROUND: "background",
     SEG_BALL: "ball",
     SEG_POLE_LEFT: "pole_left",
     SEG_POLE_RIGHT: "pole_right",
     SEG_CROSSBAR: "crossbar",
+    SEG_DISTRACTOR: "distractor",
 }
 
 
@@ -47,6 +51,9 @@ class Renderer:
         lut[model.geom(POLE_GEOMS[0]).id + 1] = SEG_POLE_LEFT
         lut[model.geom(POLE_GEOMS[1]).id + 1] = SEG_POLE_RIGHT
         lut[model.geom(CROSSBAR_GEOM).id + 1] = SEG_CROSSBAR
+        for g in range(model.ngeom):
+            if model.geom(g).name.startswith(DISTRACTOR_PREFIX):
+                lut[g + 1] = SEG_DISTRACTOR
         self._seg_lut = lut
 
     def render(self, data: mujoco.MjData, *, out: np.ndarray | None = None) -> np.ndarray:

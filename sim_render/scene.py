@@ -20,6 +20,8 @@ import math
 
 from sim_render.config import SceneConfig
 from sim_render.gl import mujoco
+from sim_render.presets import AppearancePreset, preset
+from sim_render.scene_looks import scene_parts
 
 ROBOT_GROUP = 2  # geom group of the robot's own body, hidden from the onboard camera
 CAMERA_NAME = "onboard"
@@ -34,9 +36,11 @@ def _rgba(rgb: tuple[float, float, float]) -> str:
     return f"{rgb[0]:.4f} {rgb[1]:.4f} {rgb[2]:.4f} 1"
 
 
-def scene_xml(config: SceneConfig) -> str:
-    """Return the MJCF text of the scene described by ``config``."""
+def scene_xml(config: SceneConfig, appearance: AppearancePreset | str | None = None) -> str:
+    """Return the MJCF text of the scene described by ``config`` in the given look (studio)."""
     c = config
+    parts = scene_parts(c, preset(appearance))
+    wall_rgba = parts["wall_rgba"]
     gx = c.goal_line_x
     half_w = 0.5 * c.goal_width
     pr = c.goal_pole_radius
@@ -82,7 +86,7 @@ def scene_xml(config: SceneConfig) -> str:
     extent = 20.0  # set explicitly: znear and zfar below are fractions of it
     wall_xml = "\n".join(
         f'    <geom name="wall_{i}" type="box" pos="{x:.3f} {y:.3f} {wh:.3f}" size="{sx:.3f} {sy:.3f} {wh:.3f}" '
-        f'rgba="0.62 0.64 0.66 1" contype="0" conaffinity="0"/>'
+        f'rgba="{wall_rgba}" contype="0" conaffinity="0"/>'
         for i, (x, y, sx, sy) in enumerate(walls)
     )
     return f"""<mujoco model="lfe_soccer">
@@ -95,29 +99,28 @@ def scene_xml(config: SceneConfig) -> str:
   </option>
   <visual>
     <global offwidth="{max(640, c.image_width)}" offheight="{max(480, c.image_height)}"/>
-    <quality shadowsize="0" offsamples="0" numquads="1"/>
-    <headlight ambient="{c.ambient:.3f} {c.ambient:.3f} {c.ambient:.3f}" diffuse="0.2 0.2 0.2" specular="0 0 0"/>
+    <quality shadowsize="{parts["shadowsize"]}" offsamples="0" numquads="1"/>
+    <headlight ambient="{parts["ambient"]} {parts["ambient"]} {parts["ambient"]}" diffuse="0.2 0.2 0.2" specular="0 0 0"/>
     <!-- znear and zfar are fractions of the model extent: a near plane at 1 cm keeps a ball
          touching the robot and a crossbar just ahead in view (the default, 1 % of the extent,
          clipped everything closer than 24 cm). -->
     <map znear="{0.01 / extent:.6f}" zfar="{60.0 / extent:.6f}"/>
   </visual>
   <asset>
-    <material name="floor" rgba="{_rgba(c.floor_rgb)}" specular="0" shininess="0"/>
-    <material name="ball" rgba="{_rgba(c.ball_rgb)}" specular="0.1" shininess="0.2"/>
-    <material name="goal" rgba="{_rgba(c.goal_rgb)}" specular="0.1" shininess="0.2"/>
-    <material name="robot" rgba="0.35 0.35 0.38 1" specular="0.2"/>
+    {parts["floor_material"]}
+    <material name="ball" rgba="{_rgba(c.ball_rgb)}" specular="{parts["specular"]}" shininess="0.2"/>
+    <material name="goal" rgba="{_rgba(c.goal_rgb)}" specular="{parts["specular"]}" shininess="0.2"/>
+    <material name="robot" rgba="0.35 0.35 0.38 1" specular="0.2"/>{parts["extra_assets"]}
   </asset>
   <default>
     <geom solref="0.005 1" solimp="0.95 0.99 0.001"/>
   </default>
   <worldbody>
-    <light name="sun" directional="true" pos="0 0 5" dir="0.3 0.2 -1"
-           diffuse="{c.light_intensity:.3f} {c.light_intensity:.3f} {c.light_intensity:.3f}" specular="0 0 0" castshadow="false"/>
+    {parts["lights"]}
     <geom name="floor" type="plane" size="{fl + 4:.3f} {fw + 4:.3f} 2.0" material="floor"
           contype="1" conaffinity="1" friction="1 0.005 0.0001"/>
 {line_xml}
-{wall_xml}
+{wall_xml}{parts["extra_geoms"]}
     <geom name="{POLE_GEOMS[0]}" type="cylinder" pos="{gx:.4f} {pole_y:.4f} {0.5 * c.goal_height:.4f}"
           size="{pr:.4f} {0.5 * c.goal_height:.4f}" material="goal" contype="1" conaffinity="1"/>
     <geom name="{POLE_GEOMS[1]}" type="cylinder" pos="{gx:.4f} {-pole_y:.4f} {0.5 * c.goal_height:.4f}"
@@ -163,6 +166,8 @@ def scene_xml(config: SceneConfig) -> str:
 """
 
 
-def load_scene(config: SceneConfig | None = None) -> mujoco.MjModel:
-    """Compile the scene for ``config`` (default scene when None)."""
-    return mujoco.MjModel.from_xml_string(scene_xml(config or SceneConfig()))
+def load_scene(
+    config: SceneConfig | None = None, appearance: AppearancePreset | str | None = None
+) -> mujoco.MjModel:
+    """Compile the scene for ``config`` (default scene when None) in a look (studio when None)."""
+    return mujoco.MjModel.from_xml_string(scene_xml(config or SceneConfig(), appearance))

@@ -27,6 +27,7 @@ from sim_render.camera import GroundTruthCamera
 from sim_render.config import SceneConfig
 from sim_render.gl import mujoco
 from sim_render.placement import Placement, PlacementSampler
+from sim_render.presets import AppearancePreset, preset
 from sim_render.scene import load_scene
 
 # Layout of qpos / qvel for this scene (ball free joint first, then the robot's planar joints).
@@ -138,9 +139,12 @@ class StepResult:
 class SoccerSim:
     """One simulated robot/ball/goal world."""
 
-    def __init__(self, config: SceneConfig | None = None) -> None:
+    def __init__(
+        self, config: SceneConfig | None = None, appearance: AppearancePreset | str | None = None
+    ) -> None:
         self.config = config or SceneConfig()
-        self.model = load_scene(self.config)
+        self.appearance = preset(appearance)
+        self.model = load_scene(self.config, self.appearance)
         self.data = mujoco.MjData(self.model)
         self.camera = GroundTruthCamera(self.config, self.model)
         self._sampler = PlacementSampler(self.config, "visible")
@@ -152,6 +156,10 @@ class SoccerSim:
         self.placement: Placement | None = None
         self.steps = 0
         self.outcome = Outcome.RUNNING
+
+    def refresh_camera(self) -> None:
+        """Re-read the onboard camera from the model (its pose or fovy changed in place)."""
+        self.camera = GroundTruthCamera(self.config, self.model)
 
     # ---------------------------------------------------------------------------------------
     def reset(self, placement: Placement | None = None, *, seed: int | None = None) -> Features:

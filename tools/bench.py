@@ -21,6 +21,7 @@ from pathlib import Path
 from sim_render.harness.arguments import default_of, positive_int
 from sim_render.harness.benchmarks import TARGETS, format_benchmark, run_benchmark
 from sim_render.harness.execution import BACKENDS
+from sim_render.presets import PRESET_NAMES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,6 +44,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="dataset: ray vs local",
     )
     p.add_argument("--format", choices=("coco", "lerobot"), help="export: the format (coco)")
+    p.add_argument(
+        "--appearance",
+        choices=(*PRESET_NAMES, "all"),
+        help="perception: per-condition accuracy on this preset (with studio) or on all",
+    )
     p.set_defaults(func=main)
 
 
@@ -55,6 +61,7 @@ def main(args: argparse.Namespace) -> int:
         out=args.out,
         backend=args.backend,
         format=args.format,
+        appearance=args.appearance,
     )
     print(json.dumps(result, indent=2, sort_keys=True) if args.json else format_benchmark(result))
     return 0

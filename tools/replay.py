@@ -35,6 +35,7 @@ from lfe_vision.jsonfile import json_default
 from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
 from sim_render.harness.execution import BACKENDS, make_backend
 from sim_render.harness.replay import format_replay, replay
+from sim_render.presets import PRESET_NAMES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -58,6 +59,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="placement seed (held out by default)",
     )
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON")
+    p.add_argument(
+        "--appearance",
+        choices=PRESET_NAMES,
+        default=default_of(replay, "appearance"),
+        help="look of the scene and camera model (docs/simulator.md)",
+    )
     p.add_argument(
         "--policy", type=Path, help="JSON of PolicyConfig fields (overrides the map's own)"
     )
@@ -88,6 +95,7 @@ def main(args: argparse.Namespace) -> int:
         placements=args.placements,
         seed=args.seed,
         perception=args.perception,
+        appearance=args.appearance,
         policy_config=args.policy,
         workers=args.workers,
         backend=make_backend(args.backend, args.address, args.workers),

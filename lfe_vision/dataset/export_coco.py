@@ -7,7 +7,8 @@ Written into a folder (the caller swaps it in whole, ``lfe_vision.dataset.export
 
 Categories come from the segmentation labels the dataset records (``segmentation_labels``,
 the vocabulary ``SEGMENTATION_LABELS``): one per object class, ``ball``, ``goal post`` (labels
-``pole_left`` and ``pole_right``: two instances of one class) and ``crossbar``. Each label
+``pole_left`` and ``pole_right``: two instances of one class), ``crossbar`` and ``distractor``
+(every distractor of an appearance preset in a frame, one annotation together). Each label
 present in a frame's label image is one annotation: its RLE mask (``pycocotools.mask.encode``
 of the label's pixels, counts as text), the mask's bounding box ``[x, y, width, height]`` in
 pixels, its pixel count as ``area``, ``iscrowd`` 0, and the label's name as ``lfe_label``.
@@ -44,6 +45,7 @@ CATEGORIES: tuple[dict[str, Any], ...] = (
     {"id": 1, "name": "ball", "supercategory": "ball"},
     {"id": 2, "name": "goal post", "supercategory": "goal"},
     {"id": 3, "name": "crossbar", "supercategory": "goal"},
+    {"id": 4, "name": "distractor", "supercategory": "distractor"},
 )
 #: Segmentation label name (``SEGMENTATION_LABELS``) -> COCO category name; background has none.
 LABEL_CATEGORY: dict[str, str] = {
@@ -51,6 +53,7 @@ LABEL_CATEGORY: dict[str, str] = {
     "pole_left": "goal post",
     "pole_right": "goal post",
     "crossbar": "crossbar",
+    "distractor": "distractor",
 }
 
 

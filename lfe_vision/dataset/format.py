@@ -84,6 +84,7 @@ SEGMENTATION_LABELS: dict[int, str] = {
     2: "pole_left",
     3: "pole_right",
     4: "crossbar",
+    5: "distractor",
 }
 
 #: Columns of ``steps.parquet``, in order: (name, arrow type, meaning). One row per frame.

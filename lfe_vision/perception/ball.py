@@ -49,6 +49,24 @@ MIN_FIT_POINTS = 5
 MIN_BALL_FILL = 0.5
 #: Samples per axis of the fitted outline's bounding box for the fill test.
 _FILL_SAMPLES = 24
+#: Roundness: a blob counts as the ball only when at least ``MIN_ROUND_SHARE`` of its outline's
+#: edge points lie within ``ROUND_TOL_PX + ROUND_TOL_RATIO * radius`` of the fitted silhouette.
+#: A ball's outline fits within 0.016 of its radius (rms, p95 of 200 ``clutter`` and
+#: ``randomized`` frames, sim_render.presets); on a box of the ball's colour about a third of the
+#: outline lies near any circle (the middles of its sides).
+ROUND_TOL_PX = 1.0
+ROUND_TOL_RATIO = 0.03
+MIN_ROUND_SHARE = 0.6
+#: An outline that is not round may be a ball merged with a box of its colour behind it: circles
+#: through ``ROBUST_TRIALS`` triples of its edge points are tried, and the ball's arc is the
+#: circle that holds at least ``MIN_ARC_SHARE`` of the points within the tolerance.
+ROBUST_TRIALS = 200
+MIN_ARC_SHARE = 0.45
+#: ... and whose points form one arc of at least this many degrees: the ball's visible outline
+#: is one arc, a box's sides touch any circle in short separate pieces.
+MIN_ARC_DEG = 180.0
+#: Blobs of the ball's colour examined, largest first, until one is round and filled.
+MAX_BALL_CANDIDATES = 5
 
 
 @dataclass(frozen=True)
@@ -210,18 +228,82 @@ class BallMeasurement:
 
 def largest_blob(mask: np.ndarray, max_components: int) -> np.ndarray | None:
     """The largest external contour of a uint8 mask (holes ignored), or None."""
+    blobs = largest_blobs(mask, max_components, 1)
+    return blobs[0] if blobs else None
+
+
+def largest_blobs(mask: np.ndarray, max_components: int, k: int) -> list[np.ndarray]:
+    """Up to ``k`` external contours of a uint8 mask, largest (pixel count) first."""
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if not contours:
-        return None
-    if len(contours) == 1:
-        return contours[0]
+    if len(contours) <= 1:
+        return list(contours)
     if len(contours) > 4 * max_components:  # a noisy frame: rank the biggest boxes only
         boxes = np.array([cv2.boundingRect(c)[2:] for c in contours])
         order = np.argsort(-(boxes[:, 0] * boxes[:, 1]))[:max_components]
         contours = [contours[i] for i in order]
     # Pixel count of a filled pixel polygon ~ area + perimeter / 2 + 1 (Pick's theorem).
     sizes = [cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 for c in contours]
-    return contours[int(np.argmax(sizes))]
+    order = np.argsort(-np.asarray(sizes), kind="stable")[:k]
+    return [contours[i] for i in order]
+
+
+def round_share(points_uv: np.ndarray, fit: BallFit, config: PerceptionConfig) -> float:
+    """Share of the edge points within the roundness tolerance of the fitted outline."""
+    tol = ROUND_TOL_PX + ROUND_TOL_RATIO * 0.5 * fit.size
+    return float(np.mean(np.abs(residuals_px(points_uv, fit, config)) <= tol))
+
+
+def _longest_arc_deg(angles: np.ndarray, bins: int = 36) -> float:
+    """Longest run of occupied 10-degree bins (circular) among ``angles`` (rad), in degrees."""
+    occupied = np.zeros(bins, dtype=bool)
+    occupied[((angles + math.pi) / (2 * math.pi) * bins).astype(int) % bins] = True
+    if occupied.all():
+        return 360.0
+    run = best = 0
+    for k in np.concatenate([occupied, occupied]):
+        run = run + 1 if k else 0
+        best = max(best, run)
+    return 360.0 * min(best, bins) / bins
+
+
+def robust_fit(
+    points_uv: np.ndarray, config: PerceptionConfig
+) -> tuple[BallFit | None, np.ndarray]:
+    """The ball's arc in an outline that is partly something else (RANSAC over circles).
+
+    ``ROBUST_TRIALS`` triples of edge points (a fixed seed: same points, same fit) each give a
+    circle; the one with the most points within the roundness tolerance wins, and the
+    configured fit is refitted on those points. None when no circle holds ``MIN_ARC_SHARE``.
+    """
+    pts = np.asarray(points_uv, dtype=np.float64)
+    n = len(pts)
+    if n < MIN_FIT_POINTS:
+        return None, np.zeros(n, dtype=bool)
+    tri = pts[np.random.default_rng(0).integers(0, n, (ROBUST_TRIALS, 3))]
+    (ax, ay), (bx, by), (cx, cy) = (tri[:, k].T for k in range(3))
+    d = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    ok = np.abs(d) > 1e-9
+    d = np.where(ok, d, 1.0)
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+    uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    r = np.hypot(ax - ux, ay - uy)
+    span = np.ptp(pts, axis=0).max()
+    ok &= (r > 2.0) & (r < span)  # no near-straight "circles" along a box's side
+    res = np.abs(
+        np.hypot(pts[None, :, 0] - ux[:, None], pts[None, :, 1] - uy[:, None]) - r[:, None]
+    )
+    inliers = res <= (ROUND_TOL_PX + ROUND_TOL_RATIO * r)[:, None]
+    counts = np.where(ok, inliers.sum(axis=1), -1)
+    best = int(np.argmax(counts))
+    keep = inliers[best]
+    angles = np.arctan2(pts[keep, 1] - uy[best], pts[keep, 0] - ux[best])
+    if counts[best] < MIN_ARC_SHARE * n or _longest_arc_deg(angles) < MIN_ARC_DEG:
+        return None, np.zeros(n, dtype=bool)
+    fit, sub = fit_ball(pts[keep], config)
+    used = keep.copy()
+    used[np.flatnonzero(keep)] = sub
+    return fit, used
 
 
 def ball_fill(frame: np.ndarray, fit: BallFit, config: PerceptionConfig) -> float:
@@ -261,14 +343,34 @@ def measure_ball(
 ) -> BallMeasurement:
     """Find the ball in ``frame`` from its coarse mask and fit its outline at full resolution.
 
-    The largest red blob on the coarse grid gives a region (one sample beyond the blob on every
-    side). Its rows and columns are scanned at full resolution - all of them in a small region,
-    every 2nd or 4th one in larger ones - and each scan line's outermost cracks are the edge
-    points (``outline_points``).
+    Blobs are examined largest first (up to ``MAX_BALL_CANDIDATES``); the first whose outline
+    is round (``round_share``, else the ball's arc found by ``robust_fit``) and filled
+    (``MIN_BALL_FILL``) is the ball, so a box or cone of the ball's colour is not taken for it.
+    Returns the largest blob's measurement when none passes. Per blob: the blob on the coarse
+    grid gives a region (one sample beyond the blob on every side). Its rows and columns are
+    scanned at full resolution - all of them in a small region, every 2nd or 4th one in larger
+    ones - and each scan line's outermost cracks are the edge points (``outline_points``).
     """
-    contour = largest_blob(coarse_mask, config.max_components)
-    if contour is None:
+    blobs = largest_blobs(coarse_mask, config.max_components, MAX_BALL_CANDIDATES)
+    if not blobs:
         return BallMeasurement.none()
+    first = None
+    for contour in blobs:
+        m = _measure_blob(frame, coarse_mask, contour, grid, config)
+        if m.visible:
+            return m
+        first = first or m
+    return first
+
+
+def _measure_blob(
+    frame: np.ndarray,
+    coarse_mask: np.ndarray,
+    contour: np.ndarray,
+    grid: CoarseGrid,
+    config: PerceptionConfig,
+) -> BallMeasurement:
+    """Fit one blob's outline at full resolution; visible when filled and round."""
     j0, i0, bw, bh = cv2.boundingRect(contour)
     rows, cols = grid.rows, grid.cols
     nr, nc = grid.shape
@@ -296,9 +398,14 @@ def measure_ball(
     bbox = (x0, y0, x1 - x0, y1 - y0)
     if area < config.min_ball_area or len(points) < MIN_FIT_POINTS:
         return BallMeasurement(False, None, points, np.zeros(len(points), bool), area, bbox)
-    fit, used = fit_ball(_to_centred(points, width, height), config)
+    uv = _to_centred(points, width, height)
+    fit, used = fit_ball(uv, config)
     if fit is None:
         return BallMeasurement(False, None, points, used, area, bbox)
+    if round_share(uv, fit, config) < MIN_ROUND_SHARE:  # a box of its colour, or merged with one
+        fit, used = robust_fit(uv, config)
+        if fit is None or round_share(uv[used], fit, config) < MIN_ROUND_SHARE:
+            return BallMeasurement(False, fit, points, used, area, bbox)
     # A blob of noise also gets an outline; a ball fills it (``MIN_BALL_FILL``).
     fill = ball_fill(frame, fit, config)
     visible = bool(np.isfinite(fill) and fill >= MIN_BALL_FILL)
@@ -313,7 +420,10 @@ __all__ = [
     "fit_ball",
     "fit_circle",
     "fit_sphere",
+    "robust_fit",
+    "round_share",
     "largest_blob",
+    "largest_blobs",
     "measure_ball",
     "residuals_px",
 ]

@@ -34,11 +34,14 @@ def run_benchmark(
     out: Path | None = None,
     backend: str = "local",
     format: str | None = None,
+    appearance: str | None = None,
 ) -> dict:
     """Run one target (median of ``repeats`` runs); also write its JSON to ``out`` if given.
 
     ``backend``: ``ray`` compares the ray execution backend with the local one (``dataset``).
     ``format``: the export format measured by ``export`` (``coco`` when None).
+    ``appearance``: ``perception`` only: measure on this preset (``sim_render.presets``) with
+    studio in the same run, or on every preset (``all``): ``bench_perception.run_presets``.
     """
     from lfe_vision.errors import ConfigError
 
@@ -51,7 +54,11 @@ def run_benchmark(
         raise ConfigError(f"--backend {backend} applies to the dataset benchmark only")
     if format is not None and target != "export":
         raise ConfigError(f"--format {format} applies to the export benchmark only")
-    settings = SimpleNamespace(repeats=repeats, quick=quick, backend=backend, format=format)
+    if appearance is not None and target != "perception":
+        raise ConfigError(f"--appearance {appearance} applies to the perception benchmark only")
+    settings = SimpleNamespace(
+        repeats=repeats, quick=quick, backend=backend, format=format, appearance=appearance
+    )
     result = module.run(settings)
     if out is not None:
         write_text_atomic(out, json.dumps(result, indent=2, sort_keys=True) + "\n")

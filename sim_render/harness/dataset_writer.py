@@ -84,10 +84,14 @@ from sim_render.harness.execution import Backend, JobError, default_workers, run
 from sim_render.harness.recipe import PolicySpec, Recipe
 from sim_render.harness.shutdown import sigterm_as_interrupt
 from sim_render.placement import PlacementSampler
+from sim_render.rig import rig_for
 from sim_render.sim import Outcome, SoccerSim
 
 #: Order of the child seed sequences of one episode.
 SEED_STREAMS = ("placement", "execution", "policy", "appearance", "pixel_noise")
+#: Spawn key word of the appearance preset's stream, ``SeedSequence(seed, spawn_key=(index,
+#: LOOK_KEY))``: distractor positions, randomized factors and the camera model's noise.
+LOOK_KEY = 25
 #: Decimals kept in the float columns of ``steps.parquet`` (module docstring).
 STORED_DECIMALS = 6
 
@@ -132,6 +136,15 @@ def make_policy(spec: PolicySpec, rng: np.random.Generator) -> Policy:
     raise ConfigError(f"policy.kind {spec.kind!r} is not available yet")
 
 
+def _labels(recipe: Recipe) -> dict[str, str]:
+    """The segmentation labels a dataset of ``recipe`` can hold (distractor with distractors)."""
+    from sim_render.presets import preset
+    from sim_render.render import SEG_DISTRACTOR
+
+    has = bool(preset(recipe.appearance).distractors)
+    return {str(k): v for k, v in SEGMENTATION_LABELS.items() if k != SEG_DISTRACTOR or has}
+
+
 def dataset_metadata(
     recipe: Recipe, episodes: list[dict[str, Any]], *, complete: bool
 ) -> dict[str, Any]:
@@ -165,7 +178,7 @@ def dataset_metadata(
             "filter": "sub",
         },
         "table_encoding": {"format": "parquet", "compression": PARQUET_COMPRESSION},
-        "segmentation_labels": {str(k): v for k, v in SEGMENTATION_LABELS.items()},
+        "segmentation_labels": _labels(recipe),
         "software": {
             "lfe_vision": lfe_vision.__version__,
             "mujoco": mujoco.__version__,
@@ -187,8 +200,9 @@ class EpisodeRenderer:
 
         self.recipe = recipe
         self.config: SceneConfig = recipe.scene_config()
-        self.sim = SoccerSim(self.config)
+        self.sim = SoccerSim(self.config, recipe.appearance)
         self.renderer = Renderer(self.sim.model, self.config)
+        self.rig = rig_for(self.sim)
         self.applier = AppearanceApplier(self.sim.model)
         self.sampler = PlacementSampler(
             self.config, recipe.placement.kind, recipe.placement.difficulty
@@ -212,6 +226,13 @@ class EpisodeRenderer:
             noise_sigma=r.randomise.noise_sigma,
         )
         noise_rng = np.random.default_rng(seeds["pixel_noise"])
+        # The preset's own stream (not one of SEED_STREAMS: studio episodes draw nothing).
+        look_rng = np.random.default_rng(
+            np.random.SeedSequence(r.seed, spawn_key=(index, LOOK_KEY))
+        )
+        episode_look = self.rig.draw(look_rng)
+        if self.sim.appearance.varies:
+            self.applier.rebase()
         self.applier.apply(look)
         sim = self.sim
         sim.reset(placement, seed=exec_seed)
@@ -230,6 +251,7 @@ class EpisodeRenderer:
         k = 0
         while True:
             frame = add_pixel_noise(self.renderer.render(sim.data), look.noise_sigma, noise_rng)
+            frame = episode_look.sensor.apply(frame, look_rng)
             put(f"{FRAMES_DIR}/{frame_name(k)}", encode_frame(frame))
             if r.segmentation:
                 put(
@@ -285,6 +307,7 @@ class EpisodeRenderer:
             "seed": {"entropy": r.seed, "spawn_key": [index], "streams": list(SEED_STREAMS)},
             "placement": placement.to_dict(),
             "appearance": dataclasses.asdict(look),
+            **({"look": episode_look.record} if episode_look.record else {}),
             "segmentation": r.segmentation,
             "files": dict(sorted(files.items())),
         }

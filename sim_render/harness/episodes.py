@@ -26,6 +26,10 @@ from sim_render.harness.execution import Backend, default_workers, run_jobs
 from sim_render.harness.shutdown import sigterm_as_interrupt
 from sim_render.placement import Placement
 
+#: Second seed word of an episode's appearance stream (``[seed, LOOK_STREAM]``): the preset's
+#: per-episode factors and the camera model's noise, apart from the frame hook's stream.
+LOOK_STREAM = 25
+
 
 @dataclass(frozen=True)
 class EpisodeSpec:
@@ -43,6 +47,7 @@ class EpisodeSpec:
     # the hook (so hooks may keep per-episode memory), e.g.
     # "sim_render.harness.disturbances:FrameDisturber.from_dict" with Disturbances.to_dict().
     frame_hook_config: dict | None = None
+    appearance: str = "studio"  # sim_render.presets name: the look and the camera model
 
 
 @dataclass(frozen=True)
@@ -86,18 +91,21 @@ def episode_steps(
 ) -> Iterator[dict[str, Any]]:
     """Run one episode, yielding a record per control period (frame, action, info, poses)."""
     from sim_render.render import Renderer
+    from sim_render.rig import rig_for
     from sim_render.sim import SoccerSim
 
-    sim = sim or SoccerSim(spec.config)
+    sim = sim or SoccerSim(spec.config, spec.appearance)
     renderer = renderer or Renderer(sim.model, spec.config)
     controller = controller or _controller(spec)
     hook = _hook(spec)
     rng = np.random.default_rng(seed)
+    look_rng = np.random.default_rng([seed, LOOK_STREAM])
+    sensor = rig_for(sim).draw(look_rng).sensor
     sim.reset(placement, seed=seed)
     controller.reset()
     frames: deque[np.ndarray] = deque(maxlen=spec.config.sensor_delay + 1)
     while True:
-        frames.append(renderer.render(sim.data))
+        frames.append(sensor.apply(renderer.render(sim.data), look_rng))
         frame = frames[0]
         if hook is not None:
             frame = hook(frame, rng)
@@ -131,7 +139,7 @@ def _run_chunk(spec: EpisodeSpec, jobs: list[tuple[int, Placement, int]]) -> lis
     from sim_render.render import Renderer
     from sim_render.sim import SoccerSim
 
-    sim = SoccerSim(spec.config)
+    sim = SoccerSim(spec.config, spec.appearance)
     controller = _controller(spec)
     out = []
     with Renderer(sim.model, spec.config) as renderer:

@@ -13,6 +13,8 @@ Example (TOML)::
     episodes = 3
     frames = 40            # at most; an episode ends earlier when it is scored or fails
     segmentation = true
+    appearance = "studio"  # the look and camera model (sim_render.presets): studio, field, dim,
+                           # sun, clutter, randomized
 
     [scene]                # SceneConfig overrides (any field of sim_render.SceneConfig)
     sensor_delay = 0
@@ -196,6 +198,7 @@ class Recipe:
     placement: PlacementSpec = field(default_factory=PlacementSpec)
     policy: PolicySpec = field(default_factory=PolicySpec)
     randomise: Randomisation = field(default_factory=Randomisation)
+    appearance: str = "studio"
 
     def __post_init__(self) -> None:
         if (
@@ -225,6 +228,12 @@ class Recipe:
             raise ConfigError(f"scene must be a table of SceneConfig fields, got {self.scene!r}")
         object.__setattr__(self, "scene", dict(self.scene))
         self.scene_config()  # validates the overrides
+        from sim_render.presets import PRESET_NAMES
+
+        if self.appearance not in PRESET_NAMES:
+            raise ConfigError(
+                f"appearance must be one of {', '.join(PRESET_NAMES)}, got {self.appearance!r}"
+            )
 
     def scene_config(self) -> SceneConfig:
         """The ``SceneConfig`` with this recipe's overrides."""
@@ -234,7 +243,11 @@ class Recipe:
             raise ConfigError(f"scene: {exc}") from None
 
     def to_dict(self) -> dict[str, Any]:
-        """Normalised, JSON-friendly dict with every default filled in (stored in the metadata)."""
+        """Normalised, JSON-friendly dict with every default filled in (stored in the metadata).
+
+        ``appearance`` is left out when it is ``studio``: recipes from before presets existed
+        stay equal to their stored form, and datasets rendered from them stay byte-identical.
+        """
 
         def plain(obj: Any) -> Any:
             if isinstance(obj, (tuple, list)):
@@ -250,6 +263,8 @@ class Recipe:
                 value = {g.name: getattr(value, g.name) for g in fields(value)}
             elif f.name == "scene":
                 value = dict(sorted(value.items()))
+            elif f.name == "appearance" and value == "studio":
+                continue
             out[f.name] = plain(value)
         return out
 

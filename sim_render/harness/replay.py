@@ -27,9 +27,11 @@ def replay(
     progress=None,
     rrd: Path | None = None,
     record: int = 3,
+    appearance: str = "studio",
 ) -> dict:
     """Run the episodes and return the summary.
 
+    ``appearance``: the look of the scene and the camera model (``sim_render.presets``).
     ``policy_config``: PolicyConfig fields (a dict, or a JSON file of them) overriding the
     map's own. ``rrd``: also record the first ``record`` episodes there (state maps only; checked
     before any episode runs). ``backend``: an ``execution.Backend`` for the episodes (None:
@@ -43,9 +45,11 @@ def replay(
     from lfe_vision.states.statemap import FORMAT, StateMap
     from sim_render import PlacementSampler, SceneConfig
     from sim_render.harness.episodes import EpisodeSpec, run_episodes
+    from sim_render.presets import preset
 
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
+    appearance = preset(appearance).name
     policy = load_policy_dict(state_map)
     if rrd is not None and policy["format"] != FORMAT:
         raise StateMapError(
@@ -66,7 +70,7 @@ def replay(
     cfg = SceneConfig()
     places = PlacementSampler(cfg, placements).sample(episodes, seed=seed)
     pcfg = PerceptionConfig.load(perception).to_dict() if perception else None
-    spec = EpisodeSpec(cfg, policy, pcfg, policy=override)
+    spec = EpisodeSpec(cfg, policy, pcfg, policy=override, appearance=appearance)
     summary = run_episodes(
         spec, places, seed=seed, workers=workers, progress=progress, backend=backend
     )
@@ -79,6 +83,7 @@ def replay(
             "policy_config": None if config is None else config.to_dict(),
             "policy_source": source,
             "uses_rule": bool(config is not None and config.uses_rule),
+            "appearance": appearance,
         }
     )
     if rrd is not None:

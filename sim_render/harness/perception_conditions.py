@@ -1,0 +1,159 @@
+"""Perception accuracy by condition: recall and false detections by visible fraction and size.
+
+``condition_report(perceived, fs)`` scores perceived feature vectors against a frame set's exact
+ground truth (``sim_render.frameset.FrameSet``) the way the issue's targets are stated:
+
+- ``ball_recall``: frames whose ball is at least half in view with a diameter >= 8 px, share
+  perceived visible; ``ball_recall_cut``: the same for balls less than half in view;
+- ``ball_false``: share of frames without a visible ball where a ball is perceived;
+- ``goal_recall``: frames with both poles in view, share with the goal perceived;
+  ``goal_false``: share of frames without a visible goal where one is perceived;
+- ``errors``: median and p95 of |perceived - true| per feature (x1..x5) on frames where both
+  are visible, and ``ball_centre_p95`` / ``ball_size_p95`` on balls at least half in view,
+  ``ball_centre_p95_cut`` on balls less than half in view.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from lfe_vision.features import FEATURE_NAMES
+
+#: Smallest apparent diameter (px) at which the ball recall target applies.
+MIN_RECALL_DIAMETER_PX = 8.0
+
+
+def ball_fraction(fs: Any) -> np.ndarray:
+    """Share of each frame's exact ball silhouette inside the image (0 when not in front)."""
+    out = np.zeros(len(fs))
+    for i, g in enumerate(fs.geometry):
+        b = g.ball
+        if bool(b.valid[0]):
+            out[i] = float(b.visible_area[0] / (math.pi * b.semi_major[0] * b.semi_minor[0]))
+    return out
+
+
+def both_poles(fs: Any) -> np.ndarray:
+    """Whether both poles of the goal are in view in each frame."""
+    return np.array([bool(g.poles[0].visible[0] and g.poles[1].visible[0]) for g in fs.geometry])
+
+
+def _share(hit: np.ndarray, where: np.ndarray) -> dict[str, float]:
+    n = int(where.sum())
+    return {"rate": float(hit[where].mean()) if n else float("nan"), "n": n}
+
+
+def _p(values: np.ndarray, q: float) -> float:
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+def condition_report(perceived: np.ndarray, fs: Any) -> dict[str, Any]:
+    """The condition table of one perception's vectors (N, 5) on frame set ``fs``."""
+    p = np.asarray(perceived, dtype=np.float64)
+    t = fs.truth
+    seen_ball, seen_goal = np.isfinite(p[:, 0]), np.isfinite(p[:, 2])
+    frac = ball_fraction(fs)
+    diameter = np.nan_to_num(t[:, 0], nan=0.0)
+    whole = fs.ball_visible & (frac >= 0.5) & (diameter >= MIN_RECALL_DIAMETER_PX)
+    cut = fs.ball_visible & (frac < 0.5)
+    poles = both_poles(fs)
+    errors = {}
+    for k, name in enumerate(FEATURE_NAMES):
+        both = np.isfinite(p[:, k]) & np.isfinite(t[:, k])
+        e = np.abs(p[both, k] - t[both, k])
+        errors[name] = {"n": int(len(e)), "median": _p(e, 50), "p95": _p(e, 95)}
+    half = fs.ball_visible & (frac >= 0.5) & seen_ball
+    cut_seen = cut & seen_ball
+    return {
+        "ball_recall": _share(seen_ball, whole),
+        "ball_recall_cut": _share(seen_ball, cut),
+        "ball_false": _share(seen_ball, ~fs.ball_visible),
+        "goal_recall": _share(seen_goal, poles),
+        "goal_false": _share(seen_goal, ~fs.goal_visible),
+        "errors": errors,
+        "ball_centre_p95": _p(np.abs(p[half, 1] - t[half, 1]), 95),
+        "ball_size_p95": _p(np.abs(p[half, 0] - t[half, 0]), 95),
+        "ball_centre_p95_cut": _p(np.abs(p[cut_seen, 1] - t[cut_seen, 1]), 95),
+        "goal_pos_p95": _p(np.abs(p[poles & seen_goal, 3] - t[poles & seen_goal, 3]), 95),
+    }
+
+
+def _pct(share: dict[str, float]) -> str:
+    rate = share["rate"]
+    return (
+        "-" if share["n"] == 0 or not math.isfinite(rate) else f"{100 * rate:.1f} % ({share['n']})"
+    )
+
+
+def _px(x: float) -> str:
+    return "-" if not math.isfinite(x) else f"{x:.2f}"
+
+
+def presets_markdown(record: dict[str, Any]) -> str:
+    """The per-preset tables of ``lfe bench perception --appearance all`` (its JSON record)."""
+    presets = record["presets"]
+    lines = [
+        f"{record['frames']} frames per preset (seed {record['seed']}), pipeline and Hough "
+        "baseline on the same frames in one run; rates with the number of frames they count "
+        "in brackets.",
+        "",
+        "| preset | perception | ball recall | ball recall, < half in view | ball false | "
+        "goal recall | goal false | ball centre p95 | ball size p95 | centre p95, < half | "
+        "goal pos p95 |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, rec in presets.items():
+        for who, label in (("ours", "pipeline"), ("baseline", "baseline")):
+            r = rec[who]
+            lines.append(
+                f"| {name} | {label} | {_pct(r['ball_recall'])} | {_pct(r['ball_recall_cut'])} | "
+                f"{_pct(r['ball_false'])} | {_pct(r['goal_recall'])} | {_pct(r['goal_false'])} | "
+                f"{_px(r['ball_centre_p95'])} | {_px(r['ball_size_p95'])} | "
+                f"{_px(r['ball_centre_p95_cut'])} | {_px(r['goal_pos_p95'])} |"
+            )
+    lines += [
+        "",
+        "Feature errors of the pipeline, median / p95 (px; goal_orient unitless), frames where "
+        "both the perceived and the true feature are visible:",
+        "",
+        "| preset | " + " | ".join(FEATURE_NAMES) + " |",
+        "|---|" + "---:|" * len(FEATURE_NAMES),
+    ]
+    for name, rec in presets.items():
+        cells = []
+        for feat in FEATURE_NAMES:
+            e = rec["ours"]["errors"][feat]
+            digits = 3 if feat == "goal_orient" else 2
+            cells.append(
+                "-" if e["n"] == 0 else f"{e['median']:.{digits}f} / {e['p95']:.{digits}f}"
+            )
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Speed in the same run (frames/s; ratios to studio and to the baseline):",
+        "",
+        "| preset | pipeline | baseline | pipeline / baseline | pipeline / studio's | "
+        "rendering | rendering / studio's | centre p95: baseline / pipeline |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, rec in presets.items():
+        ours, base = rec["ours"]["ball_centre_p95"], rec["baseline"]["ball_centre_p95"]
+        ratio = base / ours if ours > 0 and math.isfinite(base) else float("nan")
+        lines.append(
+            f"| {name} | {rec['fps']:.0f} | {rec['baseline_fps']:.0f} | "
+            f"{rec['fps_vs_baseline']:.2f} | {rec['fps_vs_studio']:.2f} | "
+            f"{rec['render_fps']:.0f} | {rec['render_vs_studio']:.2f} | {_px(ratio)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+__all__ = [
+    "MIN_RECALL_DIAMETER_PX",
+    "ball_fraction",
+    "both_poles",
+    "condition_report",
+    "presets_markdown",
+]

@@ -33,7 +33,7 @@ def _assets(config: SceneConfig, look: AppearancePreset) -> str:
     dark = tuple(0.75 * c for c in g)
     grey = (0.30, 0.31, 0.34)
     return (
-        f'\n    <texture name="tex_grass" type="2d" builtin="flat" width="512" height="512" '
+        f'\n    <texture name="tex_grass" type="2d" builtin="flat" width="128" height="128" '
         f'rgb1="{_vec(g)}" mark="random" random="0.35" markrgb="{_vec(dark)}"/>'
         f'\n    <texture name="tex_carpet" type="2d" builtin="checker" width="64" height="64" '
         f'rgb1="{_vec(grey)}" rgb2="{_vec(tuple(0.85 * c for c in grey))}" mark="random" '

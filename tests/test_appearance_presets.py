@@ -166,3 +166,17 @@ def test_a_randomized_episode_rerenders_byte_identical(tmp_path) -> None:
         assert (tmp_path / "ep0" / rel).read_bytes() == (tmp_path / "ep1" / rel).read_bytes()
     labels = dataset_metadata(recipe, records[:1], complete=False)["segmentation_labels"]
     assert labels["5"] == "distractor"
+
+
+def test_condition_report_scores_truth_perfectly_and_blindness_as_missing() -> None:
+    from sim_render.harness.perception_conditions import condition_report
+
+    fs = render_frameset(20, seed=6, segmentation=False)
+    exact = condition_report(fs.truth, fs)
+    assert exact["ball_recall"]["rate"] == 1.0 and exact["ball_recall"]["n"] > 0
+    assert exact["ball_false"]["rate"] == 0.0 and exact["goal_false"]["rate"] == 0.0
+    assert exact["ball_centre_p95"] == 0.0 and exact["errors"]["goal_pos"]["p95"] == 0.0
+    blind = condition_report(np.full_like(fs.truth, np.nan), fs)
+    assert blind["ball_recall"]["rate"] == 0.0 and blind["goal_recall"]["rate"] == 0.0
+    everything = condition_report(np.ones_like(fs.truth), fs)
+    assert everything["ball_false"]["rate"] == 1.0 or everything["ball_false"]["n"] == 0

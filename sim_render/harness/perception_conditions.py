@@ -94,7 +94,10 @@ def _px(x: float) -> str:
 
 def presets_markdown(record: dict[str, Any]) -> str:
     """The per-preset tables of ``lfe bench perception --appearance all`` (its JSON record)."""
-    presets = record["presets"]
+    from sim_render.presets import PRESET_NAMES
+
+    rank = {name: i for i, name in enumerate(PRESET_NAMES)}
+    presets = dict(sorted(record["presets"].items(), key=lambda kv: rank.get(kv[0], len(rank))))
     lines = [
         f"{record['frames']} frames per preset (seed {record['seed']}), pipeline and Hough "
         "baseline on the same frames in one run; rates with the number of frames they count "

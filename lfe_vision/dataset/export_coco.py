@@ -209,7 +209,8 @@ def export_coco(
             },
         },
         "licenses": [],
-        "categories": list(CATEGORIES),
+        # The categories the dataset's labels can hold (distractor only with distractors).
+        "categories": [c for c in CATEGORIES if c["id"] in set(categories.values())],
     }
     with atomic_path(folder / ANNOTATIONS_FILE) as tmp, open(tmp, "w") as out:
         out.write(json.dumps(header, allow_nan=False)[:-1])

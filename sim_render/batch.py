@@ -41,9 +41,19 @@ from sim_render.sim import (
     wrap_angle,
 )
 
+#: Environment variable naming the rollout threads (``default_threads``).
+THREADS_ENV = "LFE_THREADS"
+
 
 def default_threads() -> int:
-    """Threads for rollouts: every core this process may use."""
+    """Threads for rollouts: ``LFE_THREADS`` when set, else every core this process may use.
+
+    The execution backend sets ``LFE_THREADS`` in a Ray task to the CPUs the task reserved
+    (``execution.run_jobs``'s ``cpus``), so tasks side by side do not oversubscribe a node.
+    """
+    threads = os.environ.get(THREADS_ENV, "")
+    if threads.isdigit() and int(threads) > 0:
+        return int(threads)
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - non-Linux

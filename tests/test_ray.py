@@ -29,7 +29,14 @@ from sim_render import PlacementSampler, SceneConfig
 from sim_render.harness import episodes
 from sim_render.harness.dataset_writer import make_dataset
 from sim_render.harness.episodes import EpisodeSpec, run_episodes
-from sim_render.harness.execution import FAULT_ENV, Backend, JobError, make_backend, run_jobs
+from sim_render.harness.execution import (
+    FAULT_ENV,
+    Backend,
+    Job,
+    JobError,
+    make_backend,
+    run_jobs,
+)
 from sim_render.harness.recipe import Recipe
 
 pytestmark = pytest.mark.ray
@@ -242,3 +249,200 @@ def test_replay_command_runs_on_ray(cluster, tmp_path: Path) -> None:
     got = json.loads(res.stdout)
     assert got["episodes"] == 2 and got["n_states"] == 2
     assert "2/2 episodes" in res.stderr  # progress lines as with the local backend
+
+
+def _cpus_and_follow_up(x: int) -> tuple[int, int | None]:
+    from sim_render.harness.execution import assigned_cpus
+
+    return x, assigned_cpus()
+
+
+@pytest.mark.parametrize("name", ["ray", "local"])
+def test_follow_up_jobs_run_in_the_same_run(cluster, name: str) -> None:
+    """on_result may hand back jobs; each asks for its CPUs and Ray reserves them (capped)."""
+    seen: dict[int, int | None] = {}
+
+    def arrived(i: int, result: tuple[int, int | None]) -> list[Job]:
+        x, cpus = result
+        seen[x] = cpus
+        return [Job(x + 10, f"follow-up of {x}", cpus=5)] if x < 10 else []
+
+    run_jobs(
+        _cpus_and_follow_up,
+        [1, 2],
+        backend=Backend(name, workers=2),
+        cpus=[2, 1],
+        on_result=arrived,
+    )
+    assert sorted(seen) == [1, 2, 11, 12]
+    if name == "ray":  # 2 CPUs asked, 1, and 5 capped at the node's 2
+        assert seen == {1: 2, 2: 1, 11: 2, 12: 2}
+    else:  # no Ray task: nothing reserved
+        assert set(seen.values()) == {None}
+
+
+# -- lfe reproduce: every step a job -------------------------------------------------------------
+VOLATILE = {"wall_seconds", "seconds", "fit_seconds", "provenance", "steps_per_second"}
+
+
+def _comparable(value, root: Path):
+    """A JSON value without its wall times and provenance, with ``root`` named ``OUT``."""
+    if isinstance(value, dict):
+        return {k: _comparable(v, root) for k, v in value.items() if k not in VOLATILE}
+    if isinstance(value, list):
+        return [_comparable(v, root) for v in value]
+    if isinstance(value, str):
+        return value.replace(str(root), "OUT")
+    return value
+
+
+def _policies(root: Path) -> dict:
+    return {
+        p.relative_to(root).as_posix(): _comparable(json.loads(p.read_text()), root)
+        for p in sorted((root / "policies").rglob("*.json"))
+    }
+
+
+@pytest.fixture(scope="module")
+def local_reproduce(tmp_path_factory) -> Path:
+    from sim_render.harness.reproduce import reproduce
+
+    out = tmp_path_factory.mktemp("reproduce") / "local"
+    reproduce(out, scale="tiny", peers=False, say=lambda line: None)
+    return out
+
+
+def test_reproduce_on_ray_equals_the_local_run(cluster, local_reproduce: Path, tmp_path) -> None:
+    """Every build and evaluation as Ray tasks: the same table1.json, the same policies."""
+    from sim_render.harness.reproduce import reproduce
+
+    out = tmp_path / "ray"
+    lines: list[str] = []
+    reproduce(out, scale="tiny", peers=False, say=lines.append, backend=Backend("ray"))
+    local = json.loads((local_reproduce / "table1.json").read_text())
+    on_ray = json.loads((out / "table1.json").read_text())
+    assert _comparable(on_ray, out) == _comparable(local, local_reproduce)
+    assert _policies(out) == _policies(local_reproduce)
+    assert (out / "policies" / "paper.positives.npz").read_bytes() == (
+        local_reproduce / "policies" / "paper.positives.npz"
+    ).read_bytes()
+    # The steps ran in Ray tasks, not in this process (their progress lines say where).
+    driver = f"pid {os.getpid()}"
+    built = [ln for ln in lines if "search steps" in ln and "(ray, " in ln]
+    assert {ln.split(":")[0].strip() for ln in built} >= {"default", "paper", "kd", "previous"}
+    assert all("(ray, node " in ln and driver not in ln for ln in built)
+    assert any(".vision" not in ln and "episodes 0-1 (node " in ln for ln in lines)
+
+
+def test_reproduce_on_ray_resumes_after_its_driver_is_killed(
+    cluster, local_reproduce: Path, tmp_path
+) -> None:
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "lfe_vision.tools.cli", "reproduce", "--scale", "tiny"]
+    cmd += ["--no-peers", "--out", str(out), "--backend", "ray", "--address", cluster.address]
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
+    deadline = time.monotonic() + 300
+    rows = out / "rows"
+    while not (rows.is_dir() and len(list(rows.glob("*.build.json"))) >= 3):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "no build finished in time"
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "table1.json").exists()
+    done = {p.name for p in rows.glob("*.json")}
+    from sim_render.harness.reproduce import reproduce
+
+    lines: list[str] = []
+    reproduce(out, scale="tiny", peers=False, say=lines.append, backend=Backend("ray"))
+    cached = [ln for ln in lines if ": cached (" in ln]
+    assert len(cached) >= len(done)  # the finished steps were kept and not run again
+    local = json.loads((local_reproduce / "table1.json").read_text())
+    again = json.loads((out / "table1.json").read_text())
+    assert _comparable(again, out) == _comparable(local, local_reproduce)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _alive_nodes(address: str) -> int:
+    probe = f"import ray; ray.init(address={address!r}, log_to_driver=False); "
+    probe += "print(sum(1 for n in ray.nodes() if n['Alive']))"
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    return int(res.stdout.strip().splitlines()[-1]) if res.returncode == 0 else 0
+
+
+@pytest.fixture
+def two_nodes(tmp_path):
+    """A head and a second node on loopback, 1 CPU each (``ray start --block``, ended by pid)."""
+    ray_bin = str(Path(sys.executable).with_name("ray"))
+    port = _free_port()
+    address = f"127.0.0.1:{port}"
+    env = {k: v for k, v in os.environ.items() if k not in (FAULT_ENV, "RAY_ADDRESS")}
+    env["MUJOCO_GL"] = "egl"
+    common = [
+        "--block",
+        "--num-cpus",
+        "1",
+        "--node-ip-address",
+        "127.0.0.1",
+        "--disable-usage-stats",
+    ]
+    starts = [
+        [ray_bin, "start", "--head", "--port", str(port), "--include-dashboard", "false"],
+        [ray_bin, "start", "--address", address],
+    ]
+    procs = []
+    try:
+        for i, cmd in enumerate(starts):
+            log = (tmp_path / f"node{i}.log").open("w")
+            procs.append(
+                subprocess.Popen(
+                    cmd + common,
+                    env=env,
+                    cwd=ROOT,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    start_new_session=True,
+                )
+            )
+            deadline = time.monotonic() + 120
+            while _alive_nodes(address) < i + 1:
+                assert all(p.poll() is None for p in procs), (tmp_path / f"node{i}.log").read_text()
+                assert time.monotonic() < deadline, "the Ray node did not come up"
+                time.sleep(1)
+        yield address
+    finally:
+        for p in reversed(procs):  # the nodes this fixture started, by their process groups
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+            except ProcessLookupError:
+                pass
+
+
+def test_reproduce_on_two_loopback_nodes_lands_on_both(two_nodes, local_reproduce, tmp_path):
+    """A tiny lfe reproduce through two 1-CPU nodes: tasks on both, the local run's table."""
+    out = tmp_path / "two"
+    cmd = [sys.executable, "-m", "lfe_vision.tools.cli", "reproduce", "--scale", "tiny"]
+    cmd += ["--no-peers", "--out", str(out), "--backend", "ray", "--address", two_nodes]
+    env = {k: v for k, v in os.environ.items() if k not in (FAULT_ENV, "RAY_ADDRESS")}
+    res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    lines = (res.stdout + res.stderr).splitlines()
+    nodes = {ln.split("(ray, node ")[1][:8] for ln in lines if "(ray, node " in ln}
+    assert len(nodes) == 2, res.stdout + res.stderr
+    local = json.loads((local_reproduce / "table1.json").read_text())
+    again = json.loads((out / "table1.json").read_text())
+    assert _comparable(again, out) == _comparable(local, local_reproduce)
+    assert _policies(out) == _policies(local_reproduce)

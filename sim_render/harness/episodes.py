@@ -164,6 +164,20 @@ def _run_chunk(spec: EpisodeSpec, jobs: list[tuple[int, Placement, int]]) -> lis
 CHUNK = 10
 
 
+def episode_chunks(
+    placements: list[Placement], seed: int
+) -> list[list[tuple[int, Placement, int]]]:
+    """The jobs of ``run_episodes``: ``(index, placement, episode seed)`` in chunks of ``CHUNK``.
+
+    Episode ``i``'s seed depends on ``seed`` and ``i`` only, so whoever runs the chunks (one
+    ``run_episodes``, or a scheduler mixing several evaluations) gets the same episodes.
+    """
+    n = len(placements)
+    seeds = np.random.SeedSequence(seed).generate_state(max(n, 1))[:n]
+    jobs = [(i, p, int(s)) for i, (p, s) in enumerate(zip(placements, seeds, strict=True))]
+    return [jobs[k : k + CHUNK] for k in range(0, n, CHUNK)]
+
+
 @sigterm_as_interrupt()  # SIGTERM stops the workers like Ctrl-C (KeyboardInterrupt)
 def run_episodes(
     spec: EpisodeSpec,
@@ -183,13 +197,11 @@ def run_episodes(
     depend on the backend or the number of workers. ``progress(done, total)`` after each chunk.
     """
     n = len(placements)
-    seeds = np.random.SeedSequence(seed).generate_state(max(n, 1))[:n]
-    jobs = [(i, p, int(s)) for i, (p, s) in enumerate(zip(placements, seeds, strict=True))]
     if workers is not None and workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers!r}")
     backend = backend or Backend("local")
     backend = replace(backend, workers=backend.workers or workers)
-    chunks = [jobs[k : k + CHUNK] for k in range(0, n, CHUNK)]
+    chunks = episode_chunks(placements, seed)
     results: list[EpisodeResult] = []
 
     def arrived(_: int, part: list[EpisodeResult]) -> None:

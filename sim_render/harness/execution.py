@@ -22,6 +22,16 @@ Backends (``Backend.name``):
 A job that raises, or whose worker dies more often than allowed, stops the run with a
 ``JobError`` naming the job and the cause; results already handed to ``on_result`` stay.
 
+Resources: ``cpus`` gives each job's CPUs (a job that runs several threads, such as a training
+on the batched simulator); Ray reserves that many for its task (``num_cpus``, at most the
+largest node's CPUs, so that the task can be placed), the window of tasks in flight counts CPUs,
+and the task runs with ``LFE_THREADS`` set to what it got, which sizes the batched simulator's
+threads (``sim_render.batch.default_threads``; ``assigned_cpus()`` gives it too). The local backend
+runs one job per worker process and ignores ``cpus``.
+
+Follow-up jobs: ``on_result`` may return more jobs (``Job``s) that depend on the one that
+finished; they join the queue of the same run (a build's evaluations once the build is done).
+
 Fault injection (tests): when ``LFE_INJECT_WORKER_DEATH`` names a folder and a file called after
 a job's name exists in it, the worker running that job deletes the file and ends its process
 with ``os._exit(1)`` (once per file: the retry then succeeds).
@@ -49,6 +59,15 @@ FAULT_ENV = "LFE_INJECT_WORKER_DEATH"
 #: Start Ray on this machine with these settings (loopback only, no dashboard).
 LOCAL_RAY = {"include_dashboard": False, "_node_ip_address": "127.0.0.1"}
 RAY_HINT = "the ray backend needs the [ray] extra: pip install -e '.[ray]' (Ray >= 2.40)"
+
+
+@dataclass(frozen=True)
+class Job:
+    """A follow-up job ``on_result`` hands back: the job, its name and its CPUs."""
+
+    job: Any
+    name: str
+    cpus: int = 1
 
 
 class JobError(LfeError, RuntimeError):
@@ -119,6 +138,41 @@ def ray_init(backend: Backend) -> float:
     return time.perf_counter() - start
 
 
+def assigned_cpus() -> int | None:
+    """The CPUs Ray reserved for the task running this code; None outside a Ray task."""
+    import sys
+
+    if "ray" not in sys.modules:
+        return None
+    ray = sys.modules["ray"]
+    try:
+        ctx = ray.get_runtime_context()
+        if ctx.worker.mode != ray.WORKER_MODE:
+            return None
+        cpu = ctx.get_assigned_resources().get("CPU")
+    except Exception:  # noqa: BLE001 - not inside a task
+        return None
+    return max(1, int(round(cpu))) if cpu else None
+
+
+def where() -> str:
+    """Where this code runs: ``node <Ray node id, 8 characters>`` in a Ray task, else ``pid N``.
+
+    For progress lines and the tests that check tasks landed on several nodes.
+    """
+    import sys
+
+    if "ray" in sys.modules and assigned_cpus() is not None:
+        return "node " + sys.modules["ray"].get_runtime_context().get_node_id()[:8]
+    return f"pid {os.getpid()}"
+
+
+def _largest_node_cpus(ray: Any) -> int:
+    """CPUs of the largest alive node (a task asking more could never be placed)."""
+    sizes = [n.get("Resources", {}).get("CPU", 0) for n in ray.nodes() if n.get("Alive")]
+    return max(1, int(max(sizes, default=1)))
+
+
 def _maybe_die(name: str) -> None:
     folder = os.environ.get(FAULT_ENV)
     if folder:
@@ -142,10 +196,25 @@ def _init_local(parent_pid: int, initializer: Callable[..., None] | None, initar
         initializer(*initargs)
 
 
+#: The batched simulator's thread count (``sim_render.batch.default_threads`` reads it).
+THREADS_ENV = "LFE_THREADS"
+
+
 def _call(fn: Callable[[Any], Any], job: Any, name: str) -> Any:
-    """Run one job in a worker (the fault-injection point)."""
+    """Run one job in a worker (the fault-injection point); in a Ray task, threads = its CPUs."""
     _maybe_die(name)
-    return fn(job)
+    cpus = assigned_cpus()
+    if cpus is None:
+        return fn(job)
+    before = os.environ.get(THREADS_ENV)
+    os.environ[THREADS_ENV] = str(cpus)  # a Ray worker runs task after task: set, then restore
+    try:
+        return fn(job)
+    finally:
+        if before is None:
+            os.environ.pop(THREADS_ENV, None)
+        else:
+            os.environ[THREADS_ENV] = before
 
 
 def run_jobs(
@@ -157,6 +226,7 @@ def run_jobs(
     on_result: Callable[[int, Any], None] | None = None,
     initializer: Callable[..., None] | None = None,
     initargs: tuple = (),
+    cpus: Sequence[int] | None = None,
 ) -> list[Any]:
     """Run ``fn(job)`` for every job; return the results in job order (or hand them over).
 
@@ -166,9 +236,11 @@ def run_jobs(
         backend: where to run (default: local processes on all cores).
         names: one name per job, for error messages and fault injection (default "job N").
         on_result: called in the driver as ``on_result(index, result)`` as each job finishes;
-            the results are then not kept (the returned list holds ``None``).
+            the results are then not kept (the returned list holds ``None``). It may return
+            follow-up ``Job``s, which run in the same run (their indices follow the jobs').
         initializer: run once in each local worker process (local backend only).
         initargs: its arguments.
+        cpus: each job's CPUs (ray backend; default 1 each).
 
     Raises:
         JobError: a job raised or its worker died (with the job's name and the cause).
@@ -178,30 +250,67 @@ def run_jobs(
     names = list(names) if names is not None else [f"job {i}" for i in range(len(jobs))]
     if len(names) != len(jobs):
         raise ConfigError(f"{len(names)} names for {len(jobs)} jobs")
+    cpus = [int(c) for c in cpus] if cpus is not None else [1] * len(jobs)
+    if len(cpus) != len(jobs) or any(c < 1 for c in cpus):
+        raise ConfigError(f"cpus must be one count >= 1 per job, got {cpus!r}")
+    queue = _Queue(list(jobs), names, cpus)
     results: list[Any] = [None] * len(jobs)
 
     def done(i: int, result: Any) -> None:
         if on_result is None:
             results[i] = result
-        else:  # handed over, not kept: the driver's memory stays bounded
-            on_result(i, result)
+            return
+        more = on_result(i, result)  # handed over, not kept: the driver's memory stays bounded
+        for job in more or ():
+            queue.add(job)
 
     if jobs:
         run = _run_ray if backend.name == "ray" else _run_local
-        run(fn, list(jobs), names, backend, done, initializer, initargs)
+        run(fn, queue, backend, done, initializer, initargs)
     return results
 
 
-def _run_local(fn, jobs, names, backend, done, initializer, initargs) -> None:
-    workers = max(1, min(backend.workers or default_workers(), len(jobs)))
+@dataclass
+class _Queue:
+    """The jobs of one run (follow-up jobs appended), and which of them are still to start."""
+
+    jobs: list[Any]
+    names: list[str]
+    cpus: list[int]
+    started: int = 0
+
+    def add(self, job: Job) -> None:
+        if not isinstance(job, Job):
+            raise TypeError(f"on_result must return Job records, got {type(job).__name__}")
+        self.jobs.append(job.job)
+        self.names.append(job.name)
+        self.cpus.append(max(1, int(job.cpus)))
+
+    def next(self) -> int | None:
+        """The index of the next job to start, or None when all have started."""
+        if self.started >= len(self.jobs):
+            return None
+        self.started += 1
+        return self.started - 1
+
+
+def _run_local(fn, queue, backend, done, initializer, initargs) -> None:
+    names = queue.names
+    workers = max(1, min(backend.workers or default_workers(), len(queue.jobs)))
     pool = ProcessPoolExecutor(
         workers,
         mp_context=mp.get_context("spawn"),
         initializer=_init_local,
         initargs=(os.getpid(), initializer, initargs),
     )
+    futures: dict[Any, int] = {}
+
+    def submit() -> None:
+        while (i := queue.next()) is not None:
+            futures[pool.submit(_call, fn, queue.jobs[i], names[i])] = i
+
     try:
-        futures = {pool.submit(_call, fn, job, names[i]): i for i, job in enumerate(jobs)}
+        submit()
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -216,6 +325,9 @@ def _run_local(fn, jobs, names, backend, done, initializer, initargs) -> None:
                 except Exception as exc:
                     raise JobError(f"{names[i]}: {type(exc).__name__}: {exc}") from exc
                 done(i, result)
+            before = set(futures)
+            submit()  # the follow-up jobs of those that finished
+            pending |= set(futures) - before
     except BaseException:
         # Stop now (Ctrl-C or an error): drop queued jobs and end the running workers.
         procs = list((getattr(pool, "_processes", None) or {}).values())
@@ -227,24 +339,38 @@ def _run_local(fn, jobs, names, backend, done, initializer, initargs) -> None:
         pool.shutdown(wait=True)
 
 
-def _run_ray(fn, jobs, names, backend, done, initializer, initargs) -> None:
+def _run_ray(fn, queue, backend, done, initializer, initargs) -> None:
     ray = import_ray()
     ray_init(backend)
+    names = queue.names
     task = ray.remote(num_cpus=1, max_retries=int(backend.retries))(_call)
     window = backend.workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-    queue = list(range(len(jobs)))[::-1]
+    largest = _largest_node_cpus(ray)
     refs: dict[Any, int] = {}
+    held: dict[int, int] = {}  # CPUs of the tasks in flight
+    waiting: list[int] = []
 
     def submit() -> None:
-        while queue and len(refs) < window:
-            i = queue.pop()
-            refs[task.remote(fn, jobs[i], names[i])] = i
+        while True:
+            if not waiting:
+                i = queue.next()
+                if i is None:
+                    return
+                waiting.append(i)
+            i = waiting[0]
+            need = min(queue.cpus[i], largest, window)
+            if refs and sum(held.values()) + need > window:
+                return
+            waiting.pop(0)
+            ref = task.options(num_cpus=need).remote(fn, queue.jobs[i], names[i])
+            refs[ref], held[i] = i, need
 
     try:
         submit()
         while refs:
             ready, _ = ray.wait(list(refs), num_returns=1)
             i = refs.pop(ready[0])
+            held.pop(i, None)
             try:
                 result = ray.get(ready[0])
             except ray.exceptions.RayTaskError as exc:

@@ -113,11 +113,29 @@ def _evaluate_rendered(
     ``backend``: where the episodes run (``execution.Backend``; None: local processes); the
     results do not depend on it.
     """
-    import numpy as np
+    from sim_render.harness.episodes import run_episodes
 
-    from lfe_vision.evaluation import reason_shares, summarize_episodes
+    spec, sets = rendered_plan(load_policy_dict(policy_path), scale, policy)
+    t0 = time.perf_counter()
+    res = run_episodes(
+        spec,
+        sets["visible"] + sets["anywhere"],
+        seed=HELD_OUT_SEED,
+        workers=scale.workers,
+        progress=lambda d, t: say(f"    {d}/{t} episodes"),
+        backend=backend,
+    )
+    return rendered_summary(sets, res["episodes_detail"], time.perf_counter() - t0)
+
+
+def rendered_plan(policy_dict: dict, scale: Scale, policy: dict | None = None) -> tuple[Any, dict]:
+    """A row's rendered evaluation: its ``EpisodeSpec`` and held-out placements by kind.
+
+    The episodes are the visible placements then the anywhere ones, seeded by ``HELD_OUT_SEED``
+    and their index in that list (``episodes.episode_chunks``).
+    """
     from sim_render import PlacementSampler
-    from sim_render.harness.episodes import EpisodeSpec, run_episodes
+    from sim_render.harness.episodes import EpisodeSpec
 
     cfg = scale_scene(scale)
     sets = {
@@ -126,19 +144,16 @@ def _evaluate_rendered(
             scale.episodes_anywhere, seed=HELD_OUT_SEED
         ),
     }
-    places = sets["visible"] + sets["anywhere"]
-    spec = EpisodeSpec(cfg, load_policy_dict(policy_path), policy=policy)
-    t0 = time.perf_counter()
-    res = run_episodes(
-        spec,
-        places,
-        seed=HELD_OUT_SEED,
-        workers=scale.workers,
-        progress=lambda d, t: say(f"    {d}/{t} episodes"),
-        backend=backend,
-    )
-    detail = res["episodes_detail"]
-    out: dict[str, Any] = {"wall_seconds": time.perf_counter() - t0}
+    return EpisodeSpec(cfg, policy_dict, policy=policy), sets
+
+
+def rendered_summary(sets: dict, detail: list[dict], wall_seconds: float) -> dict:
+    """The cached ``KEY.vision`` step from the episodes' records (in index order)."""
+    import numpy as np
+
+    from lfe_vision.evaluation import reason_shares, summarize_episodes
+
+    out: dict[str, Any] = {"wall_seconds": wall_seconds}
     lo = 0
     for kind, ps in sets.items():
         part = detail[lo : lo + len(ps)]
@@ -154,18 +169,24 @@ def _evaluate_rendered(
     return out
 
 
-def _evaluate_fast(policy_path: str, n: int, scale: Scale, policy: dict | None = None) -> dict:
-    """Exact-feature episodes from ``n`` held-out visible and ``n`` anywhere placements."""
+def _evaluate_fast(
+    policy_path: str | dict, n: int, scale: Scale, policy: dict | None = None
+) -> dict:
+    """Exact-feature episodes from ``n`` held-out visible and ``n`` anywhere placements.
+
+    ``policy_path``: the saved policy's path, or its content (a job that runs elsewhere).
+    """
     from sim_render import PlacementSampler
     from sim_render.harness.policy_eval import run_policy_fast
 
     cfg = scale_scene(scale)
     out: dict[str, Any] = {}
+    source = policy_path if isinstance(policy_path, dict) else load_policy_dict(policy_path)
     t0 = time.perf_counter()
     for kind in ("visible", "anywhere"):
         places = PlacementSampler(cfg, kind).sample(n, seed=HELD_OUT_SEED)
         res = run_policy_fast(
-            rule_from_dict(load_policy_dict(policy_path), policy),
+            rule_from_dict(source, policy),
             places,
             config=cfg,
             seed=HELD_OUT_SEED,
@@ -245,24 +266,19 @@ def reproduce(
         return runners[0]
 
     def make(key: str) -> dict:
-        if key == "previous":
-            return train_previous_work(scale, out, say, q_table)
-        if key == "paper":
-            return build_paper(runner(), scale, out, say)
-        if key == "kd":
-            return build_kd(scale, out, built["paper"], say)
-        if key == "rule":
-            return rule_alone(out)
-        if key == "default_rule":
-            return {**built["default"], "wall_seconds": built["default"]["wall_seconds"]}
-        if key in PEER_METHODS:
-            return train_peer_row(key, scale, out, say, peers_from)
-        if key in ("default", "lean"):
-            sc = replace(scale, starts=scale.lean_starts) if key == "lean" else scale
-            path = out / "policies" / f"{key}.json"
-            return build_map(runner(), sc, "paper", "concentration", path, say, "closed_loop")[0]
-        mode, boundary = ("split", "concentration") if key == "split" else ("paper", "gaussian")
-        return build_map(runner(), scale, mode, boundary, out / "policies" / f"{key}.json", say)[0]
+        return make_row(key, scale, out, say, built, runner, q_table, peers_from)
+
+    if backend is not None and backend.name == "ray":
+        # Every learning step and evaluation as a job on the backend, side by side; the
+        # results land in the cache, which the steps below then read (table1_jobs).
+        from sim_render.harness.table1_jobs import RowSteps, run_steps
+
+        steps = RowSteps(
+            make_row, _evaluate_fast, rendered_plan, rendered_summary, RULE_ROWS, PEER_METHODS
+        )
+        run_steps(
+            cache, methods, scale, out, say, backend, steps, q_table=q_table, peers_from=peers_from
+        )
 
     # The paper-mode build comes before kd, which partitions its trials.
     try:
@@ -334,6 +350,42 @@ def reproduce(
     write_text_atomic(out / "failures.md", failures_markdown(failures))
     table["markdown"] = md
     return table
+
+
+def make_row(
+    key: str,
+    scale: Scale,
+    out: Path,
+    say: Callable[[str], None],
+    built: dict[str, dict],
+    runner: Callable[[], Any],
+    q_table: Path | None = None,
+    peers_from: Path | None = None,
+) -> dict:
+    """Row ``key``'s learning step (its build or training) into ``out/policies``; its info.
+
+    ``built``: the rows made so far (kd needs paper's, default_rule default's); ``runner()``:
+    the trial runner of the builds. Module level, so that a job on another node can run it
+    (``sim_render.harness.table1_jobs``).
+    """
+    if key == "previous":
+        return train_previous_work(scale, out, say, q_table)
+    if key == "paper":
+        return build_paper(runner(), scale, out, say)
+    if key == "kd":
+        return build_kd(scale, out, built["paper"], say)
+    if key == "rule":
+        return rule_alone(out)
+    if key == "default_rule":
+        return {**built["default"], "wall_seconds": built["default"]["wall_seconds"]}
+    if key in PEER_METHODS:
+        return train_peer_row(key, scale, out, say, peers_from)
+    if key in ("default", "lean"):
+        sc = replace(scale, starts=scale.lean_starts) if key == "lean" else scale
+        path = out / "policies" / f"{key}.json"
+        return build_map(runner(), sc, "paper", "concentration", path, say, "closed_loop")[0]
+    mode, boundary = ("split", "concentration") if key == "split" else ("paper", "gaussian")
+    return build_map(runner(), scale, mode, boundary, out / "policies" / f"{key}.json", say)[0]
 
 
 def _failures(built: dict, scale: Scale) -> dict:

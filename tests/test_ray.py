@@ -446,3 +446,30 @@ def test_reproduce_on_two_loopback_nodes_lands_on_both(two_nodes, local_reproduc
     again = json.loads((out / "table1.json").read_text())
     assert _comparable(again, out) == _comparable(local, local_reproduce)
     assert _policies(out) == _policies(local_reproduce)
+
+
+def test_bench_measure_separates_startup_first_and_warm_runs(cluster) -> None:
+    """Known run times: the ratios are what they must be; a running instance counts no start-up."""
+    from sim_render.harness.bench_ray import measure
+
+    tags: list[str] = []
+
+    def work(backend: Backend, tag: str) -> float:
+        tags.append(tag)
+        time.sleep({"local": 0.4, "first": 0.8}.get(tag.rsplit("-", 1)[-1], 0.2))
+        return 1.0
+
+    got = measure(work, repeats=2)
+    assert tags == [
+        "r0-local",
+        "r0-ray-first",
+        "r0-ray-warm",
+        "r1-local",
+        "r1-ray-first",
+        "r1-ray-warm",
+    ]
+    assert got["ray_startup_counted"] is False and got["startup_seconds"] is None  # Ray was up
+    assert got["steady_state_ray_vs_local"] == pytest.approx(2.0, rel=0.15)
+    assert got["with_startup_ray_vs_local"] == pytest.approx(0.5, rel=0.15)
+    assert got["first_run_extra_seconds"] == pytest.approx(0.6, abs=0.1)
+    assert got["meets_steady_state"] is True

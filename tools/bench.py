@@ -9,6 +9,7 @@ Examples::
     lfe bench sim --json
     lfe bench sim --json --out out/bench_sim.json
     lfe bench dataset --backend ray --json     # docs/cluster.md
+    lfe bench reproduce --backend ray --json   # docs/cluster.md
     lfe bench export --format lerobot --json   # docs/datasets.md
 """
 
@@ -40,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--backend",
         choices=BACKENDS,
         default=default_of(run_benchmark, "backend"),
-        help="dataset: ray vs local",
+        help="dataset, reproduce: ray vs local (docs/cluster.md)",
     )
     p.add_argument("--format", choices=("coco", "lerobot"), help="export: the format (coco)")
     p.set_defaults(func=main)

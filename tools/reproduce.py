@@ -46,8 +46,9 @@ Examples::
     lfe reproduce --full --q-table out/q.json --out out/reproduce_full   # reuse a trained Q table
     lfe reproduce --full --out out/reproduce_full --backend ray --address 10.0.0.1:6379
 
-``--backend ray`` runs the rendered evaluation episodes as Ray tasks (``docs/cluster.md``); the
-builds and trainings stay in this process, and the cache in DIR does not depend on the backend.
+``--backend ray`` runs every row's learning step (build, Q-learning, peer training) and every
+evaluation as Ray tasks, side by side (``docs/cluster.md``); this process writes their results
+into DIR, and the cache in DIR does not depend on the backend.
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--backend",
         choices=BACKENDS,
         default=default_of(make_backend, "name"),
-        help="rendered episodes: docs/cluster.md",
+        help="where the steps run: docs/cluster.md",
     )
     p.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
     p.add_argument(

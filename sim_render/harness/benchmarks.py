@@ -1,7 +1,7 @@
 """The ``lfe bench`` targets: name -> harness module with ``run(settings) -> dict``.
 
 Each target (``bench_sim``, ``bench_states``, ``bench_dataset``, ``bench_perception``,
-``bench_export``)
+``bench_export``, ``bench_reproduce``)
 compares against a baseline measured in the same run (a ratio): these machines are shared.
 """
 
@@ -22,7 +22,10 @@ TARGETS = {
     "dataset": "bench_dataset",
     "perception": "bench_perception",
     "export": "bench_export",
+    "reproduce": "bench_reproduce",
 }
+#: Targets that compare the ray backend with the local one (``--backend ray``).
+RAY_TARGETS = ("dataset", "reproduce")
 
 
 @locks_outputs(out="file")
@@ -37,7 +40,8 @@ def run_benchmark(
 ) -> dict:
     """Run one target (median of ``repeats`` runs); also write its JSON to ``out`` if given.
 
-    ``backend``: ``ray`` compares the ray execution backend with the local one (``dataset``).
+    ``backend``: ``ray`` compares the ray execution backend with the local one (``dataset``,
+    ``reproduce``; docs/cluster.md).
     ``format``: the export format measured by ``export`` (``coco`` when None).
     """
     from lfe_vision.errors import ConfigError
@@ -47,8 +51,10 @@ def run_benchmark(
     if repeats < 1:
         raise ConfigError(f"repeats must be >= 1, got {repeats!r}")
     module = importlib.import_module(f"sim_render.harness.{TARGETS[target]}")
-    if backend != "local" and target != "dataset":
-        raise ConfigError(f"--backend {backend} applies to the dataset benchmark only")
+    if backend != "local" and target not in RAY_TARGETS:
+        raise ConfigError(
+            f"--backend {backend} applies to the {' and '.join(RAY_TARGETS)} benchmarks only"
+        )
     if format is not None and target != "export":
         raise ConfigError(f"--format {format} applies to the export benchmark only")
     settings = SimpleNamespace(repeats=repeats, quick=quick, backend=backend, format=format)

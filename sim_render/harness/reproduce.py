@@ -216,9 +216,11 @@ def reproduce(
     a run of other settings there raises ConfigError, or with ``restart`` is discarded.
     ``peers``: run the PPO and DQN rows (None: when the ``[peers]`` extra is installed;
     without it one line says how to add them); ``peers_from``: reuse trained ones.
-    ``backend``: an ``execution.Backend`` for the rendered evaluations (None: local processes);
-    like ``workers`` it is not part of the cached settings (the results do not depend on it).
-    The builds, the Q-learning and the peers' training run in this process.
+    ``backend``: an ``execution.Backend`` (None: local processes); like ``workers`` it is not
+    part of the cached settings (the results do not depend on it). Locally the builds, the
+    Q-learning and the peers' training run in this process and the rendered episodes on local
+    workers; on ``ray`` every learning step and evaluation is a Ray task
+    (``sim_render.harness.table1_jobs``), whose results this process writes into the cache.
     """
     from lfe_vision.curves import plot_learning_curves, steps_to_reach
     from lfe_vision.errors import ConfigError

@@ -15,7 +15,8 @@ evaluation job carries the policy's content. The driver writes every result: the
 atomic writes, each finished step into the run's ``RunCache`` (``out/rows/KEY.build.json``,
 ``KEY.vision.json``, ``KEY.fast.json``) exactly as the steps in the driver's process write
 them, so ``reproduce`` then reads every step from the cache, an interrupted run resumes from
-its finished steps (on either backend) and the results do not depend on where they ran.
+its finished steps (on either backend) and the results do not depend on where they ran. (A
+rendered evaluation's ``wall_seconds`` is then the sum of its chunks' seconds, not a span.)
 
 A job asks for the CPUs its threads use (``LearnJob.cpus``: the batched simulator's threads,
 the driver's cores; Ray caps a request at the largest node, and the task's simulator sizes its
@@ -224,6 +225,8 @@ def run_steps(
             spec, sets = steps.plan(policy, scale, pol)
             parts = episode_chunks(sets["visible"] + sets["anywhere"], HELD_OUT_SEED)
             chunks[key] = {"sets": sets, "left": len(parts), "detail": [], "seconds": 0.0}
+            if not parts:  # a scale with no rendered episodes
+                cache.get(f"{key}.vision", lambda: steps.summary(sets, [], 0.0))
             for c in parts:
                 name = f"{key}.vision episodes {c[0][0]}-{c[-1][0]}"
                 jobs.append(Job(ChunkJob(key, spec, c), name, 1))

@@ -101,6 +101,7 @@ def speed_markdown(dataset: dict, reproduce: dict) -> str:
             f"{b['first_run_extra_seconds']:.1f} s",
             f"{b['ray_warm_seconds']:.1f} s",
             f"**{b['steady_state_ray_vs_local']:.3f}** ({met})",
+            "{:.2f}-{:.2f}".format(*_spread(b, "steady_state")),
             f"{b['with_startup_ray_vs_local']:.3f}",
             f"{b['repeats']}",
             f"{b['load_average_1min'][0]:.1f} / {b['load_average_1min'][1]:.1f}",
@@ -108,13 +109,19 @@ def speed_markdown(dataset: dict, reproduce: dict) -> str:
 
     head = (
         "| benchmark | local run | Ray start-up (`ray.init`) | Ray's first run, extra | "
-        "Ray, warm run | steady state, Ray / local (target >= 0.9) | with start-up | repeats "
-        "| load before / after |"
+        "Ray, warm run | steady state, Ray / local (target >= 0.9) | its repeats | with start-up "
+        "| repeats | load before / after |"
     )
-    lines = [head, "|" + "---|" * 9]
+    lines = [head, "|" + "---|" * 10]
     for name, b in (("dataset", dataset), ("reproduce", reproduce)):
         what = b["workload"]["describe"]
         lines.append(
             f"| `lfe bench {name} --backend ray` ({what}) | " + " | ".join(cells(b)) + " |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _spread(bench: dict, key: str) -> tuple[float, float]:
+    """The lowest and highest per-repeat value of ``key`` (how much the load moved it)."""
+    values = [r[key] for r in bench["runs"]]
+    return min(values), max(values)

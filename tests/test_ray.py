@@ -72,7 +72,13 @@ def cluster(tmp_path_factory):
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     faults = tmp_path_factory.mktemp("faults")
     os.environ[FAULT_ENV] = str(faults)  # before ray.init: the workers inherit it
-    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    ray.init(
+        address="local",  # never a cluster another test (or `ray start`) left on this machine
+        num_cpus=2,
+        include_dashboard=False,
+        _node_ip_address="127.0.0.1",
+        log_to_driver=False,
+    )
     try:
         yield SimpleNamespace(ray=ray, faults=faults, address=ray.get_runtime_context().gcs_address)
     finally:
@@ -420,6 +426,9 @@ def two_nodes(tmp_path):
                 time.sleep(1)
         yield address
     finally:
+        current = Path("/tmp/ray/ray_current_cluster")  # `ray start --head` left our address
+        if current.is_file() and current.read_text().strip() == address:
+            current.unlink()
         for p in reversed(procs):  # the nodes this fixture started, by their process groups
             try:
                 os.killpg(p.pid, signal.SIGTERM)

@@ -134,7 +134,14 @@ def ray_init(backend: Backend) -> float:
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
-        ray.init(num_cpus=backend.workers or default_workers(), log_to_driver=False, **LOCAL_RAY)
+        # address="local": a new instance, even when a `ray start` on this machine left its
+        # address file (/tmp/ray/ray_current_cluster), which ray.init() would otherwise join.
+        ray.init(
+            address="local",
+            num_cpus=backend.workers or default_workers(),
+            log_to_driver=False,
+            **LOCAL_RAY,
+        )
     return time.perf_counter() - start
 
 

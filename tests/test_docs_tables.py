@@ -59,6 +59,7 @@ GENERATORS = {
     "sim_render.harness.perception_conditions.presets_markdown": P.presets_markdown,
     "sim_render.harness.bench_ray.speed_markdown": B.speed_markdown,
     "sim_render.harness.cluster_estimate.estimate_markdown": C.estimate_markdown,
+    "sim_render.harness.perception_conditions.presets_summary_markdown": P.presets_summary_markdown,
 }
 
 #: Every page with generated blocks: (generator, JSON) of each block, in page order.
@@ -67,6 +68,7 @@ PAGES = {
         ("headline_markdown", TABLE1),
         ("table1_findings.summary_markdown", TABLE1),
         ("memory_study.memory_summary_markdown", MEMORY),
+        ("perception_conditions.presets_summary_markdown", PERCEPTION_PRESETS),
     ],
     "docs/results.md": [
         ("table_markdown", TABLE1),

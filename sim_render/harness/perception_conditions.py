@@ -160,3 +160,40 @@ __all__ = [
     "condition_report",
     "presets_markdown",
 ]
+
+
+#: The issue's accuracy targets on every preset: (what, field of the pipeline's record, at
+#: least (True) or at most, the bound, as a percentage (True) or in px).
+TARGETS = (
+    ("ball recall", "ball_recall", True, 0.99, True),
+    ("goal recall", "goal_recall", True, 0.99, True),
+    ("ball false detections", "ball_false", False, 0.005, True),
+    ("goal false detections", "goal_false", False, 0.005, True),
+    ("ball centre p95", "ball_centre_p95", False, 1.5, False),
+    ("ball size p95", "ball_size_p95", False, 1.5, False),
+    ("goal position p95", "goal_pos_p95", False, 2.0, False),
+    ("centre p95 of balls less than half in view", "ball_centre_p95_cut", False, 3.0, False),
+)
+
+
+def presets_summary_markdown(record: dict[str, Any]) -> str:
+    """One sentence for the README: which accuracy targets every preset meets, which it misses."""
+    met, missed = [], []
+    for what, key, at_least, bound, pct in TARGETS:
+        failing = []
+        for name, rec in record["presets"].items():
+            value = rec["ours"][key]
+            value = value["rate"] if isinstance(value, dict) else value
+            ok = math.isfinite(value) and (value >= bound if at_least else value <= bound)
+            if not ok:
+                failing.append(f"{name} {100 * value:.1f} %" if pct else f"{name} {value:.1f} px")
+        limit = f"{'>=' if at_least else '<='} {100 * bound:g} %" if pct else f"<= {bound:g} px"
+        (missed if failing else met).append(
+            f"{what} {limit}" + (f" ({', '.join(failing)})" if failing else "")
+        )
+    n = len(record["presets"])
+    return (
+        f"Perception under the {n} appearance presets ({record['frames']} held-out frames each, "
+        f"[docs/perception.md](docs/perception.md)) meets on every preset: {'; '.join(met)}; "
+        f"and misses: {'; '.join(missed) or 'nothing'}.\n"
+    )

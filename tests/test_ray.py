@@ -19,6 +19,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import tree_bytes
 
 from lfe_vision.actions import Action
 from lfe_vision.dataset import verify_dataset
@@ -51,14 +52,6 @@ RECIPE = {
     "policy": {"kind": "random", "hold": 2},
     "randomise": {"light": 0.2, "colour": 0.1, "noise_sigma": 1.0},
 }
-
-
-def tree_bytes(root: Path) -> dict[str, bytes]:
-    return {
-        p.relative_to(root).as_posix(): p.read_bytes()
-        for p in sorted(root.rglob("*"))
-        if p.is_file()
-    }
 
 
 @pytest.fixture(scope="session")

@@ -13,10 +13,12 @@ import pytest
 from conftest import count_stepped
 
 from lfe_vision.actions import N_ACTIONS, Action
-from lfe_vision.control import PolicyConfig
+from lfe_vision.control import MapPolicy, PolicyConfig
 from lfe_vision.states import runner as proto
 from lfe_vision.states.builder import StateSpaceBuilder
 from lfe_vision.states.statemap import StateMap
+from sim_render.harness.policy_eval import run_policy_fast
+from sim_render.sim import Outcome
 
 NAN = np.nan
 SMALL = dict(
@@ -56,7 +58,9 @@ def test_a_reused_check_equals_a_full_run_of_the_new_map(runner, small_build):
     starts += runner.starts(40, seed=6, difficulty=(0.0, 1.0), kind="anywhere")
     old, ran_old = runner.closed_loop_log(starts, first, seed=3)
     assert ran_old.all()  # nothing to reuse: every episode runs
-    scored, steps = runner.closed_loop(starts, smap, seed=3)
+    # Independent of the runner's log: the evaluation loop on its own simulator.
+    direct = run_policy_fast(MapPolicy(smap, runner.policy_config), starts, seed=3)
+    scored, steps = direct["outcome"] == int(Outcome.SCORED), direct["steps"]
     full, _ = runner.closed_loop_log(starts, smap, seed=3)
     stepped = count_stepped(runner)
     try:

@@ -125,6 +125,17 @@ class EpisodeLog:
     def __len__(self) -> int:
         return len(self.scored)
 
+    @classmethod
+    def empty(cls, n: int) -> EpisodeLog:
+        """A log of ``n`` episodes that never ran (none scored, no period)."""
+        return cls(
+            np.empty((0, n, 5)),
+            np.empty((0, n), dtype=np.int64),
+            np.empty((0, n), dtype=bool),
+            np.zeros(n, dtype=bool),
+            np.zeros(n, dtype=np.int64),
+        )
+
     def arrays(self, prefix: str) -> dict[str, np.ndarray]:
         """The log as named arrays (for an NPZ checkpoint); ``from_arrays`` reads them back."""
         return {

@@ -358,19 +358,8 @@ class FastTrialRunner:
         Returns ``(scored, steps)``: which episodes scored within the scene's ``max_steps``
         and how many periods each took.
         """
-        from sim_render.harness.policy_eval import run_policy_fast  # it imports this module
-
-        if not starts:
-            return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64)
-        res = run_policy_fast(
-            MapPolicy(target, self.policy_config),
-            starts,
-            config=self.config,
-            seed=seed,
-            sim=self.sim,
-            observe=lambda rng: self.observe(rng, np.flatnonzero(self.sim.active)),
-        )
-        return res["outcome"] == int(Outcome.SCORED), res["steps"]
+        log, _ = self.closed_loop_log(starts, target, seed=seed)
+        return log.scored, log.steps
 
     def closed_loop_log(
         self,
@@ -402,8 +391,8 @@ class FastTrialRunner:
         else:
             previous, rerun = None, np.ones(n, dtype=bool)
         rows = np.flatnonzero(rerun)
-        if not len(rows):
-            return previous, rerun
+        if not len(rows):  # nothing changes course (or nothing to run)
+            return previous if previous is not None else proto.EpisodeLog.empty(n), rerun
         res = run_policy_fast(
             MapPolicy(target, self.policy_config),
             [starts[i] for i in rows],
@@ -602,51 +591,6 @@ class RenderedTrialRunner(FastTrialRunner):
         self._renderer = Renderer(self.sim.model, self.config)
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._mujoco = mujoco
-
-    def closed_loop_log(
-        self,
-        starts: list[Placement],
-        target: StateMap,
-        *,
-        seed: int = 0,
-        previous: proto.EpisodeLog | None = None,
-    ) -> tuple[proto.EpisodeLog, np.ndarray]:
-        """``closed_loop`` with a record, running only the episodes ``target`` would change.
-
-        ``previous``: the log of another map's episodes from the same ``starts`` and ``seed``
-        (the last check's). An episode along which ``target``'s controller would choose every
-        logged action (``policy_eval.same_course``) is that episode again, so it is not run;
-        the others are, from rest, in full. Returns the log of ``target``'s episodes and which
-        of them were run (the robot acted: search). Without noise-free exact observations
-        (feature noise, perception of frames) every episode is run.
-        """
-        from sim_render.harness.policy_eval import (  # it imports this module
-            episode_seeds,
-            run_policy_fast,
-            same_course,
-        )
-
-        n = len(starts)
-        replayable = type(self).observe is FastTrialRunner.observe and self.noise.is_zero
-        if previous is not None and replayable and len(previous) == n:
-            rerun = ~same_course(MapPolicy(target, self.policy_config), previous, starts)
-        else:
-            previous, rerun = None, np.ones(n, dtype=bool)
-        rows = np.flatnonzero(rerun)
-        if not len(rows):
-            return previous, rerun
-        res = run_policy_fast(
-            MapPolicy(target, self.policy_config),
-            [starts[i] for i in rows],
-            config=self.config,
-            seed=seed,
-            sim=self.sim,
-            observe=lambda rng: self.observe(rng, np.flatnonzero(self.sim.active)),
-            world_seeds=episode_seeds(seed, n)[rows],
-            record=True,
-        )
-        log = res["log"] if previous is None else proto.EpisodeLog.merge(previous, rows, res["log"])
-        return log, rerun
 
     def observe(self, rng: np.random.Generator, rows: np.ndarray) -> np.ndarray:
         """Perceived features of the ``rows`` worlds (NaN elsewhere)."""

@@ -21,7 +21,7 @@ Two shapes of progress, one record:
   record is a ``Checkpoint`` of layout ``"json"``. A step that trains or builds passes its own
   ``Checkpoint`` path down, so an interrupted experiment resumes inside the step too.
 
-The dataset writer (``sim_render.harness.dataset_writer``) resumes from its published episode
+The dataset writer (``lfe_tools.data.dataset_writer``) resumes from its published episode
 folders, which are the dataset format itself, and checks its recipe with the same ``differences``.
 """
 
@@ -54,7 +54,7 @@ _STATE, _ARRAYS = "state.json", "arrays.npz"  # inside a "dir" checkpoint
 
 
 #: The signals that end a command cleanly (Ctrl-C; SIGTERM as Ctrl-C, see
-#: ``sim_render.harness.shutdown.sigterm_as_interrupt``).
+#: ``lfe_tools.running.shutdown.sigterm_as_interrupt``).
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 

@@ -1,13 +1,14 @@
 """sim_render: the MuJoCo soccer scene, off-screen rendering, exact ground truth, fast trials.
 
 Importing it registers the Gymnasium ids ``lfe_vision/Shoot-v0``, ``lfe_vision/ShootPixels-v0``
-and ``lfe_vision/ShootPerceived-v0`` (``sim_render.envs``; entry points are strings, so this
-imports no MuJoCo; see ``docs/environment.md``). The names below load on first use, so that
+and ``lfe_vision/ShootMemory-v0`` (``sim_render.envs``; entry points are strings, so this
+imports no MuJoCo; see ``docs/environment.md``; ``lfe_tools.training`` registers the one with
+vision in the loop). The names below load on first use, so that
 commands which do not render (``lfe dataset verify``, ``lfe --help``) never import MuJoCo;
 ``sim_render.gl`` chooses the GL backend before MuJoCo is first imported.
 
 Public: ``SceneConfig``, ``Placement``, ``PlacementSampler``, ``SoccerSim``, ``StepResult``,
-``Outcome``. The harness that wires simulator and library is ``sim_render.harness``.
+``Outcome``. What wires simulator and library (the harness, the ``lfe`` command) is ``lfe_tools``.
 """
 
 from __future__ import annotations

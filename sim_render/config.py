@@ -3,7 +3,7 @@
 Units are SI (metres, seconds, kilograms, radians where named ``*_rad``, degrees where ``*_deg``).
 The defaults make the paper's feature ranges hold (ball diameter up to about 270 px just in front
 of the robot, goal size up to 480 px close to the goal) and make the task solvable within
-``max_steps`` control periods (the scripted yardstick, ``sim_render.harness.oracle``, scores
+``max_steps`` control periods (the scripted yardstick, ``lfe_tools.rollouts.oracle``, scores
 from nearly all ``visible`` placements; its measured rate is in docs/simulator.md).
 """
 

@@ -4,8 +4,9 @@
 - ``lfe_vision/ShootPixels-v0``: the same with ``obs="pixels"`` (the onboard frame);
 - ``lfe_vision/ShootMemory-v0``: the same with ``obs="memory"`` (the features and the memory of
   what left the view, ``lfe_vision.memory``), with the same native vector entry point;
-- ``lfe_vision/ShootPerceived-v0``: ``sim_render.harness.gym_perceived.ShootPerceivedEnv``, features
-  measured by the perception pipeline on rendered frames.
+
+``lfe_vision/ShootPerceived-v0`` (features measured by the perception pipeline on rendered
+frames) needs the library's perception as well, so it is registered by ``lfe_tools.training``.
 
 ``Shoot-v0`` and ``ShootMemory-v0`` also have a native vector entry point
 (``sim_render.gym_vector.ShootVectorEnv``):
@@ -21,7 +22,6 @@ from gymnasium.envs.registration import register, registry
 ENV_IDS = (
     "lfe_vision/Shoot-v0",
     "lfe_vision/ShootPixels-v0",
-    "lfe_vision/ShootPerceived-v0",
     "lfe_vision/ShootMemory-v0",
 )
 
@@ -37,10 +37,6 @@ def register_envs() -> None:
         "lfe_vision/ShootPixels-v0": {
             "entry_point": "sim_render.gym_env:ShootEnv",
             "kwargs": {"obs": "pixels"},
-        },
-        "lfe_vision/ShootPerceived-v0": {
-            "entry_point": "sim_render.harness.gym_perceived:ShootPerceivedEnv",
-            "kwargs": {},
         },
         "lfe_vision/ShootMemory-v0": {
             "entry_point": "sim_render.gym_env:ShootEnv",

@@ -11,10 +11,10 @@ One step is one control period (33 ms): the action is one of the nine ``Action``
   columns of ``lfe_vision.memory.Memory`` (what the robot last saw of each object, how many
   periods ago, its own commands since), a float32 ``Box`` of 20 columns. The memory is updated
   with each observed view and the action sent, in the order a policy on a robot runs
-  (``sim_render.harness.policy_eval.run_policy_fast``), and forgotten at every reset.
+  (``lfe_tools.rollouts.policy_eval.run_policy_fast``), and forgotten at every reset.
 
 The ``"perceived"`` observation (the same vector measured by ``lfe_vision.perception`` on the
-rendered frame) is ``sim_render.harness.gym_perceived.ShootPerceivedEnv``: the simulator's core
+rendered frame) is ``lfe_tools.training.gym_perceived.ShootPerceivedEnv``: the simulator's core
 modules do not import the perception library. Observations honour the scene's ``sensor_delay``.
 
 Reward: ``"sparse"`` (1 when the ball enters the goal, else 0) or ``"shaped"``
@@ -131,7 +131,7 @@ class ShootEnv(gym.Env[np.ndarray, np.int64]):
         )
         if obs not in self.OBS_MODES:
             hint = (
-                "; use sim_render.harness.gym_perceived.ShootPerceivedEnv"
+                "; use lfe_tools.training.gym_perceived.ShootPerceivedEnv"
                 " (lfe_vision/ShootPerceived-v0)"
                 if obs == "perceived"
                 else ""

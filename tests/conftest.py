@@ -112,7 +112,7 @@ def count_stepped(runner) -> list[int]:
 
 def run_lfe(args: list[str], capsys) -> tuple[int, str, str]:
     """``lfe ARGS`` in this process: its exit status, stdout and stderr (argparse errors too)."""
-    from lfe_vision.tools.cli import main
+    from lfe_tools.cli.lfe import main
 
     try:
         code = main(args)

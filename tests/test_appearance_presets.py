@@ -130,7 +130,7 @@ def test_sensor_exposure_white_balance_vignetting_jpeg() -> None:
 
 
 def test_recipes_name_their_appearance_and_studio_keeps_the_stored_form(tmp_path) -> None:
-    from sim_render.harness.recipe import Recipe
+    from lfe_tools.data.recipe import Recipe
 
     base = {"name": "r", "seed": 1, "episodes": 1, "frames": 2}
     assert "appearance" not in Recipe.from_dict(base).to_dict()
@@ -140,8 +140,8 @@ def test_recipes_name_their_appearance_and_studio_keeps_the_stored_form(tmp_path
 
 
 def test_a_randomized_episode_rerenders_byte_identical(tmp_path) -> None:
-    from sim_render.harness.dataset_writer import EpisodeRenderer, dataset_metadata
-    from sim_render.harness.recipe import Recipe
+    from lfe_tools.data.dataset_writer import EpisodeRenderer, dataset_metadata
+    from lfe_tools.data.recipe import Recipe
 
     recipe = Recipe.from_dict(
         {
@@ -169,7 +169,7 @@ def test_a_randomized_episode_rerenders_byte_identical(tmp_path) -> None:
 
 
 def test_condition_report_scores_truth_perfectly_and_blindness_as_missing() -> None:
-    from sim_render.harness.perception_conditions import condition_report
+    from lfe_tools.experiments.perception_conditions import condition_report
 
     fs = render_frameset(20, seed=6, segmentation=False)
     exact = condition_report(fs.truth, fs)

@@ -13,9 +13,9 @@ import re
 from dataclasses import dataclass
 
 import pytest
-from lfe_vision.tools import cli
 
-from sim_render.harness import arguments
+from lfe_tools.cli import arguments
+from lfe_tools.cli import lfe as cli
 
 #: (argv, option named in the error). At least one per subcommand; the bad cases once
 #: found (``--base-episodes 0``, ``--max-steps 0``, ``--seed -1``, ``replay --episodes 0``,
@@ -150,8 +150,8 @@ def test_bad_values_raise_argument_type_error_naming_the_value(func, text) -> No
 
 def test_zero_is_not_replaced_by_a_default_in_the_harness(tmp_path) -> None:
     """``--base-episodes 0`` used to run 200 episodes and ``--max-steps 0`` 120 steps."""
+    from lfe_tools.experiments.robustness import robustness
     from lfe_vision.errors import ConfigError
-    from sim_render.harness.robustness import robustness
 
     for kw, name in (({"base_episodes": 0}, "base_episodes"), ({"max_steps": 0}, "max_steps")):
         with pytest.raises(ConfigError, match=name):
@@ -163,8 +163,8 @@ def test_zero_is_not_replaced_by_a_default_in_the_harness(tmp_path) -> None:
 
 
 def test_qlearn_checks_its_episode_counts_before_training(tmp_path) -> None:
+    from lfe_tools.training.qlearn import run_qlearn
     from lfe_vision.errors import ConfigError
-    from sim_render.harness.qlearn import run_qlearn
 
     with pytest.raises(ConfigError, match="eval_episodes must be >= 1"):
         run_qlearn(tmp_path / "q.json", steps=10, eval_episodes=0)
@@ -176,16 +176,16 @@ def test_qlearn_checks_its_episode_counts_before_training(tmp_path) -> None:
 #: Each subcommand's harness function (the one its ``main`` calls) and the options whose
 #: ``dest`` is another of its parameters' names. ``dataset`` has several functions (not here).
 HARNESS = {
-    "demo": ("sim_render.harness.demo", "run_demo", {}),
-    "build-states": ("sim_render.harness.build", "build", {}),
-    "replay": ("sim_render.harness.replay", "replay", {"policy": "policy_config"}),
-    "qlearn": ("sim_render.harness.qlearn", "run_qlearn", {}),
-    "peers": ("sim_render.harness.peer_run", "run_peer", {}),
-    "robustness": ("sim_render.harness.robustness", "robustness", {}),
-    "reproduce": ("sim_render.harness.reproduce", "reproduce", {}),
-    "bench": ("sim_render.harness.benchmarks", "run_benchmark", {}),
-    "tune": ("sim_render.harness.tune", "tune", {}),
-    "study": ("sim_render.harness.memory_study", "memory_study", {}),
+    "demo": ("lfe_tools.experiments.demo", "run_demo", {}),
+    "build-states": ("lfe_tools.training.build", "build", {}),
+    "replay": ("lfe_tools.rollouts.replay", "replay", {"policy": "policy_config"}),
+    "qlearn": ("lfe_tools.training.qlearn", "run_qlearn", {}),
+    "peers": ("lfe_tools.training.peer_run", "run_peer", {}),
+    "robustness": ("lfe_tools.experiments.robustness", "robustness", {}),
+    "reproduce": ("lfe_tools.experiments.reproduce", "reproduce", {}),
+    "bench": ("lfe_tools.benchmarks.benchmarks", "run_benchmark", {}),
+    "tune": ("lfe_tools.training.tune", "tune", {}),
+    "study": ("lfe_tools.experiments.memory_study", "memory_study", {}),
 }
 #: Options whose default only the command has (the harness function requires the value).
 CLI_ONLY = {("demo", "out"), ("reproduce", "out")}
@@ -203,7 +203,7 @@ def test_every_subcommand_but_dataset_has_its_harness_function() -> None:
 @pytest.mark.parametrize("command", sorted(HARNESS))
 def test_option_defaults_are_the_harness_defaults(command) -> None:
     """A default re-typed in a command (and drifted from the harness's) fails here."""
-    from sim_render.harness.execution import make_backend
+    from lfe_tools.running.execution import make_backend
 
     module, name, renamed = HARNESS[command]
     params = inspect.signature(getattr(importlib.import_module(module), name)).parameters
@@ -224,7 +224,7 @@ def test_option_defaults_are_the_harness_defaults(command) -> None:
 
 
 def test_default_of_reads_through_decorators_and_dataclasses() -> None:
-    from sim_render.harness.qlearn import qlearn
+    from lfe_tools.training.qlearn import qlearn
 
     @dataclass(frozen=True)
     class Config:
@@ -242,7 +242,9 @@ def test_default_of_reads_through_decorators_and_dataclasses() -> None:
 def test_the_held_out_count_has_one_home() -> None:
     """The defaults are the protocol's constants themselves (``is``: a re-typed 300 is another
     object), so changing the protocol changes every command."""
-    from sim_render.harness import peer_run, protocol, qlearn, table1_scales
+    from lfe_tools.experiments import table1_scales
+    from lfe_tools.rollouts import protocol
+    from lfe_tools.training import peer_run, qlearn
 
     for func in (qlearn.qlearn, qlearn.run_qlearn, peer_run.run_peer):
         assert arguments.default_of(func, "test_episodes") is protocol.HELD_OUT_EPISODES
@@ -254,7 +256,8 @@ def test_the_held_out_count_has_one_home() -> None:
 
 @pytest.mark.peers  # peer_training imports Stable-Baselines3 (the [peers] extra)
 def test_the_peers_held_out_count_is_the_protocols() -> None:
-    from sim_render.harness import peer_training, protocol
+    from lfe_tools.rollouts import protocol
+    from lfe_tools.training import peer_training
 
     train = peer_training.train_peer
     assert arguments.default_of(train, "test_episodes") is protocol.HELD_OUT_EPISODES

@@ -133,8 +133,8 @@ def test_controller_acts_on_rendered_frames(policy, sim, renderer):
 
 
 def test_rendered_episodes_run_the_q_table_format(policy, config):
+    from lfe_tools.rollouts.episodes import EpisodeSpec, run_episodes
     from sim_render import PlacementSampler
-    from sim_render.harness.episodes import EpisodeSpec, run_episodes
 
     short = replace(config, max_steps=25)
     places = PlacementSampler(short, "visible").sample(2, seed=4)
@@ -145,7 +145,7 @@ def test_rendered_episodes_run_the_q_table_format(policy, config):
 
 
 def test_replay_tool_takes_a_q_table(policy, tmp_path, capsys):
-    from lfe_vision.tools.cli import main
+    from lfe_tools.cli.lfe import main
 
     # All zeros: FF everywhere, which scores from most visible starts (a short episode).
     path = replace(policy, q=np.zeros((319, 9))).save(tmp_path / "q.json")

@@ -7,12 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from lfe_tools.training.qlearning_env import BatchQEnv, QEvaluator, run_q_fast
 from lfe_vision.baselines.qlearning import QLearner, QLearningConfig
 from lfe_vision.baselines.qpolicy import QTablePolicy
 from lfe_vision.errors import ConfigError
 from sim_render import PlacementSampler
 from sim_render.batch import BatchSim
-from sim_render.harness.qlearning_env import BatchQEnv, QEvaluator, run_q_fast
 
 EASY = ((0.0, 0.0, 0.1),)
 

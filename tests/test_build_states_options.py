@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from lfe_tools.training.build import build, parse_difficulty
 from lfe_vision.errors import ConfigError
 from lfe_vision.states.statemap import StateMap
-from sim_render.harness.build import build, parse_difficulty
 
 
 def test_difficulty_schedule_parses():
@@ -66,7 +66,7 @@ def test_noise_from_a_dataset_is_fitted_and_recorded(tmp_path):
 
 
 def test_the_schedule_kinds_are_the_builders():
+    from lfe_tools.training.build import KINDS
     from lfe_vision.states.builder import START_KINDS
-    from sim_render.harness.build import KINDS
 
     assert KINDS == START_KINDS

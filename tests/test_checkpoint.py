@@ -241,8 +241,8 @@ def test_a_signal_during_a_save_takes_effect_once_the_save_is_whole(tmp_path: Pa
     """SIGTERM (as Ctrl-C) in the middle of a folder save: the save completes, then it stops."""
     import signal
 
+    from lfe_tools.running.shutdown import sigterm_as_interrupt
     from lfe_vision.checkpoint import signals_deferred
-    from sim_render.harness.shutdown import sigterm_as_interrupt
 
     ckpt = _ckpt(tmp_path, "dir")
     steps: list[str] = []

@@ -7,16 +7,16 @@ import sys
 import numpy as np
 import pytest
 
+from lfe_tools.rollouts.closed_loop import run_map_fast
+from lfe_tools.rollouts.episodes import EpisodeSpec, run_episodes
+from lfe_tools.rollouts.policy_eval import run_policy_fast
+from lfe_tools.rollouts.runners import FastTrialRunner, RenderedTrialRunner
 from lfe_vision.actions import Action
 from lfe_vision.baselines.reference import AlwaysForward
 from lfe_vision.evaluation import summarize_episodes, wilson_interval
 from lfe_vision.states.builder import StateSpaceBuilder
 from lfe_vision.states.statemap import State, StateMap
 from sim_render import PlacementSampler, SceneConfig
-from sim_render.harness.closed_loop import run_map_fast
-from sim_render.harness.episodes import EpisodeSpec, run_episodes
-from sim_render.harness.policy_eval import run_policy_fast
-from sim_render.harness.runners import FastTrialRunner, RenderedTrialRunner
 from sim_render.sim import Outcome
 
 
@@ -183,7 +183,7 @@ def test_rendered_runner_coverage_check_sees_frames():
 
 def run_lfe(*args, timeout=600):
     res = subprocess.run(
-        [sys.executable, "-m", "lfe_vision.tools.cli", *args],
+        [sys.executable, "-m", "lfe_tools.cli.lfe", *args],
         capture_output=True,
         text=True,
         timeout=timeout,

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_render.harness.cluster_estimate import CHUNKS, Work, schedule, workload
+from lfe_tools.benchmarks.cluster_estimate import CHUNKS, Work, schedule, workload
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -42,7 +42,7 @@ LEROBOT_DEFAULT_FEATURES = {
 
 
 def _export(fmt: str, out: Path) -> dict:
-    from sim_render.harness.dataset_export import export
+    from lfe_tools.data.dataset_export import export
 
     return export(REF, fmt, out, progress=None)
 
@@ -329,7 +329,7 @@ def test_a_damaged_source_is_refused_before_anything_is_written(tmp_path):
             [
                 sys.executable,
                 "-m",
-                "lfe_vision.tools.cli",
+                "lfe_tools.cli.lfe",
                 "dataset",
                 "export",
                 str(src),
@@ -361,8 +361,8 @@ def test_an_existing_output_is_refused(tmp_path):
 
 
 def test_the_bench_source_is_a_valid_dataset(tmp_path):
+    from lfe_tools.benchmarks.bench_export import tiled_source
     from lfe_vision.dataset import verify_dataset
-    from sim_render.harness.bench_export import tiled_source
 
     src = tiled_source(tmp_path / "tiled", 5)
     report = verify_dataset(src)

@@ -11,6 +11,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from lfe_tools.data.dataset_writer import make_dataset
+from lfe_tools.data.recipe import Recipe
 from lfe_vision.dataset import STEP_COLUMN_NAMES, STEP_DTYPE, Dataset, verify_dataset
 from lfe_vision.dataset.format import (
     decode_png,
@@ -22,8 +24,6 @@ from lfe_vision.dataset.format import (
 )
 from lfe_vision.errors import DatasetError
 from lfe_vision.features import Features
-from sim_render.harness.dataset_writer import make_dataset
-from sim_render.harness.recipe import Recipe
 
 
 @pytest.fixture(scope="module")
@@ -295,7 +295,7 @@ def test_load_arrays(pristine: Path) -> None:
 _THREADS = (
     "import os, sys\n"
     "import cv2, scipy.linalg, pyarrow.parquet\n"
-    "from lfe_vision.tools.cli import main\n"
+    "from lfe_tools.cli.lfe import main\n"
     "def threads():\n"
     "    names = [open(f'/proc/self/task/{t}/comm').read().strip()\n"
     "             for t in os.listdir('/proc/self/task')]\n"

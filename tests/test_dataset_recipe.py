@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lfe_tools.data.dataset_writer import episode_seeds, make_policy
+from lfe_tools.data.recipe import PolicySpec, Recipe, load_recipe
 from lfe_vision.errors import ConfigError
-from sim_render.harness.dataset_writer import episode_seeds, make_policy
-from sim_render.harness.recipe import PolicySpec, Recipe, load_recipe
 
 RECIPES = Path(__file__).resolve().parents[1] / "datasets" / "recipes"
 BASE = {"name": "t", "seed": 1, "episodes": 2, "frames": 5}

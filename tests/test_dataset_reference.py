@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 
+from lfe_tools.data.dataset_writer import EpisodeRenderer
+from lfe_tools.data.recipe import load_recipe
 from lfe_vision.dataset import Dataset, verify_dataset
 from lfe_vision.dataset.format import EPISODE_FILE, load_json
-from sim_render.harness.dataset_writer import EpisodeRenderer
-from sim_render.harness.recipe import load_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "datasets" / "reference"

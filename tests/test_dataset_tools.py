@@ -6,7 +6,8 @@ import json
 from pathlib import Path
 
 import pytest
-from lfe_vision.tools import cli
+
+from lfe_tools.cli import lfe as cli
 
 RECIPE = {
     "name": "cli",

@@ -15,18 +15,18 @@ import numpy as np
 import pytest
 from conftest import tree_bytes
 
-from lfe_vision.dataset import OUTCOME_NAMES, SEGMENTATION_LABELS, Dataset, verify_dataset
-from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
-from lfe_vision.errors import DatasetError
-from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
-from sim_render.gl import mujoco
-from sim_render.harness.dataset_writer import (
+from lfe_tools.data.dataset_writer import (
     STORED_DECIMALS,
     EpisodeRenderer,
     episode_seeds,
     make_dataset,
 )
-from sim_render.harness.recipe import Recipe
+from lfe_tools.data.recipe import Recipe
+from lfe_vision.dataset import OUTCOME_NAMES, SEGMENTATION_LABELS, Dataset, verify_dataset
+from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
+from lfe_vision.errors import DatasetError
+from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
+from sim_render.gl import mujoco
 from sim_render.render import SEG_NAMES
 from sim_render.sim import Outcome
 
@@ -164,7 +164,7 @@ def test_resume_rerenders_a_damaged_episode(made: Path, tmp_path: Path) -> None:
 SCRIPT = textwrap.dedent(
     """
     import sys
-    from lfe_vision.tools import cli
+    from lfe_tools.cli import lfe as cli
 
     if __name__ == "__main__":
         cli.SUBCOMMANDS = ("dataset",)  # only ours: independent of the other subcommands

@@ -8,7 +8,7 @@ pytestmark = pytest.mark.slow  # two builds and eight rendered episodes
 
 
 def test_the_demo_builds_and_replays_the_map_over_memory_too(tmp_path):
-    from sim_render.harness.demo import format_demo, run_demo
+    from lfe_tools.experiments.demo import format_demo, run_demo
 
     res = run_demo(
         tmp_path / "demo", starts=8, levels=2, episodes=2, record=1, table=False, say=lambda s: None

@@ -9,12 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lfe_vision.actions import Action
-from lfe_vision.errors import ConfigError
-from lfe_vision.perception import Perception, PerceptionConfig
-from lfe_vision.perception.config import SmoothingConfig
-from sim_render import PlacementSampler, SceneConfig, SoccerSim
-from sim_render.harness.disturbances import (
+from lfe_tools.rollouts.disturbances import (
     BODY_RGB,
     DEFAULT,
     SWEEPS,
@@ -22,7 +17,12 @@ from sim_render.harness.disturbances import (
     FrameDisturber,
     chassis_rows,
 )
-from sim_render.harness.episodes import EpisodeSpec, episode_steps
+from lfe_tools.rollouts.episodes import EpisodeSpec, episode_steps
+from lfe_vision.actions import Action
+from lfe_vision.errors import ConfigError
+from lfe_vision.perception import Perception, PerceptionConfig
+from lfe_vision.perception.config import SmoothingConfig
+from sim_render import PlacementSampler, SceneConfig, SoccerSim
 from sim_render.placement import Placement
 
 
@@ -346,7 +346,7 @@ def test_controller_always_acts_at_the_strongest_simulator_disturbances(placemen
         spec = EpisodeSpec(
             cfg,
             {},
-            frame_hook="sim_render.harness.disturbances:FrameDisturber.from_dict",
+            frame_hook="lfe_tools.rollouts.disturbances:FrameDisturber.from_dict",
             frame_hook_config=extreme.to_dict(),
         )
         recs = list(episode_steps(spec, placement, 0, controller=ctrl))

@@ -29,14 +29,14 @@ def test_mixed_key_types_do_not_break_the_message():
 
 
 def _sites():
+    from lfe_tools.data.recipe import Recipe
+    from lfe_tools.rollouts.disturbances import Disturbances
     from lfe_vision.baselines.handmade import Thresholds
     from lfe_vision.baselines.peer_config import PeerConfig
     from lfe_vision.baselines.qlearning import QLearningConfig
     from lfe_vision.control import PolicyConfig
     from lfe_vision.perception.config import PerceptionConfig
     from sim_render.config import SceneConfig
-    from sim_render.harness.disturbances import Disturbances
-    from sim_render.harness.recipe import Recipe
 
     bogus = {"bogus": 1}
     return [

@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lfe_tools.rollouts.feature_noise import FeatureNoise
+from lfe_tools.rollouts.runners import FastTrialRunner
 from lfe_vision.dataset import Dataset, load_arrays
 from lfe_vision.errors import ConfigError
 from lfe_vision.perception import Perception
-from sim_render.harness.feature_noise import FeatureNoise
-from sim_render.harness.runners import FastTrialRunner
 
 REFERENCE = Path(__file__).resolve().parents[1] / "datasets" / "reference"
 

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from lfe_tools.training import PERCEIVED_ENV_ID
+from lfe_tools.training.gym_perceived import ShootPerceivedEnv
 from lfe_vision.actions import Action
 from lfe_vision.errors import ActionError, ConfigError, EpisodeError
 from sim_render import Outcome, Placement, SoccerSim
@@ -15,7 +17,6 @@ from sim_render.envs import ENV_IDS
 from sim_render.gym_env import ShootEnv
 from sim_render.gym_obs import OBS_COLUMNS, OBS_HIGH, OBS_LOW
 from sim_render.gym_reward import SHAPING_SCALE, potential
-from sim_render.harness.gym_perceived import ShootPerceivedEnv
 
 
 @pytest.fixture(scope="module")
@@ -46,8 +47,8 @@ def run(env, actions, **reset):
     [
         (ENV_IDS[0], ShootEnv, "features"),
         (ENV_IDS[1], ShootEnv, "pixels"),
-        (ENV_IDS[2], ShootPerceivedEnv, "perceived"),
-        (ENV_IDS[3], ShootEnv, "memory"),
+        (ENV_IDS[2], ShootEnv, "memory"),
+        (PERCEIVED_ENV_ID, ShootPerceivedEnv, "perceived"),
     ],
 )
 @pytest.mark.parametrize("kwargs", [{}, {"kind": "anywhere", "reward": "shaped"}])

@@ -224,7 +224,7 @@ def test_dataset_indexing_and_open(tmp_path):
 
 # -- the CLI: one line, exit code 2, before anything is rendered -----------------------------
 def run_cli(capsys, argv):
-    from lfe_vision.tools.cli import main
+    from lfe_tools.cli.lfe import main
 
     code = main(argv)
     err = capsys.readouterr().err

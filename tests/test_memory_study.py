@@ -4,10 +4,10 @@ import json
 
 import pytest
 
+from lfe_tools.experiments import memory_study as study
+from lfe_tools.rollouts.closed_loop import run_map_fast
+from lfe_tools.rollouts.protocol import HELD_OUT_SEED
 from sim_render import PlacementSampler
-from sim_render.harness import memory_study as study
-from sim_render.harness.closed_loop import run_map_fast
-from sim_render.harness.protocol import HELD_OUT_SEED
 
 pytestmark = pytest.mark.slow  # full builds of two variants, rendered episodes
 

@@ -2,8 +2,8 @@
 
 from dataclasses import replace
 
+from lfe_tools.rollouts.oracle import run_yardstick
 from sim_render import PlacementSampler
-from sim_render.harness.oracle import run_yardstick
 
 
 def test_yardstick_scores_from_visible_placements(config):

@@ -36,7 +36,7 @@ HOLDER = textwrap.dedent(
 CLI = textwrap.dedent(
     """
     import sys
-    from lfe_vision.tools import cli
+    from lfe_tools.cli import lfe as cli
 
     if __name__ == "__main__":
         cli.SUBCOMMANDS = (sys.argv[1],)  # only the one under test
@@ -156,8 +156,7 @@ RECIPE = {
 def test_a_concurrent_resume_is_refused_and_the_first_run_completes(
     tmp_path: Path, monkeypatch, capsys
 ) -> None:
-    from lfe_vision.tools import cli
-
+    from lfe_tools.cli import lfe as cli
     from lfe_vision.dataset import verify_dataset
 
     recipe = tmp_path / "locked.json"
@@ -280,7 +279,8 @@ def test_enospc_during_write_json_keeps_the_old_file_and_no_temporary(
 
 
 def test_the_cli_turns_an_os_error_into_one_line(monkeypatch, capsys, tmp_path: Path) -> None:
-    from lfe_vision.tools import build_states, cli
+    from lfe_tools.cli import build_states
+    from lfe_tools.cli import lfe as cli
 
     @functools.wraps(build_states.build)  # the stand-in keeps the signature (and its defaults)
     def full(*args, **kwargs):
@@ -358,7 +358,7 @@ def test_a_truncated_checkpoint_is_the_loaders_error(tmp_path: Path, make, keep)
 )
 def test_every_other_writer_is_locked_too(tmp_path, capsys, monkeypatch, argv, target, kind):
     """``lfe bench --out``, ``lfe demo --out`` and ``lfe dataset view --rrd`` take the lock."""
-    from lfe_vision.tools import cli
+    from lfe_tools.cli import lfe as cli
 
     path = tmp_path / target
     holder = _hold(tmp_path, path, "lfe holder", kind)

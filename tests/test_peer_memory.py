@@ -83,8 +83,8 @@ def _trajectory(run, decisions: int, seed: int):
 
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_saved_policy_acts_as_the_model_on_its_training_observations(sb3, tmp_path, kind):
+    from lfe_tools.training.peer_training import PeerRun
     from lfe_vision.baselines.peers import PeerPolicy
-    from sim_render.harness.peer_training import PeerRun
 
     cfg = PeerConfig(
         **KINDS[kind],
@@ -130,12 +130,12 @@ def test_saved_policy_acts_as_the_model_on_its_training_observations(sb3, tmp_pa
 def test_short_memory_ppo_run_end_to_end(sb3, tmp_path, capsys, renderer, sim):
     """``lfe peers ppo --observation memory`` trains, validates, tests, saves; the file runs on
     exact features and on frames (its controller keeps the robot's memory)."""
+    from lfe_tools.rollouts.policy_eval import run_policy_fast
     from lfe_vision.actions import Action
     from lfe_vision.baselines.peers import PeerController
     from lfe_vision.features import Features
     from lfe_vision.memory import MemoryTracker
     from lfe_vision.perception import Perception
-    from sim_render.harness.policy_eval import run_policy_fast
 
     out = tmp_path / "ppo_memory"
     args = ["peers", "ppo", "--observation", "memory", "--steps", "4096", "--envs", "4",

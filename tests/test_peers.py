@@ -60,7 +60,7 @@ def _easy_config(**over) -> PeerConfig:
 @pytest.fixture(scope="module")
 def easy_run(sb3, tmp_path_factory):
     """A short PPO run (about 20-40 s) on the easy start set, and its untrained twin."""
-    from sim_render.harness.peer_training import PeerRun
+    from lfe_tools.training.peer_training import PeerRun
 
     scene = SceneConfig()
     cfg = _easy_config()
@@ -95,9 +95,9 @@ def test_short_ppo_run_learns_on_easy_starts(easy_run):
     Measured on the 200 held-out HARD starts (seed 4242): the peer 47 %, always-forward 32 %;
     the peer scores 40 of the 136 starts FF fails and fails 10 that FF scores.
     """
+    from lfe_tools.rollouts.policy_eval import run_policy_fast
+    from lfe_tools.training.peer_training import FeatureEvaluator
     from lfe_vision.evaluation import wilson_interval
-    from sim_render.harness.peer_training import FeatureEvaluator
-    from sim_render.harness.policy_eval import run_policy_fast
 
     cfg, scene = easy_run["config"], easy_run["scene"]
     held = PlacementSampler(scene, "visible", difficulty=HARD).sample(200, seed=4242)
@@ -199,9 +199,9 @@ def test_saved_network_replays_the_same_actions(easy_run, tmp_path, renderer, si
 
 
 def test_fast_evaluation_runs_the_loaded_rule_like_the_model(easy_run, tmp_path):
+    from lfe_tools.rollouts.policy_eval import run_policy_fast
+    from lfe_tools.training.peer_training import FeatureEvaluator
     from lfe_vision.baselines.peers import PeerPolicy
-    from sim_render.harness.peer_training import FeatureEvaluator
-    from sim_render.harness.policy_eval import run_policy_fast
 
     cfg, scene = easy_run["config"], easy_run["scene"]
     policy = PeerPolicy.load(
@@ -369,7 +369,7 @@ def test_runs_are_seeded(sb3, tmp_path, capsys):
 
 
 def test_vector_env_follows_the_protocol(sb3):
-    from sim_render.harness.peer_envs import FeatureVecEnv
+    from lfe_tools.training.peer_envs import FeatureVecEnv
 
     cfg = PeerConfig(n_envs=4, action_repeat=4, max_episode_steps=8, total_steps=1000)
     env = FeatureVecEnv(cfg, seed=3)
@@ -391,7 +391,7 @@ def test_vector_env_follows_the_protocol(sb3):
 
 def test_validation_placements_are_q_learnings(sb3):
     """The peers validate on the documented placements (seed 777), as Q-learning does."""
-    from sim_render.harness.peer_training import validation_placements
+    from lfe_tools.training.peer_training import validation_placements
 
     scene = SceneConfig()
     want = PlacementSampler(scene, "visible").sample(5, seed=777)
@@ -401,7 +401,7 @@ def test_validation_placements_are_q_learnings(sb3):
 
 def test_reproduce_has_the_peer_rows(sb3, tmp_path):
     """Table 1 at the tiny scale gains the peers: trained, then measured like every row."""
-    from sim_render.harness.reproduce import LABELS, METHODS, PEER_METHODS, SCALES, reproduce
+    from lfe_tools.experiments.reproduce import LABELS, METHODS, PEER_METHODS, SCALES, reproduce
 
     lines: list[str] = []
     table = reproduce(tmp_path, scale="tiny", say=lines.append)

@@ -3,8 +3,8 @@ import json
 
 import numpy as np
 import pytest
-from lfe_vision.tools.cli import main as lfe
 
+from lfe_tools.cli.lfe import main as lfe
 from lfe_vision.perception.config import HsvRange, PerceptionConfig
 from lfe_vision.perception.tuning import fit_hsv_range
 from lfe_vision.perception.viz import ENTITIES
@@ -87,7 +87,7 @@ def test_fit_hsv_range_covers_the_object_and_rejects_the_rest():
 
 
 def test_bench_perception_json():
-    from sim_render.harness.bench_perception import run
+    from lfe_tools.benchmarks.bench_perception import run
 
     result = run(argparse.Namespace(quick=True, repeats=1))
     json.dumps(result)

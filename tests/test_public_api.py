@@ -51,8 +51,7 @@ def test_the_names_a_user_builds_with_import_from_the_top():
         "lfe_vision.baselines",
         "lfe_vision.dataset",
         "sim_render",
-        "sim_render.harness",
-        "lfe_vision.tools",
+        "lfe_tools.api",
     ],
 )
 def test_packages_state_their_public_names(package):

@@ -21,16 +21,11 @@ import numpy as np
 import pytest
 from conftest import tree_bytes
 
-from lfe_vision.actions import Action
-from lfe_vision.dataset import verify_dataset
-from lfe_vision.dataset.format import TMP_DIR
-from lfe_vision.errors import ConfigError
-from lfe_vision.states.statemap import State, StateMap
-from sim_render import PlacementSampler, SceneConfig
-from sim_render.harness import episodes
-from sim_render.harness.dataset_writer import make_dataset
-from sim_render.harness.episodes import EpisodeSpec, run_episodes
-from sim_render.harness.execution import (
+from lfe_tools.data.dataset_writer import make_dataset
+from lfe_tools.data.recipe import Recipe
+from lfe_tools.rollouts import episodes
+from lfe_tools.rollouts.episodes import EpisodeSpec, run_episodes
+from lfe_tools.running.execution import (
     FAULT_ENV,
     Backend,
     Job,
@@ -38,7 +33,12 @@ from sim_render.harness.execution import (
     make_backend,
     run_jobs,
 )
-from sim_render.harness.recipe import Recipe
+from lfe_vision.actions import Action
+from lfe_vision.dataset import verify_dataset
+from lfe_vision.dataset.format import TMP_DIR
+from lfe_vision.errors import ConfigError
+from lfe_vision.states.statemap import State, StateMap
+from sim_render import PlacementSampler, SceneConfig
 
 pytestmark = pytest.mark.ray
 
@@ -130,7 +130,7 @@ def test_a_worker_that_dies_is_retried_and_the_dataset_verifies(
     assert not marker.exists()  # the job ran, killed its worker, and was run again
     assert result.written == 4
     code = subprocess.run(
-        [sys.executable, "-m", "lfe_vision.tools.cli", "dataset", "verify", str(out)],
+        [sys.executable, "-m", "lfe_tools.cli.lfe", "dataset", "verify", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -165,7 +165,7 @@ def test_interrupted_ray_run_resumed_equals_an_uninterrupted_one(cluster, tmp_pa
     recipe_file = tmp_path / "killme.json"
     recipe_file.write_text(json.dumps(KILL_RECIPE))
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "lfe_vision.tools.cli", "dataset", "make", str(recipe_file)]
+    cmd = [sys.executable, "-m", "lfe_tools.cli.lfe", "dataset", "make", str(recipe_file)]
     cmd += ["--out", str(out), "--backend", "ray", "--address", cluster.address, "--quiet"]
     proc = subprocess.Popen(
         cmd,
@@ -241,7 +241,7 @@ def test_rendered_episodes_are_the_same_on_ray_and_local(cluster, monkeypatch) -
 
 def test_replay_command_runs_on_ray(cluster, tmp_path: Path) -> None:
     path = tiny_map().save(tmp_path / "map.json")
-    cmd = [sys.executable, "-m", "lfe_vision.tools.cli", "replay", "--state-map", str(path)]
+    cmd = [sys.executable, "-m", "lfe_tools.cli.lfe", "replay", "--state-map", str(path)]
     cmd += ["--episodes", "2", "--json", "--backend", "ray", "--address", cluster.address]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stdout + res.stderr
@@ -251,7 +251,7 @@ def test_replay_command_runs_on_ray(cluster, tmp_path: Path) -> None:
 
 
 def _cpus_and_follow_up(x: int) -> tuple[int, int | None]:
-    from sim_render.harness.execution import assigned_cpus
+    from lfe_tools.running.execution import assigned_cpus
 
     return x, assigned_cpus()
 
@@ -304,7 +304,7 @@ def _policies(root: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def local_reproduce(tmp_path_factory) -> Path:
-    from sim_render.harness.reproduce import reproduce
+    from lfe_tools.experiments.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("reproduce") / "local"
     reproduce(out, scale="tiny", peers=False, say=lambda line: None)
@@ -313,7 +313,7 @@ def local_reproduce(tmp_path_factory) -> Path:
 
 def test_reproduce_on_ray_equals_the_local_run(cluster, local_reproduce: Path, tmp_path) -> None:
     """Every build and evaluation as Ray tasks: the same table1.json, the same policies."""
-    from sim_render.harness.reproduce import reproduce
+    from lfe_tools.experiments.reproduce import reproduce
 
     out = tmp_path / "ray"
     lines: list[str] = []
@@ -337,7 +337,7 @@ def test_reproduce_on_ray_resumes_after_its_driver_is_killed(
     cluster, local_reproduce: Path, tmp_path
 ) -> None:
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "lfe_vision.tools.cli", "reproduce", "--scale", "tiny"]
+    cmd = [sys.executable, "-m", "lfe_tools.cli.lfe", "reproduce", "--scale", "tiny"]
     cmd += ["--no-peers", "--out", str(out), "--backend", "ray", "--address", cluster.address]
     proc = subprocess.Popen(
         cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
@@ -352,7 +352,7 @@ def test_reproduce_on_ray_resumes_after_its_driver_is_killed(
     proc.wait()
     assert not (out / "table1.json").exists()
     done = {p.name for p in rows.glob("*.json")}
-    from sim_render.harness.reproduce import reproduce
+    from lfe_tools.experiments.reproduce import reproduce
 
     lines: list[str] = []
     reproduce(out, scale="tiny", peers=False, say=lines.append, backend=Backend("ray"))
@@ -436,7 +436,7 @@ def two_nodes(tmp_path):
 def test_reproduce_on_two_loopback_nodes_lands_on_both(two_nodes, local_reproduce, tmp_path):
     """A tiny lfe reproduce through two 1-CPU nodes: tasks on both, the local run's table."""
     out = tmp_path / "two"
-    cmd = [sys.executable, "-m", "lfe_vision.tools.cli", "reproduce", "--scale", "tiny"]
+    cmd = [sys.executable, "-m", "lfe_tools.cli.lfe", "reproduce", "--scale", "tiny"]
     cmd += ["--no-peers", "--out", str(out), "--backend", "ray", "--address", two_nodes]
     env = {k: v for k, v in os.environ.items() if k not in (FAULT_ENV, "RAY_ADDRESS")}
     res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
@@ -452,7 +452,7 @@ def test_reproduce_on_two_loopback_nodes_lands_on_both(two_nodes, local_reproduc
 
 def test_bench_measure_separates_startup_first_and_warm_runs(cluster) -> None:
     """Known run times: the ratios are what they must be; a running instance counts no start-up."""
-    from sim_render.harness.bench_ray import measure
+    from lfe_tools.benchmarks.bench_ray import measure
 
     tags: list[str] = []
 

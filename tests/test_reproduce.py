@@ -6,13 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
+from lfe_tools.experiments.reproduce import LABELS, METHODS, PEER_METHODS, SCALES, reproduce
 from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError
 from lfe_vision.figures import ACTION_COLOURS, SliceGrid, division, log_figure5, write_figure5
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.statemap import State, StateMap
 from lfe_vision.states.transform import transform
-from sim_render.harness.reproduce import LABELS, METHODS, PEER_METHODS, SCALES, reproduce
 
 #: End to end (about 20 s of build and rendering): make test-fast leaves it out.
 pytestmark = pytest.mark.slow

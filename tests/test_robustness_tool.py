@@ -7,12 +7,12 @@ import json
 
 import numpy as np
 import pytest
-from lfe_vision.tools.cli import build_parser
 
+from lfe_tools.cli.lfe import build_parser
+from lfe_tools.experiments import robustness as rob
 from lfe_vision.actions import Action
 from lfe_vision.evaluation import wilson_interval
 from lfe_vision.states.statemap import State, StateMap
-from sim_render.harness import robustness as rob
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def test_method_specs():
         with pytest.raises(argparse.ArgumentTypeError, match="NAME=PATH"):
             rob.parse_method(bad)
     args = build_parser().parse_args(["robustness", "--state-map", "m.json", "--quick"])
-    assert args.func.__module__ == "lfe_vision.tools.robustness" and args.quick
+    assert args.func.__module__ == "lfe_tools.cli.robustness" and args.quick
 
 
 def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):
@@ -68,8 +68,8 @@ def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):
     # cell's numbers. Outcomes alone prove nothing (40 steps: every episode times out, with or
     # without the disturbance), so the reason shares are compared too: measured, the 30 % drop
     # makes 18 of the 80 periods holds (hold_share 0.225), the same run without drops none.
+    from lfe_tools.rollouts.episodes import EpisodeSpec, run_episodes
     from sim_render import PlacementSampler, SceneConfig
-    from sim_render.harness.episodes import EpisodeSpec, run_episodes
 
     robot = {"sensor_delay": 1, "motor_lag": 0.1, "wheel_speed_noise": 0.05}
     robot |= {"command_drop_prob": 0.02, "light_scale": 1.0}
@@ -83,7 +83,7 @@ def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):
             scene,
             json.loads(map_path.read_text()),
             None,  # default perception: no Kalman smoothing (the "raw" variant)
-            frame_hook="sim_render.harness.disturbances:FrameDisturber.from_dict",
+            frame_hook="lfe_tools.rollouts.disturbances:FrameDisturber.from_dict",
             frame_hook_config=hook_config,
         )
         return run_episodes(spec, places, seed=report["seed"], workers=1)

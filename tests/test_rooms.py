@@ -1,18 +1,21 @@
-"""The architecture on the import graph: four rooms, each importing only what it may, no cycles.
+"""The architecture on the import graph: rooms are packages, each importing only the rooms above it.
 
-- the simulator core (``sim_render`` outside ``harness/``) imports from ``lfe_vision`` only the
-  shared vocabulary: features, actions, errors, memory (the observation's memory columns);
-- the library (``lfe_vision``) never imports ``sim_render`` or the CLI;
-- the harness (``sim_render/harness/``) wires both;
-- the CLI (``tools/``, installed as ``lfe_vision.tools``) imports the harness and the library,
-  never another subcommand module, and stays thin.
+- the library (``lfe_vision``) imports no other room: it runs on a real robot unchanged;
+- the simulator (``sim_render``) imports from the library only the shared vocabulary;
+- ``lfe_tools``'s sub-packages (running, rollouts, training, data, experiments, benchmarks, the
+  public ``api``, cli) import only the rooms before them in ``ROOMS``; the CLI's subcommand modules never import
+  each other and stay thin.
 
-Every ``import`` statement counts, also those inside functions (a lazy import is still an edge).
+Modules are found by the import system (``pkgutil``), not by path. Every ``import`` statement
+counts, also those inside functions (a lazy import is still an edge).
 """
 
 from __future__ import annotations
 
 import ast
+import importlib
+import importlib.util
+import pkgutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,32 +23,41 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+#: The rooms, each allowed to import only the rooms before it (and itself).
+ROOMS = (
+    "lfe_vision",
+    "sim_render",
+    "lfe_tools.running",
+    "lfe_tools.rollouts",
+    "lfe_tools.training",
+    "lfe_tools.data",
+    "lfe_tools.experiments",
+    "lfe_tools.benchmarks",
+    "lfe_tools.api",
+    "lfe_tools.cli",
+)
+TOP = ("lfe_vision", "sim_render", "lfe_tools")
 VOCABULARY = {
     "lfe_vision",
     "lfe_vision.features",
     "lfe_vision.actions",
     "lfe_vision.errors",
     "lfe_vision.memory",
+    "lfe_vision.vocabulary",
 }
 #: The longest a CLI module may be (lines): argparse and one call.
 CLI_MAX_LINES = 150
-
-
-def _module_name(path: Path) -> str:
-    rel = path.relative_to(ROOT).with_suffix("")
-    parts = list(rel.parts)
-    if parts[0] == "tools":
-        parts = ["lfe_vision", "tools", *parts[1:]]
-    if parts[-1] == "__init__":
-        parts = parts[:-1]
-    return ".".join(parts)
+#: CLI modules every subcommand may import: the package and the shared option checks.
+CLI_SHARED = {"lfe_tools.cli", "lfe_tools.cli.arguments"}
 
 
 def _modules() -> dict[str, Path]:
     out = {}
-    for top in ("lfe_vision", "sim_render", "tools"):
-        for path in sorted((ROOT / top).rglob("*.py")):
-            out[_module_name(path)] = path
+    for top in TOP:
+        package = importlib.import_module(top)
+        out[top] = Path(package.__file__)
+        for info in pkgutil.walk_packages(package.__path__, prefix=f"{top}."):
+            out[info.name] = Path(importlib.util.find_spec(info.name).origin)
     return out
 
 
@@ -65,18 +77,14 @@ def _imports(path: Path) -> set[str]:
             names += [n for n in subs if n in MODULES]
         else:
             continue
-        found.update(n for n in names if n.split(".")[0] in ("lfe_vision", "sim_render"))
+        found.update(n for n in names if n.split(".")[0] in TOP)
     return found
 
 
 def _room(name: str) -> str:
-    if name.startswith("lfe_vision.tools"):
-        return "cli"
-    if name.startswith("sim_render.harness"):
-        return "harness"
-    if name.startswith("sim_render"):
-        return "simulator"
-    return "library"
+    """The room of a module: the longest entry of ``ROOMS`` it is in (``lfe_tools`` alone: its own)."""
+    rooms = [r for r in ROOMS if name == r or name.startswith(r + ".")]
+    return max(rooms, key=len) if rooms else name
 
 
 GRAPH = {name: _imports(path) for name, path in MODULES.items()}
@@ -84,46 +92,54 @@ GRAPH = {name: _imports(path) for name, path in MODULES.items()}
 
 def test_the_rooms_are_found():
     rooms = {_room(m) for m in MODULES}
-    assert rooms == {"cli", "harness", "simulator", "library"}
-    assert "sim_render.harness.runners" in MODULES and "sim_render.sim" in MODULES
+    assert rooms == {*ROOMS, "lfe_tools"}
+    assert "lfe_tools.rollouts.runners" in MODULES and "sim_render.sim" in MODULES
+    assert not any(m.startswith("sim_render.harness") for m in MODULES)
 
 
-def test_simulator_core_imports_only_the_vocabulary_from_the_library():
+def test_every_room_imports_only_the_rooms_above_it():
+    order = {room: i for i, room in enumerate(ROOMS)}
+    bad = {
+        m: sorted(d for d in deps if _room(d) in order and order[_room(d)] > order[_room(m)])
+        for m, deps in GRAPH.items()
+        if _room(m) in order
+    }
+    assert {m: v for m, v in bad.items() if v} == {}
+
+
+def test_the_tools_package_itself_imports_no_room():
+    assert GRAPH["lfe_tools"] == set()
+
+
+def test_simulator_imports_only_the_vocabulary_from_the_library():
     bad = {
         m: sorted(i for i in deps if i.startswith("lfe_vision") and i not in VOCABULARY)
         for m, deps in GRAPH.items()
-        if _room(m) == "simulator"
+        if _room(m) == "sim_render"
     }
     assert {m: v for m, v in bad.items() if v} == {}
-    harness = {
-        m: sorted(i for i in deps if _room(i) == "harness")
-        for m, deps in GRAPH.items()
-        if _room(m) == "simulator"
-    }
-    # The core names harness classes only as strings (Gymnasium entry points), never imports.
-    assert {m: v for m, v in harness.items() if v} == {}
 
 
-def test_library_never_imports_the_simulator_or_the_cli():
+def test_library_never_imports_another_room():
     bad = {
-        m: sorted(i for i in deps if _room(i) in ("simulator", "harness", "cli"))
+        m: sorted(i for i in deps if _room(i) != "lfe_vision")
         for m, deps in GRAPH.items()
-        if _room(m) == "library"
+        if _room(m) == "lfe_vision"
     }
     assert {m: v for m, v in bad.items() if v} == {}
 
 
 def test_cli_modules_are_thin_and_never_import_each_other():
     others = {
-        m: sorted(i for i in deps if _room(i) == "cli" and i != "lfe_vision.tools")
+        m: sorted(i for i in deps if _room(i) == "lfe_tools.cli" and i not in CLI_SHARED | {m})
         for m, deps in GRAPH.items()
-        if _room(m) == "cli"
+        if _room(m) == "lfe_tools.cli"
     }
     assert {m: v for m, v in others.items() if v} == {}
     long = {
         m: n
         for m, p in MODULES.items()
-        if _room(m) == "cli" and (n := len(p.read_text().splitlines())) > CLI_MAX_LINES
+        if _room(m) == "lfe_tools.cli" and (n := len(p.read_text().splitlines())) > CLI_MAX_LINES
     }
     assert long == {}
 
@@ -180,7 +196,7 @@ def test_no_import_cycles():
 def test_commands_that_do_not_render_do_not_import_mujoco(argv):
     code = (
         "import sys\n"
-        "from lfe_vision.tools.cli import main\n"
+        "from lfe_tools.cli.lfe import main\n"
         "try:\n"
         f"    main({argv!r})\n"
         "except SystemExit:\n"
@@ -195,13 +211,11 @@ def test_commands_that_do_not_render_do_not_import_mujoco(argv):
     assert res.stdout.strip().splitlines()[-1] == "False False", res.stdout[-500:]
 
 
-@pytest.mark.parametrize(
-    ("room", "folder"), [("simulator", "sim_render"), ("harness", "sim_render/harness")]
-)
-def test_the_architecture_page_names_every_module_of_a_room(room, folder):
+@pytest.mark.parametrize("room", [r for r in ROOMS if r != "lfe_vision"])
+def test_the_architecture_page_names_every_module_of_a_room(room):
     """A newcomer finds each module in docs/architecture.md's row of its room."""
     page = (ROOT / "docs" / "architecture.md").read_text()
-    row = next(ln for ln in page.splitlines() if ln.startswith(f"| **{room}**"))
-    modules = sorted(p.stem for p in (ROOT / folder).glob("*.py") if p.stem != "__init__")
+    row = next(ln for ln in page.splitlines() if f"| `{room}` " in ln)
+    modules = sorted(m.rsplit(".", 1)[1] for m in MODULES if _room(m) == room and m != room)
     missing = [m for m in modules if f"`{m}`" not in row and not m.startswith("bench_")]
     assert missing == [], f"{room} modules missing from docs/architecture.md: {missing}"

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from conftest import count_stepped
 
+from lfe_tools.rollouts.policy_eval import run_policy_fast
 from lfe_vision.actions import N_ACTIONS, Action
 from lfe_vision.control import MapPolicy, PolicyConfig
 from lfe_vision.states import runner as proto
 from lfe_vision.states.builder import StateSpaceBuilder
 from lfe_vision.states.statemap import StateMap
-from sim_render.harness.policy_eval import run_policy_fast
 from sim_render.sim import Outcome
 
 NAN = np.nan
@@ -34,7 +34,7 @@ SMALL = dict(
 
 @pytest.fixture(scope="module")
 def runner():
-    from sim_render.harness.runners import FastTrialRunner
+    from lfe_tools.rollouts.runners import FastTrialRunner
 
     r = FastTrialRunner()
     yield r

@@ -20,17 +20,17 @@ from pathlib import Path
 import pytest
 from conftest import tree_bytes
 
+from lfe_tools.data.dataset_writer import make_dataset
+from lfe_tools.data.recipe import Recipe
+from lfe_tools.running import shutdown
 from lfe_vision.dataset import Dataset
 from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
-from sim_render.harness import shutdown
-from sim_render.harness.dataset_writer import make_dataset
-from sim_render.harness.recipe import Recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 
 SCRIPT = """
 import sys
-from lfe_vision.tools import cli
+from lfe_tools.cli import lfe as cli
 
 if __name__ == "__main__":
     cli.SUBCOMMANDS = ("dataset",)
@@ -174,14 +174,14 @@ def test_sigterm_as_interrupt_raises_keyboard_interrupt_and_restores_the_handler
 
 
 def test_die_with_parent_exits_when_the_parent_is_already_gone() -> None:
-    code = "from sim_render.harness.shutdown import die_with_parent; die_with_parent(1); print('x')"
+    code = "from lfe_tools.running.shutdown import die_with_parent; die_with_parent(1); print('x')"
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 1 and res.stdout == ""
 
 
 POOL_SCRIPT = """
 import multiprocessing as mp, os, sys, time
-from sim_render.harness.shutdown import die_with_parent
+from lfe_tools.running.shutdown import die_with_parent
 
 def busy(_):  # a long task: an idle worker would also end on its queue's EOF
     sys.stdout.write(f"{os.getpid()}\\n")
@@ -226,7 +226,7 @@ def test_spawn_pool_workers_die_when_the_parent_is_killed(tmp_path: Path) -> Non
 
 LATE_SIGTERM = """
 import atexit, os, signal, sys, time
-from lfe_vision.tools import cli
+from lfe_tools.cli import lfe as cli
 
 def late_sigterm():  # the command has ended and its status is decided: teardown is under way
     os.kill(os.getpid(), signal.SIGTERM)

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
+from lfe_tools.rollouts.closed_loop import run_map_fast
+from lfe_tools.rollouts.runners import FastTrialRunner
 from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.states.builder import StateSpaceBuilder, bounded_boundary
 from lfe_vision.states.statemap import StateMap
 from sim_render import PlacementSampler, SceneConfig
-from sim_render.harness.closed_loop import run_map_fast
-from sim_render.harness.runners import FastTrialRunner
 from sim_render.sim import Outcome
 
 

@@ -159,7 +159,7 @@ def test_the_nearest_default_uses_the_feature_part_where_memory_is_missing():
 # -- starts reached by driving, and their search steps ------------------------------------------
 @pytest.fixture(scope="module")
 def runner():
-    from sim_render.harness.runners import FastTrialRunner
+    from lfe_tools.rollouts.runners import FastTrialRunner
 
     r = FastTrialRunner()
     yield r
@@ -204,7 +204,7 @@ def test_detour_starts_face_the_ball_from_round_it(runner):
 @pytest.mark.slow
 def test_search_steps_of_a_build_over_memory_equal_a_recount():
     """Every world-period the simulator stepped, plus the drives again for further trials."""
-    from sim_render.harness.runners import FastTrialRunner
+    from lfe_tools.rollouts.runners import FastTrialRunner
 
     runner = FastTrialRunner()
     stepped = count_stepped(runner)

@@ -163,7 +163,7 @@ def _all_fail(res):
 @pytest.mark.slow
 def test_search_steps_equal_a_recount_of_every_period_stepped():
     """Trials, verification and coverage checks: every world-period the simulator stepped."""
-    from sim_render.harness.runners import FastTrialRunner
+    from lfe_tools.rollouts.runners import FastTrialRunner
 
     runner = FastTrialRunner()
     stepped = count_stepped(runner)
@@ -184,7 +184,7 @@ def test_search_steps_equal_a_recount_of_every_period_stepped():
 
 
 def test_a_map_replays_with_the_policy_config_it_was_built_with(tmp_path):
-    from sim_render.harness.runners import FastTrialRunner
+    from lfe_tools.rollouts.runners import FastTrialRunner
 
     cfg = PolicyConfig(hold_unknown=7)
     runner = FastTrialRunner(policy=cfg)

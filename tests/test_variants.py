@@ -62,8 +62,8 @@ def test_bad_boundary(kind, q, match):
 
 
 def test_builder_gaussian_option(tmp_path):
+    from lfe_tools.rollouts.runners import FastTrialRunner
     from lfe_vision.states.builder import StateSpaceBuilder
-    from sim_render.harness.runners import FastTrialRunner
 
     runner = FastTrialRunner()
     try:
@@ -277,11 +277,11 @@ def test_kd_policy_vectorised_equals_one_robot_at_a_time():
 
 def test_generic_fast_eval_equals_a_plain_single_robot_loop():
     """run_policy_fast(MapPolicy(map)) equals SoccerSim.step, one robot at a time."""
+    from lfe_tools.rollouts.policy_eval import run_policy_fast
     from lfe_vision.control import MapPolicy
     from lfe_vision.features import Side
     from lfe_vision.states.statemap import State, StateMap
     from sim_render import PlacementSampler, SceneConfig, SoccerSim
-    from sim_render.harness.policy_eval import run_policy_fast
 
     _, _, z = _blobs()
     e = ConcentrationEllipsoid(reg=0.0).fit(z[:200])

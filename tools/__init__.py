@@ -1,7 +1,15 @@
-"""The ``lfe`` command: one thin module per subcommand, installed as ``lfe_vision.tools``.
+"""lfe_tools: what users run on top of the simulator (``sim_render``) and the library.
 
-Public: the command itself (``lfe``, entry point ``lfe_vision.tools.cli:main``); the modules
-are argparse front ends of the harness (``sim_render.harness``), not an API.
+Everything that needs both lives here, in rooms by job, each importing only the rooms before it:
+
+- ``running``: execution backends (local pool, Ray), clean shutdown, provenance;
+- ``rollouts``: episodes with exact features or vision in the loop, the builder's trial runners,
+  the evaluation protocol and its seeds, recordings and replays, the scripted yardstick;
+- ``training``: building a state map, Q-learning, the Stable-Baselines3 peers, perception tuning;
+- ``data``: datasets from recipes, their writers and exports;
+- ``experiments``: Table 1, robustness sweeps, the memory study, the demo;
+- ``benchmarks``: ``lfe bench`` and the cluster estimate;
+- ``cli``: the ``lfe`` command.
+
+The public API a newcomer needs is ``lfe_tools.api``.
 """
-
-__all__: list[str] = []  # the command is the interface

@@ -8,7 +8,7 @@ mismatched; one file is copied, moved and checked as one.
 
 - ``PeerRule``: the greedy network for ``n`` robots at once on feature vectors (``reset(n)``,
   ``act(vectors, ball_side, goal_side, memory)``), for
-  ``sim_render.harness.policy_eval.run_policy_fast``. It encodes the features exactly as the
+  ``lfe_tools.rollouts.policy_eval.run_policy_fast``. It encodes the features exactly as the
   environment did in training (``lfe_vision.features.encode`` with the last-seen sides, or for
   the ``"memory"`` observation ``lfe_vision.memory.encode_with_memory`` with the memory columns,
   then the fixed scale) and takes the network's deterministic action, decided at the first

@@ -43,7 +43,7 @@ learned nothing in 30M steps in a feasibility study):
   points are ``(training steps, success, validation periods so far)``.
 
 The learner is written against the small ``QEnvironment`` protocol (batched worlds, exact or
-perceived features), which ``sim_render.harness.qlearning_env.BatchQEnv`` implements, so this module
+perceived features), which ``lfe_tools.training.qlearning_env.BatchQEnv`` implements, so this module
 never imports ``sim_render`` (docs/architecture.md, the rooms).
 """
 
@@ -231,7 +231,7 @@ class StateTracker:
 class QEnvironment(Protocol):
     """Batched worlds for Q-learning.
 
-    Implemented by ``sim_render.harness.qlearning_env.BatchQEnv``.
+    Implemented by ``lfe_tools.training.qlearning_env.BatchQEnv``.
     """
 
     n: int

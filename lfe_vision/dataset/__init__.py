@@ -1,7 +1,7 @@
 """Rendered datasets: the format (``datasets/README.md``), reader, verification and summaries.
 
 Pure numpy / pyarrow / OpenCV; never imports ``sim_render`` (the writer lives there, in
-``sim_render.harness.dataset_writer``).
+``lfe_tools.data.dataset_writer``).
 
 Public: what ``__all__`` lists: ``Dataset.open(path)`` and its ``Episode`` / ``FrameSequence``
 / ``FrameArrays`` views, ``load_arrays``, ``verify_dataset`` (``VerifyReport``, ``Problem``),

@@ -13,7 +13,7 @@ A dataset is a folder::
       .tmp/                           only while ``make`` runs: episodes being written
 
 This module is pure numpy/pyarrow/cv2 (``lfe_vision`` never imports ``sim_render``): the reader,
-the verifier and the writer in ``sim_render.harness.dataset_writer`` share it.
+the verifier and the writer in ``lfe_tools.data.dataset_writer`` share it.
 """
 
 from __future__ import annotations

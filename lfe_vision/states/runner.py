@@ -7,7 +7,7 @@ ends the repeated-action phase when the observed vector enters the map (any stat
 scores from where it entered (the lesson of the feasibility study: mere entry into an
 over-large zone is no success). Without a target, success means scoring.
 
-``sim_render.harness.runners`` implements it (a fast batched runner on ground-truth features and a
+``lfe_tools.rollouts.runners`` implements it (a fast batched runner on ground-truth features and a
 rendered one with frames through perception); a real robot could implement it too.
 """
 
@@ -113,7 +113,7 @@ class EpisodeLog:
     (their actions moved the robot); ``scored`` and ``steps`` (n,): whether each episode
     scored, and in how many periods it ended.
     Enough to tell, without running them again, which episodes another policy would have
-    driven the same way (``sim_render.harness.policy_eval.same_course``).
+    driven the same way (``lfe_tools.rollouts.policy_eval.same_course``).
     """
 
     seen: np.ndarray

@@ -1,0 +1,1 @@
+"""Benchmarks (``lfe bench``): medians of repeated runs as ratios; the cluster estimate."""

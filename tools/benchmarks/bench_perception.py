@@ -1,0 +1,211 @@
+"""``lfe bench perception``: speed and accuracy of the image pipeline against a generic baseline.
+
+On one seeded evaluation frame set (``sim_render.frameset``, 200 frames; 60 with ``--quick``),
+in one process, reports
+
+- ``fps``: frames per second of ``Perception.extract`` (wall clock, median over ``--repeats``
+  passes over all frames; the paper's pipeline processor took 33 ms a frame, the target is
+  1 ms), with ``fps_best`` (the fastest pass) and ``cpu_ms_per_frame`` (process CPU time, less
+  sensitive to other jobs on a shared machine);
+- ``baseline_fps``: the same for ``HoughBaseline`` (full-frame HSV masks, ``cv2.HoughCircles``
+  for the ball, contours for the goal), and ``speed_ratio = fps / baseline_fps``;
+- ``errors`` / ``baseline_errors``: per feature median, p95 and max absolute error against the
+  exact ground truth, and ``visibility`` / ``baseline_visibility``: how often the visibility
+  flags are right.
+
+Example::
+
+    lfe bench perception --json
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+
+def _rates(extract: Any, frames: np.ndarray, repeats: int, reset: Any = None) -> dict[str, float]:
+    """Frames per second over ``repeats`` passes: wall-clock median and best, CPU-time median."""
+    wall, cpu = [], []
+    for _ in range(repeats):
+        if reset is not None:
+            reset()
+        t0, c0 = time.perf_counter(), time.process_time()
+        for f in frames:
+            extract(f)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    n = len(frames)
+    return {
+        "fps": n / statistics.median(wall),
+        "fps_best": n / min(wall),
+        "cpu_ms_per_frame": 1e3 * statistics.median(cpu) / n,
+    }
+
+
+def run(settings: Any) -> dict[str, Any]:
+    """Measure and return the benchmark record.
+
+    ``settings``: anything with ``repeats`` and ``quick`` (an ``argparse.Namespace``), and
+    optionally ``appearance`` (a preset name or ``all``: ``run_presets``).
+    """
+    if getattr(settings, "appearance", None) is not None:
+        return run_presets(settings)
+    import cv2
+
+    from lfe_vision.perception import Perception
+    from lfe_vision.perception.baseline import HoughBaseline
+    from lfe_vision.perception.evaluate import error_table, visibility_agreement
+    from sim_render.frameset import render_frameset
+
+    quick = getattr(settings, "quick", False)
+    repeats = max(1, int(getattr(settings, "repeats", 5)))
+    n = 60 if quick else 200
+    seed = 12345
+    fs = render_frameset(n, seed=seed, segmentation=False)
+    ours = Perception()
+    base = HoughBaseline(ours.config)
+    for f in fs.frames[:5]:  # warm-up (first calls allocate)
+        ours.extract(f)
+        base.extract(f)
+    ours_rate = _rates(ours.extract, fs.frames, repeats, ours.reset)
+    base_rate = _rates(base.extract, fs.frames, repeats)
+    fps, base_fps = ours_rate["fps"], base_rate["fps"]
+    ours_vec = np.array([ours.measure(f).vector() for f in fs.frames])
+    base_vec = np.array([base.extract(f).vector() for f in fs.frames])
+    return {
+        "target": "perception",
+        "frames": n,
+        "seed": seed,
+        "repeats": repeats,
+        "fps": round(fps, 1),
+        "fps_best": round(ours_rate["fps_best"], 1),
+        "ms_per_frame": round(1e3 / fps, 4),
+        "cpu_ms_per_frame": round(ours_rate["cpu_ms_per_frame"], 4),
+        "baseline": "HoughCircles (ball) + contours (goal) on full-frame HSV masks",
+        "baseline_fps": round(base_fps, 1),
+        "baseline_fps_best": round(base_rate["fps_best"], 1),
+        "baseline_cpu_ms_per_frame": round(base_rate["cpu_ms_per_frame"], 4),
+        "speed_ratio": round(fps / base_fps, 2),
+        "paper_ms_per_frame": 33.0,
+        "target_fps": 1000.0,
+        "errors": error_table(ours_vec, fs.truth),
+        "baseline_errors": error_table(base_vec, fs.truth),
+        "visibility": visibility_agreement(ours_vec, fs.truth),
+        "baseline_visibility": visibility_agreement(base_vec, fs.truth),
+        "machine": {
+            "python": platform.python_version(),
+            "opencv": cv2.__version__,
+            "cpus": os.cpu_count(),
+            "opencv_threads": cv2.getNumThreads(),
+            "load_average_1min": round(os.getloadavg()[0], 2),
+        },
+    }
+
+
+#: Seed of the per-preset frames: no threshold was chosen on them (the roundness check of
+#: ``lfe_vision.perception.ball`` was set on seed 777).
+PRESET_SEED = 12345
+
+
+def _render_rate(name: str, n: int, repeats: int) -> float:
+    """Frames per second of rendering the onboard camera of preset ``name`` (median of passes)."""
+    from sim_render import PlacementSampler
+    from sim_render.render import Renderer
+    from sim_render.rig import rig_for
+    from sim_render.sim import SoccerSim
+
+    sim = SoccerSim(None, name)
+    places = PlacementSampler(sim.config, "visible").sample(n, seed=0)
+    rig = rig_for(sim)
+    rng = np.random.default_rng(0)
+    with Renderer(sim.model, sim.config) as renderer:
+        buf = np.empty((sim.config.image_height, sim.config.image_width, 3), dtype=np.uint8)
+        walls = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for p in places:
+                rig.draw(rng)
+                sim.reset(p)
+                renderer.render(sim.data, out=buf)
+            walls.append(time.perf_counter() - t0)
+    return n / statistics.median(walls)
+
+
+def _preset_record(name: str, n: int, repeats: int) -> dict[str, Any]:
+    """Accuracy by condition and speed of the pipeline and the baseline on one preset's frames."""
+    from lfe_tools.experiments.perception_conditions import condition_report
+    from lfe_vision.perception import Perception
+    from lfe_vision.perception.baseline import HoughBaseline
+    from sim_render.frameset import render_frameset
+
+    fs = render_frameset(n, seed=PRESET_SEED, segmentation=False, preset=name)
+    ours = Perception()
+    base = HoughBaseline(ours.config)
+    for f in fs.frames[:5]:
+        ours.extract(f)
+        base.extract(f)
+    ours_rate = _rates(ours.extract, fs.frames, repeats, ours.reset)
+    base_rate = _rates(base.extract, fs.frames, repeats)
+    ours_vec = np.array([ours.measure(f).vector() for f in fs.frames])
+    base_vec = np.array([base.extract(f).vector() for f in fs.frames])
+    return {
+        "frames": n,
+        "fps": round(ours_rate["fps"], 1),
+        "baseline_fps": round(base_rate["fps"], 1),
+        "ours": condition_report(ours_vec, fs),
+        "baseline": condition_report(base_vec, fs),
+    }
+
+
+def run_presets(settings: Any) -> dict[str, Any]:
+    """Per-preset accuracy by condition, perception and rendering speed, in one run.
+
+    ``settings.appearance``: a preset name (measured with ``studio``, the in-run reference for
+    the speed ratios) or ``all``. Per preset: ``fps`` / ``baseline_fps`` of perception,
+    ``render_fps`` (onboard camera, ``visible`` placements) and the condition tables of
+    ``lfe_tools.experiments.perception_conditions`` for the pipeline (``ours``) and the Hough
+    baseline; ratios to studio in ``fps_vs_studio`` and ``render_vs_studio``.
+    """
+    import cv2
+
+    from lfe_tools.running.provenance import provenance
+    from sim_render.presets import PRESET_NAMES, preset
+
+    quick = getattr(settings, "quick", False)
+    repeats = max(1, int(getattr(settings, "repeats", 5)))
+    choice = settings.appearance
+    names = list(PRESET_NAMES) if choice == "all" else ["studio", preset(choice).name]
+    names = list(dict.fromkeys(names))
+    n = 40 if quick else 300
+    records = {}
+    for name in names:
+        rec = _preset_record(name, n, repeats)
+        rec["render_fps"] = round(_render_rate(name, 20 if quick else 100, repeats), 1)
+        records[name] = rec
+    studio = records["studio"]
+    for rec in records.values():
+        rec["fps_vs_studio"] = round(rec["fps"] / studio["fps"], 3)
+        rec["fps_vs_baseline"] = round(rec["fps"] / rec["baseline_fps"], 3)
+        rec["render_vs_studio"] = round(rec["render_fps"] / studio["render_fps"], 3)
+    return {
+        "target": "perception",
+        "appearance": choice,
+        "seed": PRESET_SEED,
+        "frames": n,
+        "repeats": repeats,
+        "baseline": "HoughCircles (ball) + contours (goal) on full-frame HSV masks",
+        "presets": records,
+        "provenance": provenance(),
+        "machine": {
+            "python": platform.python_version(),
+            "opencv": cv2.__version__,
+            "cpus": os.cpu_count(),
+            "load_average_1min": round(os.getloadavg()[0], 2),
+        },
+    }

@@ -1,0 +1,76 @@
+"""The ``lfe bench`` targets: name -> harness module with ``run(settings) -> dict``.
+
+Each target (``bench_sim``, ``bench_states``, ``bench_dataset``, ``bench_perception``,
+``bench_export``, ``bench_reproduce``)
+compares against a baseline measured in the same run (a ratio): these machines are shared.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+from lfe_vision.jsonfile import write_text_atomic
+from lfe_vision.outputs import locks_outputs
+
+#: Benchmark targets: name -> module in ``lfe_tools`` providing ``run(settings)``.
+TARGETS = {
+    "sim": "bench_sim",
+    "states": "bench_states",
+    "dataset": "bench_dataset",
+    "perception": "bench_perception",
+    "export": "bench_export",
+    "reproduce": "bench_reproduce",
+}
+#: Targets that compare the ray backend with the local one (``--backend ray``).
+RAY_TARGETS = ("dataset", "reproduce")
+
+
+@locks_outputs(out="file")
+def run_benchmark(
+    target: str,
+    *,
+    repeats: int = 5,
+    quick: bool = False,
+    out: Path | None = None,
+    backend: str = "local",
+    format: str | None = None,
+    appearance: str | None = None,
+) -> dict:
+    """Run one target (median of ``repeats`` runs); also write its JSON to ``out`` if given.
+
+    ``backend``: ``ray`` compares the ray execution backend with the local one (``dataset``,
+    ``reproduce``; docs/cluster.md).
+    ``format``: the export format measured by ``export`` (``coco`` when None).
+    ``appearance``: ``perception`` only: measure on this preset (``sim_render.presets``) with
+    studio in the same run, or on every preset (``all``): ``bench_perception.run_presets``.
+    """
+    from lfe_vision.errors import ConfigError
+
+    if target not in TARGETS:
+        raise ConfigError(f"unknown benchmark {target!r}; known: {sorted(TARGETS)}")
+    if repeats < 1:
+        raise ConfigError(f"repeats must be >= 1, got {repeats!r}")
+    module = importlib.import_module(f"lfe_tools.benchmarks.{TARGETS[target]}")
+    if backend != "local" and target not in RAY_TARGETS:
+        raise ConfigError(
+            f"--backend {backend} applies to the {' and '.join(RAY_TARGETS)} benchmarks only"
+        )
+    if format is not None and target != "export":
+        raise ConfigError(f"--format {format} applies to the export benchmark only")
+    if appearance is not None and target != "perception":
+        raise ConfigError(f"--appearance {appearance} applies to the perception benchmark only")
+    settings = SimpleNamespace(
+        repeats=repeats, quick=quick, backend=backend, format=format, appearance=appearance
+    )
+    result = module.run(settings)
+    if out is not None:
+        write_text_atomic(out, json.dumps(result, indent=2, sort_keys=True) + "\n")
+    return result
+
+
+def format_benchmark(result: dict) -> str:
+    """The table ``lfe bench`` prints without ``--json``: one ``key: value`` line each."""
+    return "\n".join(f"{key:>28}: {value}" for key, value in result.items())

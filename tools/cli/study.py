@@ -1,0 +1,93 @@
+"""``lfe study memory``: does memory of what left the view help the learned map?
+
+Builds the builder's variants (``memoryless``: the defaults; ``memory``: states over memory,
+``lfe build-states --memory``) for every builder seed at full scale, measures each on the
+protocol's held-out placements (exact features for every seed, vision in the loop for the
+first), the first seed's failure breakdown from ``anywhere`` placements, and trained peers
+beside them (``--peers-from``). Writes ``OUT/memory_study.json`` (docs/results.md's "Memory"
+section is generated from the committed copy); an interrupted study continues where it
+stopped when run again. The work: ``lfe_tools.experiments.memory_study.memory_study``.
+
+Examples::
+
+    lfe study memory --out out/memory_study
+    lfe study memory --out out/memory_study --peers-from out/peers_mem --seeds 0,1,2
+    lfe study memory --out out/quick --seeds 0 --episodes 100 --vision-episodes 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from lfe_tools.cli.arguments import default_of, nonnegative_int, positive_int
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        seeds = ()
+    if not seeds or any(v < 0 for v in seeds):
+        raise argparse.ArgumentTypeError(
+            f"seeds must be ints >= 0 separated by commas, got {text!r}"
+        )
+    return seeds
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``study`` subcommand."""
+    from lfe_tools.experiments import memory_study as study
+
+    p = sub.add_parser(
+        "study", help="studies behind docs/results.md", description=__doc__.splitlines()[0]
+    )
+    p.add_argument("name", choices=("memory",), help="which study")
+    p.add_argument("--out", type=Path, required=True, help="folder for maps, rows and the JSON")
+    p.add_argument(
+        "--seeds",
+        type=_seeds,
+        default=default_of(study.memory_study, "seeds"),
+        help="builder seeds, e.g. 0,1,2",
+    )
+    p.add_argument(
+        "--variants",
+        nargs="+",
+        choices=tuple(study.VARIANTS),
+        default=default_of(study.memory_study, "variants"),
+    )
+    p.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=default_of(study.memory_study, "episodes"),
+        help="held-out placements of each kind (exact features)",
+    )
+    p.add_argument(
+        "--vision-episodes",
+        type=nonnegative_int,
+        default=default_of(study.memory_study, "vision_episodes"),
+        help="of those, rendered with vision in the loop (first seed; 0: none)",
+    )
+    p.add_argument("--peers-from", type=Path, help="trained peers, DIR/KEY/policy.json")
+    p.add_argument("--workers", type=positive_int, help="rendering processes (default: all cores)")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the study and print its table."""
+    from lfe_tools.experiments.memory_study import memory_markdown, memory_study
+
+    doc = memory_study(
+        args.out,
+        seeds=args.seeds,
+        variants=tuple(args.variants),
+        episodes=args.episodes,
+        vision_episodes=args.vision_episodes,
+        peers_from=args.peers_from,
+        workers=args.workers,
+        say=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    print(memory_markdown(doc))
+    print(f"-> {Path(args.out) / 'memory_study.json'}")
+    return 0

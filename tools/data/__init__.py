@@ -1,0 +1,1 @@
+"""Datasets: recipes, the rendered-dataset writer and its jobs, COCO and LeRobot exports."""

@@ -1,0 +1,1 @@
+"""Experiments: Table 1 and its findings, robustness sweeps, the memory study, the demo."""

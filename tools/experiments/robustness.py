@@ -1,0 +1,538 @@
+"""Closed-loop success under the paper's disturbances, per strength and method: ``lfe robustness``.
+
+For each disturbance of ``lfe_tools.rollouts.disturbances.SWEEPS`` and each of its strengths
+(the other disturbances at the base level), every method runs rendered episodes with vision in
+the loop from the same seeded held-out placements, once without and once with Kalman
+smoothing. ``robustness(state_map, ...)`` writes ``robustness.json``, ``robustness.md`` and one
+``<disturbance>.png`` per sweep under ``out``.
+
+Every (method, variant, disturbances) cell is de-duplicated (the base level, which every sweep
+shares, runs once) and cached through the one ``RunCache`` (``lfe_vision.checkpoint``) in
+``out/cells/``, keyed by everything that determines it: an interrupted run continues where it
+stopped, and runs of other settings share the cells they have in common.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from lfe_tools.running.provenance import provenance
+from lfe_vision.checkpoint import RunCache
+from lfe_vision.jsonfile import (
+    json_default,
+    write_figure,
+    write_json,
+    write_text_atomic,
+)
+from lfe_vision.outputs import locks_outputs
+
+#: Variants of every method: perception without and with Kalman smoothing.
+VARIANTS = ("raw", "kalman")
+#: ``--quick``: few episodes and a short step limit (an end-to-end check, not a measurement).
+QUICK_EPISODES, QUICK_MAX_STEPS = 3, 120
+CELL_EPISODES, BASE_EPISODES = 30, 200  # episodes per sweep cell; of the shared base-level cell
+
+
+@dataclass(frozen=True)
+class Method:
+    """A saved policy (any ``lfe_vision.policies`` format) under a short name."""
+
+    name: str
+    path: Path
+
+
+def parse_method(text: str) -> Method:
+    """``name=path`` -> ``Method``; raises ``argparse.ArgumentTypeError`` on a bad spec."""
+    name, sep, path = text.partition("=")
+    if not sep or not name or not path or "/" in name:
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=PATH (e.g. qlearn=out/q.json), got {text!r}"
+        )
+    return Method(name, Path(path))
+
+
+# -- cells ----------------------------------------------------------------------------------
+def _digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _changes(values: dict, defaults: dict) -> dict:
+    """The entries of ``values`` that differ from ``defaults`` (nested dicts too).
+
+    Cells are keyed by these, so a field added later with its default keeps old cells valid.
+    """
+    out = {}
+    for k, v in values.items():
+        if isinstance(v, dict) and isinstance(defaults.get(k), dict):
+            sub = _changes(v, defaults[k])
+            if sub:
+                out[k] = sub
+        elif k not in defaults or defaults[k] != v:
+            out[k] = v
+    return out
+
+
+def _perception_dict(base: dict | None, variant: str, kalman: dict | None) -> dict:
+    from lfe_vision.perception import PerceptionConfig
+
+    cfg = PerceptionConfig.from_dict(base) if base else PerceptionConfig()
+    smooth = dataclasses.replace(
+        cfg.smoothing, enabled=variant == "kalman", **(kalman or {} if variant == "kalman" else {})
+    )
+    return dataclasses.replace(cfg, smoothing=smooth).to_dict()
+
+
+def run_cell(
+    policy: dict,
+    disturbances: Any,
+    placements: list,
+    *,
+    perception: dict,
+    policy_config: dict | None,
+    seed: int,
+    max_steps: int | None,
+    workers: int | None,
+    backend: Any = None,
+) -> dict:
+    """Rendered episodes of one policy under one ``Disturbances`` from ``placements``.
+
+    Returns the episodes' summary with per-episode outcomes and steps. Episode ``i`` is seeded
+    by ``seed`` and ``i`` alone, so a prefix of the placements gives a prefix of the episodes,
+    whatever ``backend`` (an ``execution.Backend``; None: local processes) runs them.
+    """
+    from lfe_tools.rollouts.episodes import EpisodeSpec, run_episodes
+    from sim_render import SceneConfig
+
+    scene = SceneConfig() if max_steps is None else SceneConfig(max_steps=max_steps)
+    spec = EpisodeSpec(
+        disturbances.scene(scene),
+        policy,
+        perception,
+        policy=policy_config,
+        frame_hook="lfe_tools.rollouts.disturbances:FrameDisturber.from_dict"
+        if disturbances.affects_frames
+        else None,
+        frame_hook_config=disturbances.to_dict() if disturbances.affects_frames else None,
+    )
+    summary = run_episodes(spec, placements, seed=seed, workers=workers, backend=backend)
+    detail = summary.pop("episodes_detail")
+    summary["outcomes"] = [d["outcome"] for d in detail]
+    summary["steps"] = [d["steps"] for d in detail]
+    return summary
+
+
+@locks_outputs(out="dir")
+def robustness(
+    state_map: Path,
+    *,
+    methods: list[Method] | None = None,
+    disturbances: list[str] | None = None,
+    episodes: int | None = None,
+    base_episodes: int | None = None,
+    base: str = "default",
+    out: Path = Path("out/robustness"),
+    seed: int | None = None,
+    max_steps: int | None = None,
+    perception: Path | None = None,
+    kalman: Path | None = None,
+    policy: Path | None = None,
+    workers: int | None = None,
+    quick: bool = False,
+    variants: list[str] | None = None,
+    base_only: bool = False,
+    progress: Callable[[str], None] | None = None,
+    backend: Any = None,
+) -> dict:
+    """Run (or resume) the sweep, write the table, JSON and plots under ``out``; return the JSON.
+
+    ``backend``: an ``execution.Backend`` for each cell's rendered episodes (None: local
+    processes); like ``workers`` it is not part of a cell's cache key.
+    """
+    from lfe_tools.rollouts.disturbances import CLEAN, DEFAULT, SWEEPS
+    from lfe_tools.rollouts.protocol import HELD_OUT_SEED
+    from lfe_vision.errors import ConfigError
+    from lfe_vision.jsonfile import read_json
+    from lfe_vision.perception import PerceptionConfig
+    from lfe_vision.policies import load_policy
+    from sim_render import PlacementSampler, SceneConfig
+
+    say = progress or (lambda line: None)
+    names = list(disturbances or (list(SWEEPS) if not quick else ["sensor_delay", "frame_drop"]))
+    names = [] if base_only else names
+    variants = list(variants or VARIANTS)
+    if not variants or set(variants) - set(VARIANTS):
+        raise ConfigError(f"variants must be some of {VARIANTS}, got {variants!r}")
+    for name in names:
+        if name not in SWEEPS:
+            raise ConfigError(f"unknown disturbance {name!r}; known: {sorted(SWEEPS)}")
+    episodes = episodes if episodes is not None else (QUICK_EPISODES if quick else CELL_EPISODES)
+    if base_episodes is None:
+        base_episodes = QUICK_EPISODES if quick else BASE_EPISODES
+    for what, v in (("episodes", episodes), ("base_episodes", base_episodes)):
+        if v < 1:
+            raise ConfigError(f"{what} must be >= 1, got {v!r}")
+    base_episodes = max(base_episodes, episodes)
+    max_steps = max_steps if max_steps is not None else (QUICK_MAX_STEPS if quick else None)
+    if max_steps is not None and max_steps < 1:
+        raise ConfigError(f"max_steps must be >= 1, got {max_steps!r}")
+    seed = HELD_OUT_SEED if seed is None else seed
+    base_d = DEFAULT if base == "default" else CLEAN
+    all_methods = [Method("proposed", Path(state_map)), *(methods or [])]
+    if len({m.name for m in all_methods}) != len(all_methods):
+        raise ConfigError(f"method names must be unique, got {[m.name for m in all_methods]}")
+    pol = read_json(policy, what="PolicyConfig file", error=ConfigError) if policy else None
+    if pol is not None:
+        from lfe_vision.control import PolicyConfig
+
+        PolicyConfig.from_dict(pol, f"PolicyConfig file {policy}")  # checked, naming the file
+    policies = {m.name: load_policy(m.path, pol) for m in all_methods}  # errors name the file
+    pcfg = PerceptionConfig.load(perception).to_dict() if perception else None
+    from lfe_vision.perception.config import load_smoothing
+
+    kal = load_smoothing(kalman) if kalman else None
+    if kal is not None:
+        _perception_dict(pcfg, "kalman", kal)  # validate early
+    # One placement list; a cell of n episodes takes its first n (the same starts everywhere).
+    placements = PlacementSampler(SceneConfig(), "visible").sample(base_episodes, seed=seed)
+    out = Path(out)
+    cache = RunCache(out, None, say, folder="cells", indent=None)
+
+    # Every (method, variant, disturbances) cell, deduplicated.
+    grid: list[tuple[str, float, Any]] = []  # (sweep, strength, Disturbances)
+    for name in names:
+        sweep = SWEEPS[name]
+        for s in sweep.quick if quick else sweep.strengths:
+            grid.append((name, s, sweep.at(base_d, s)))
+    unique = {}
+    for _, _, d in grid:
+        unique.setdefault(_digest(d.to_dict()), d)
+    if _digest(base_d.to_dict()) not in unique:
+        unique[_digest(base_d.to_dict())] = base_d
+    # The base level first (every sweep shares it), then sweep by sweep, all lines of a strength
+    # together: a partial run already compares the methods.
+    base_key = _digest(base_d.to_dict())
+    order = [base_key] + [k for k in unique if k != base_key]
+    jobs = [(m, v, k) for k in order for m in all_methods for v in variants]
+    t0 = time.perf_counter()
+    results: dict[tuple[str, str, str], dict] = {}
+    for i, (m, variant, key) in enumerate(jobs, 1):
+        d = unique[key]
+        n = base_episodes if d == base_d else episodes
+        percept = _perception_dict(pcfg, variant, kal)
+        ident = {
+            "policy": _digest(policies[m.name]),
+            "disturbances": d.to_dict(),
+            "perception": _changes(percept, PerceptionConfig().to_dict()),
+            "policy_config": pol,
+            "episodes": n,
+            "seed": seed,
+            "max_steps": max_steps,
+            "version": 3,
+        }
+        head = f"[{i}/{len(jobs)}] {m.name}/{variant} {_label(d, base_d)}"
+
+        def make(m=m, d=d, n=n, percept=percept, ident=ident, head=head) -> dict:
+            t = time.perf_counter()
+            summary = run_cell(
+                policies[m.name],
+                d,
+                placements[:n],
+                perception=percept,
+                policy_config=pol,
+                seed=seed,
+                max_steps=max_steps,
+                workers=workers,
+                backend=backend,
+            )
+            summary["seconds"] = time.perf_counter() - t
+            say(
+                f"{head}: {summary['successes']}/{n} scored "
+                f"({_pct(summary)}) in {time.perf_counter() - t:.0f} s"
+            )
+            return {"cell": ident, "summary": summary}
+
+        cell = cache.get(f"{m.name}__{variant}__{_digest(ident)}", make, note=f"{head}: cached")
+        results[(m.name, variant, key)] = cell["summary"]
+    report = _report(
+        names,
+        grid,
+        unique,
+        results,
+        all_methods,
+        variants,
+        base_d,
+        episodes,
+        base_episodes,
+        seed,
+        quick,
+    )
+    report["wall_seconds"] = time.perf_counter() - t0  # this invocation
+    report["policy_config"] = pol  # None: each map drives with the config it records
+    # Time the cells took when they ran (a resumed run's total, pool start-up included).
+    timed = [r["seconds"] for r in results.values() if "seconds" in r]
+    report["cell_seconds"] = sum(timed) if len(timed) == len(results) else None
+    report["max_steps"] = max_steps
+    write_json(out / "robustness.json", report, indent=2, default=json_default)
+    write_text_atomic(out / "robustness.md", markdown(report))
+    report["plots"] = plot(report, out)
+    write_json(out / "robustness.json", report, indent=2, default=json_default)
+    return report
+
+
+def _label(d: Any, base: Any) -> str:
+    diff = {k: v for k, v in d.to_dict().items() if base.to_dict()[k] != v}
+    return "base" if not diff else ", ".join(f"{k}={v}" for k, v in diff.items())
+
+
+def _cell(summary: dict) -> dict:
+    cell = {
+        k: summary[k]
+        for k in ("episodes", "successes", "success_rate", "ci95", "mean_steps", "failure_causes")
+    }
+    # What chose the actions (shares of control periods; cells from before had none).
+    for k in ("state_share", "hold_share", "fallback_share"):
+        cell[k] = summary.get(k)
+    if not cell["successes"]:
+        cell["mean_steps"] = None  # no goal scored (JSON has no NaN)
+    return cell
+
+
+def _report(
+    names, grid, unique, results, methods, variants, base_d, episodes, base_episodes, seed, quick
+):
+    from lfe_tools.rollouts.disturbances import SWEEPS
+
+    lines = [f"{m.name}/{v}" for m in methods for v in variants]
+    base_key = _digest(base_d.to_dict())
+    sweeps = []
+    for name in names:
+        sweep = SWEEPS[name]
+        rows = [(s, d) for n, s, d in grid if n == name]
+        sweeps.append(
+            {
+                "name": name,
+                "field": sweep.field,
+                "label": sweep.label,
+                "strengths": [s for s, _ in rows],
+                "base_strength": getattr(base_d, sweep.field),
+                "results": {
+                    f"{m.name}/{v}": [
+                        _cell(results[(m.name, v, _digest(d.to_dict()))]) for _, d in rows
+                    ]
+                    for m in methods
+                    for v in variants
+                },
+            }
+        )
+    return {
+        "format": "lfe-robustness",
+        "version": 1,
+        "provenance": provenance(),
+        "base": base_d.to_dict(),
+        "methods": {m.name: str(m.path) for m in methods},
+        "lines": lines,
+        "episodes": episodes,
+        "base_episodes": base_episodes,
+        "seed": seed,
+        "quick": quick,
+        "base_level": {
+            f"{m.name}/{v}": _cell(results[(m.name, v, base_key)])
+            for m in methods
+            for v in variants
+        },
+        "sweeps": sweeps,
+    }
+
+
+# -- output ---------------------------------------------------------------------------------
+def _pct(cell: dict) -> str:
+    lo, hi = cell["ci95"]
+    return f"{100 * cell['success_rate']:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})"
+
+
+def _shares(cell: dict) -> str:
+    if cell.get("state_share") is None:
+        return "-"
+    return f"{cell['state_share']:.2f} / {cell['hold_share']:.2f} / {cell['fallback_share']:.2f}"
+
+
+def base_markdown(report: dict) -> str:
+    """The base level of a ``robustness`` report: its settings and one row per method line."""
+    lines = report["lines"]
+    out = [
+        f"Success rate (95 % Wilson interval) from the same seeded held-out `visible` placements "
+        f"(seed {report['seed']}); {report['episodes']} episodes per cell, "
+        f"{report['base_episodes']} at the base level. Base level (the other disturbances): "
+        + ", ".join(f"{k}={v}" for k, v in report["base"].items())
+        + ".",
+        "",
+    ]
+    base = report["base_level"]
+    out += [
+        "| method / perception | success at the base level (95 % CI) | episodes | "
+        "periods state / hold / rule |",
+        "|---|---:|---:|---|",
+    ]
+    for ln in lines:
+        out.append(f"| {ln} | {_pct(base[ln])} | {base[ln]['episodes']} | {_shares(base[ln])} |")
+    out += ["", "Periods: shares of control periods whose action a state, a map-derived hold or "
+            "a hand-written rule chose."]  # fmt: skip
+    if report.get("policy_config"):
+        out.append(f"Policy config: {report['policy_config']}.")
+    return "\n".join(out) + "\n"
+
+
+#: Method names of ``lfe robustness --methods`` -> their Table 1 rows (``proposed`` is the map).
+TABLE1_ROWS = {"proposed": "default", "qlearn": "previous", "ppo": "ppo", "dqn": "dqn"}
+_NAMES = {"proposed": "the learned map", "qlearn": "Q-learning", "ppo": "PPO", "dqn": "DQN"}
+
+
+def against_table1_markdown(report: dict, table: dict) -> str:
+    """What the base level's disturbances cost each method, against Table 1's vision rows.
+
+    Both runs start from the same held-out ``visible`` placements (the protocol's seed); only
+    the raw-perception lines whose method has a Table 1 row are compared.
+    """
+    rows = {r["method"]: r for r in table["rows"]}
+    base = report["base_level"]
+    pairs = []  # (method, Table 1 success, base-level cell)
+    for line in report["lines"]:
+        method, _, variant = line.partition("/")
+        key = TABLE1_ROWS.get(method)
+        if variant == "raw" and key in rows:
+            pairs.append((method, rows[key]["vision_visible"]["success_rate"], base[line]))
+    if not pairs:
+        return ""
+
+    def pct(x: float) -> str:
+        return f"{100 * x:.1f} %"
+
+    each = [
+        f"{_NAMES.get(m, m)} {100 * (t - c['success_rate']):.1f} points "
+        f"({pct(t)} to {pct(c['success_rate'])})"
+        for m, t, c in pairs
+    ]
+    costs = each[0] if len(each) == 1 else ", ".join(each[:-1]) + " and " + each[-1]
+    out = [
+        "Against Table 1's vision rows from the same placements (no disturbances beyond the "
+        f"scene's own), the base level's disturbances cost {costs}."
+    ]
+    best = max(pairs, key=lambda p: p[2]["success_rate"])
+    mapped = next((p for p in pairs if p[0] == "proposed"), None)
+    if mapped is not None and best[0] != "proposed":
+        lo, hi = best[2]["ci95"]
+        mlo, mhi = mapped[2]["ci95"]
+        overlap = lo <= mhi and mlo <= hi
+        out.append(
+            f"Under them {_NAMES.get(best[0], best[0])} scores above the learned map "
+            f"({pct(best[2]['success_rate'])} against {pct(mapped[2]['success_rate'])}, "
+            + ("within each other's 95 % intervals)." if overlap else "outside its 95 % interval).")
+        )
+    elif mapped is not None:
+        out.append(f"Under them the learned map scores highest ({pct(mapped[2]['success_rate'])}).")
+    if mapped is not None and mapped[2].get("hold_share") is not None:
+        out.append(
+            f"The map holds its action in {100 * mapped[2]['hold_share']:.0f} % of the periods "
+            "(no state matched)."
+        )
+    return " ".join(out) + "\n"
+
+
+def markdown(report: dict) -> str:
+    """The Markdown tables of a ``robustness`` report: its title, the base level, the sweeps."""
+    lines = report["lines"]
+    out = ["# Robustness: closed-loop success with vision in the loop", "", base_markdown(report)]
+    base = report["base_level"]
+    if report["sweeps"]:
+        out += [
+            "## Summary",
+            "",
+            "| disturbance | strengths | "
+            + " | ".join(f"{ln}: base / worst" for ln in lines)
+            + " |",
+            "|---|---|" + "---:|" * len(lines),
+        ]
+        for sw in report["sweeps"]:
+            cells = []
+            for ln in lines:
+                worst = min(sw["results"][ln], key=lambda c: c["success_rate"])
+                cells.append(
+                    f"{100 * base[ln]['success_rate']:.0f} / {100 * worst['success_rate']:.0f} %"
+                )
+            strengths = ", ".join(f"{s:g}" for s in sw["strengths"])
+            out.append(f"| {sw['name']} | {strengths} | " + " | ".join(cells) + " |")
+        out.append("")
+    for sw in report["sweeps"]:
+        out += [
+            f"## {sw['name']}: {sw['label']}",
+            "",
+            "| strength | " + " | ".join(lines) + " |",
+            "|---:|" + "---:|" * len(lines),
+        ]
+        for j, s in enumerate(sw["strengths"]):
+            mark = " (base)" if s == sw["base_strength"] else ""
+            row = " | ".join(_pct(sw["results"][ln][j]) for ln in lines)
+            out.append(f"| {s:g}{mark} | {row} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def plot(report: dict, out: Path) -> list[str]:
+    """One PNG per disturbance: success rate against strength, one line per method x variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for sw in report["sweeps"]:
+        fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=100)
+        xs = sw["strengths"]
+        for k, ln in enumerate(report["lines"]):
+            cells = sw["results"][ln]
+            y = [c["success_rate"] for c in cells]
+            err = [
+                [c["success_rate"] - c["ci95"][0] for c in cells],
+                [c["ci95"][1] - c["success_rate"] for c in cells],
+            ]
+            dx = (k - (len(report["lines"]) - 1) / 2) * 0.008 * (max(xs) - min(xs) or 1)
+            ax.errorbar(
+                [x + dx for x in xs],
+                y,
+                yerr=err,
+                marker="o",
+                capsize=3,
+                linestyle="--" if ln.endswith("/kalman") else "-",
+                label=ln,
+            )
+        ax.axvline(sw["base_strength"], color="0.7", linewidth=1, zorder=0)
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel(sw["label"])
+        ax.set_ylabel("success rate")
+        ax.set_title(f"{sw['name']} (vision in the loop)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower left")
+        fig.tight_layout()
+        path = out / f"{sw['name']}.png"
+        write_figure(fig, path)
+        plt.close(fig)
+        paths.append(str(path))
+    return paths
+
+
+def summary(report: dict, out: Path) -> str:
+    """The one line saying where a run wrote, how long it took and the base level's success."""
+    base = report["base_level"]
+    return (
+        f"wrote {Path(out) / 'robustness.md'}, robustness.json and {len(report['plots'])} plots "
+        f"in {report['wall_seconds']:.0f} s; base level: "
+        + "; ".join(f"{ln} {_pct(c)}" for ln, c in base.items())
+    )

@@ -1,0 +1,174 @@
+"""Table 1 as Markdown: the tables ``lfe reproduce`` writes and the docs show.
+
+``table_markdown`` renders a ``table1.json`` (``lfe_tools.experiments.reproduce``) with the paper's
+numbers (``PAPER``) beside it (``table_rows_markdown``: the table alone, as the README shows it),
+``failures_markdown`` its failure breakdown, and ``markdown_from_json`` the table, the findings
+(``lfe_tools.experiments.table1_findings``) and the failure breakdown from a saved file, running
+nothing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+#: The paper's Table 1 (states, search steps, success rate %).
+PAPER = {"previous": (243, 500e6, 77.4), "default": (33, 41e6, 83.3)}
+
+
+def failures_markdown(failures: dict) -> str:
+    """The breakdown of ``_failures`` as Markdown: success by start view, distance and angle."""
+    lines = []
+    for part, title in (
+        ("view", "what the robot saw at its start"),
+        ("ball_distance", "robot-to-ball distance"),
+        ("approach", "angle at the ball between robot and goal (180: behind the ball)"),
+    ):
+        lines += [f"By {title}:", "", "| placements | bin | " + " | ".join(failures) + " |"]
+        lines.append("|---|---|" + "---:|" * len(failures))
+        first = next(iter(failures.values()))
+        for kind in first:
+            for i, cell in enumerate(first[kind][part]):
+                vals = []
+                for key in failures:
+                    c = failures[key][kind][part][i]
+                    rate = "-" if c["success_rate"] is None else f"{c['success_rate']:.0%}"
+                    vals.append(f"{rate} (n={c['episodes']})")
+                lines.append(f"| {kind} | {cell['bin']} | " + " | ".join(vals) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _stop_text(stop: dict | None) -> str:
+    if stop is None:
+        return "-"
+    text = f"S{stop['levels']}, {stop['stopped_because']}; "
+    views = stop.get("view_coverage") or {"both": stop["state_coverage"]}
+    geo = "views " + "/".join(f"{v:.0%}" for v in views.values())
+    if stop["coverage_measure"] == "states":
+        return text + geo
+    return text + f"closed loop {stop['coverage']:.0%}, {geo}"
+
+
+def _shares(r: dict | None) -> str:
+    if r is None or r.get("state_share") is None:
+        return "-"
+    return f"{r['state_share']:.2f} / {r['hold_share']:.2f} / {r['fallback_share']:.2f}"
+
+
+def _pct(r: dict | None) -> str:
+    if r is None or not r["episodes"]:
+        return "-"
+    lo, hi = r["ci95"]
+    return f"{r['success_rate']:.1%} ({lo:.1%}-{hi:.1%}, n={r['episodes']})"
+
+
+def _steps(n: float) -> str:
+    return f"{n / 1e6:.2f} M" if n >= 1e5 else f"{int(n):,}"
+
+
+def table_rows_markdown(table: dict) -> str:
+    """Table 1's markdown table alone (header and one line per row), the paper's numbers beside."""
+    lines = [
+        "| method | rule | states | search steps | success, vision, visible (95 % CI) | "
+        "success, vision, anywhere (95 % CI) | exact, visible / anywhere | "
+        "periods state / hold / rule, visible | periods state / hold / rule, anywhere | "
+        "wall time | build stopped (coverage) | paper: states / search / success |",
+        "|---|---|---:|---:|---:|---:|---:|---|---|---:|---|---|",
+    ]
+    for r in table["rows"]:
+        paper = PAPER.get(r["method"])
+        ref = f"{paper[0]} / {paper[1] / 1e6:.0f} M / {paper[2]:.1f} %" if paper else "-"
+        exact = (
+            f"{r['exact_visible']['success_rate']:.1%} / {r['exact_anywhere']['success_rate']:.1%}"
+            if r.get("exact_visible") and r.get("exact_anywhere")
+            else "-"
+        )
+        lines.append(
+            f"| {r['label']} | {'yes' if r.get('uses_rule') else 'no'} | "
+            f"{r.get('states_note') or r['n_states']} | "
+            f"{_steps(r['search_steps'])} | "
+            f"{_pct(r['vision_visible'])} | {_pct(r['vision_anywhere'])} | {exact} | "
+            f"{_shares(r['vision_visible'])} | {_shares(r['vision_anywhere'])} | "
+            f"{r['wall_seconds']:.0f} s | {_stop_text(r.get('stop'))} | {ref} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def headline_markdown(table: dict) -> str:
+    """The README's headline table, six columns: Table 1's main figures and the paper's.
+
+    Method, states, search steps, success with vision in the loop from ``visible`` and from
+    ``anywhere`` placements, the paper's states / search / success. Rows that let a
+    hand-written rule act say so in their method cell; the full table (every column) is
+    ``table_rows_markdown``.
+    """
+    lines = [
+        "| method | states | search steps | success from `visible` | success from `anywhere` | "
+        "paper: states / search / success |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for r in table["rows"]:
+        paper = PAPER.get(r["method"])
+        ref = f"{paper[0]} / {paper[1] / 1e6:.0f} M / {paper[2]:.1f} %" if paper else "-"
+        rule = " (a rule of ours acts)" if r.get("uses_rule") else ""
+        lines.append(
+            f"| {r['label']}{rule} | {r.get('states_note') or r['n_states']} | "
+            f"{_steps(r['search_steps'])} | {r['vision_visible']['success_rate']:.1%} | "
+            f"{r['vision_anywhere']['success_rate']:.1%} | {ref} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def table_markdown(table: dict) -> str:
+    """Table 1 as a markdown table with the paper's numbers beside it, its legend, reach."""
+    from lfe_vision.curves import reach_markdown
+
+    lines = [table_rows_markdown(table).rstrip("\n")]
+    s = table["scale"]
+    lines += [
+        "",
+        f"Scale `{s['name']}`: held-out placements seed {table['held_out_seed']}, "
+        f"episode limit {table['episode_limit']} periods. Search steps are control periods "
+        "(33 ms) of every robot motion while learning: the builder's trials, verification and "
+        "closed-loop coverage checks; Q-learning's training and validation episodes up to its "
+        "plateau. Rule = yes: a hand-written rule acts where the map has no state (ablation). "
+        "Periods: shares of control periods whose action a state, a map-derived hold or a "
+        "rule chose. Views: geometric coverage both / ball / goal / none. The kd variant "
+        "partitions the paper-mode build's trials (same search steps, wall time includes "
+        "that build). PPO and DQN: networks, no discrete states; their search steps are "
+        "Q-learning's measure (training and validation up to the plateau).",
+    ]
+    peers = table.get("peers")
+    if peers and peers != "included":
+        lines += ["", f"The peers: {peers}"]
+    reach = reach_markdown(table)
+    if reach:
+        lines += ["", reach.rstrip("\n")]
+    return "\n".join(lines) + "\n"
+
+
+def markdown_from_json(path: Path) -> str:
+    """Table 1 and the failure breakdown as Markdown, from a ``table1.json`` (no run)."""
+    from lfe_vision.errors import ConfigError
+    from lfe_vision.jsonfile import read_json
+
+    table = read_json(path, what="table1.json", error=ConfigError)
+    md = table_markdown(table)
+    from lfe_tools.experiments.table1_findings import findings_markdown
+
+    findings = findings_markdown(table)
+    if findings:
+        md += "\n" + findings
+    if table.get("failures"):
+        md += "\n" + failures_markdown(table["failures"])
+    return md
+
+
+def curves_from_json(path: Path, png: Path) -> Path:
+    """Draw the learning curves of a saved ``table1.json`` into ``png``; returns its path."""
+    from lfe_vision.curves import plot_learning_curves
+    from lfe_vision.errors import ConfigError
+    from lfe_vision.jsonfile import read_json
+
+    table = read_json(path, what="table1.json", error=ConfigError)
+    return plot_learning_curves(table, png)

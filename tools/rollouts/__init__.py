@@ -1,0 +1,1 @@
+"""Episodes in the simulator: exact features or vision in the loop, trials, protocol, recordings."""

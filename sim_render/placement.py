@@ -32,6 +32,7 @@ import numpy as np
 
 from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError
+from lfe_vision.vocabulary import PLACEMENT_KINDS
 from sim_render.config import SceneConfig
 
 
@@ -115,7 +116,7 @@ def _wrap(a: np.ndarray | float) -> np.ndarray | float:
 class PlacementSampler:
     """Seeded sampler of ``visible`` or ``anywhere`` placements for one scene."""
 
-    KINDS = ("visible", "turned", "orbit", "anywhere")
+    KINDS = PLACEMENT_KINDS
 
     def __init__(
         self,

@@ -1,15 +1,17 @@
 """Off-screen rendering of the onboard camera: 480x512x3 uint8 RGB frames and segmentation.
 
-Segmentation labels (``SEG_*``): 0 background/floor/lines/clutter, 1 ball, 2 left pole (+y), 3
-right pole (-y), 4 crossbar, 5 distractor (objects of an appearance preset whose colours are close
-to the ball's or the goal's, ``sim_render.presets.DISTRACTORS``). "Left"/"right" here are the
-poles' names in the world (as seen from the field); image order can differ.
+Segmentation labels (``lfe_vision.vocabulary.Segmentation``, here also as ints ``SEG_*``):
+0 background/floor/lines/clutter, 1 ball, 2 left pole (+y), 3 right pole (-y), 4 crossbar,
+5 distractor (objects of an appearance preset whose colours are close to the ball's or the
+goal's, ``sim_render.presets.DISTRACTORS``). "Left"/"right" here are the poles' names in the
+world (as seen from the field); image order can differ.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from lfe_vision.vocabulary import Segmentation
 from sim_render.config import SceneConfig
 from sim_render.gl import make_renderer, mujoco
 from sim_render.presets import DISTRACTOR_PREFIX
@@ -22,16 +24,10 @@ from sim_render.scene import (
     ROBOT_GROUP,
 )
 
-SEG_BACKGROUND, SEG_BALL, SEG_POLE_LEFT, SEG_POLE_RIGHT, SEG_CROSSBAR = 0, 1, 2, 3, 4
-SEG_DISTRACTOR = 5
-SEG_NAMES = {
-    SEG_BACKGROUND: "background",
-    SEG_BALL: "ball",
-    SEG_POLE_LEFT: "pole_left",
-    SEG_POLE_RIGHT: "pole_right",
-    SEG_CROSSBAR: "crossbar",
-    SEG_DISTRACTOR: "distractor",
-}
+#: The labels as plain ints (``lfe_vision.vocabulary.Segmentation``), for array comparisons.
+SEG_BACKGROUND, SEG_BALL, SEG_POLE_LEFT, SEG_POLE_RIGHT, SEG_CROSSBAR, SEG_DISTRACTOR = (
+    int(s) for s in Segmentation
+)
 
 
 class Renderer:

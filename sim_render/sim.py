@@ -14,7 +14,6 @@ old. Outcomes (checked after every period, in this order):
 
 from __future__ import annotations
 
-import enum
 from collections import deque
 from dataclasses import dataclass
 
@@ -23,6 +22,7 @@ import numpy as np
 from lfe_vision.actions import WHEEL_COMMANDS, Action
 from lfe_vision.errors import EpisodeError
 from lfe_vision.features import Features, SideTracker
+from lfe_vision.vocabulary import Outcome
 from sim_render.camera import GroundTruthCamera
 from sim_render.config import SceneConfig
 from sim_render.gl import mujoco
@@ -35,22 +35,6 @@ BALL_QPOS = slice(0, 3)
 ROBOT_QPOS = slice(7, 10)
 BALL_QVEL = slice(0, 3)
 ROBOT_QVEL = slice(6, 9)
-
-
-class Outcome(enum.IntEnum):
-    """How a trial stands after a step."""
-
-    RUNNING = 0
-    SCORED = 1
-    BALL_OUT = 2
-    ROBOT_OUT = 3
-    TIMEOUT = 4
-    STALLED = 5  # used by trial runners: a repeated action that no longer changes anything
-
-    @property
-    def done(self) -> bool:
-        """True for every outcome but RUNNING."""
-        return self is not Outcome.RUNNING
 
 
 def outcome_of(config: SceneConfig, ball: np.ndarray, robot: np.ndarray) -> np.ndarray:

@@ -63,10 +63,3 @@ def test_noise_from_a_dataset_is_fitted_and_recorded(tmp_path):
     assert noise["sigma"][0] > 0  # perception's ball size is never exact
     with pytest.raises(ConfigError, match="noise-from is for the fast runner"):
         build(tmp_path / "r.json", runner="rendered", noise_from=reference)
-
-
-def test_the_schedule_kinds_are_the_builders():
-    from lfe_tools.training.build import KINDS
-    from lfe_vision.states.builder import START_KINDS
-
-    assert KINDS == START_KINDS

@@ -22,12 +22,11 @@ from lfe_tools.data.dataset_writer import (
     make_dataset,
 )
 from lfe_tools.data.recipe import Recipe
-from lfe_vision.dataset import OUTCOME_NAMES, SEGMENTATION_LABELS, Dataset, verify_dataset
+from lfe_vision.dataset import OUTCOME_NAMES, Dataset, verify_dataset
 from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
 from lfe_vision.errors import DatasetError
 from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.gl import mujoco
-from sim_render.render import SEG_NAMES
 from sim_render.sim import Outcome
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,7 +56,6 @@ def made(tmp_path_factory) -> Path:
 
 def test_codes_match_the_simulator() -> None:
     assert {int(o): o.name.lower() for o in Outcome} == OUTCOME_NAMES
-    assert SEG_NAMES == SEGMENTATION_LABELS
 
 
 def test_written_dataset_verifies_and_reads_back(made: Path) -> None:

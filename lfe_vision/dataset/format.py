@@ -34,6 +34,7 @@ from lfe_vision.jsonfile import (
     read_json,
     write_bytes_atomic,  # noqa: F401  (the dataset writer's import)
 )
+from lfe_vision.vocabulary import OUTCOME_NAMES, SEGMENTATION_LABELS  # noqa: F401  (part of the format)
 
 FORMAT_NAME = "lfe-dataset"
 FORMAT_VERSION = 1
@@ -66,26 +67,6 @@ LABEL_PNG_PARAMS = (
 )
 #: Compression of the step table.
 PARQUET_COMPRESSION = "zstd"
-
-#: Outcome codes in the ``outcome`` column (the same numbers as ``sim_render.sim.Outcome``).
-OUTCOME_NAMES: dict[int, str] = {
-    0: "running",
-    1: "scored",
-    2: "ball_out",
-    3: "robot_out",
-    4: "timeout",
-    5: "stalled",
-}
-
-#: Segmentation labels (the same numbers as ``sim_render.render.SEG_*``).
-SEGMENTATION_LABELS: dict[int, str] = {
-    0: "background",
-    1: "ball",
-    2: "pole_left",
-    3: "pole_right",
-    4: "crossbar",
-    5: "distractor",
-}
 
 #: Columns of ``steps.parquet``, in order: (name, arrow type, meaning). One row per frame.
 STEP_COLUMNS: tuple[tuple[str, pa.DataType, str], ...] = (

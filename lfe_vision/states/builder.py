@@ -104,12 +104,12 @@ from lfe_vision.states.views import (
     keys_of,
     views_of,
 )
+from lfe_vision.vocabulary import START_KINDS
 
 #: Seeds the trials of a level's starts after its pilot (``StateSpaceBuilder.pilot_share``).
 PILOT_SEED_OFFSET = 1_000_003
 MODES = ("paper", "split")
 COVERAGES = ("closed_loop", "states")
-START_KINDS = ("visible", "turned", "orbit", "spun", "detour", "return", "unseen", "anywhere")
 #: The default start schedule: (kind, lo, hi) per level; the last entry repeats.
 DEFAULT_SCHEDULE: tuple[tuple[str, float, float], ...] = (
     ("visible", 0.0, 0.4),

@@ -13,10 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from lfe_vision.outputs import locks_outputs
-
-#: Start kinds a schedule entry may name (``KIND:LO-HI``; a bare ``LO-HI`` is ``visible``).
-#: ``lfe_vision.states.builder.START_KINDS``, written out so that ``lfe --help`` loads no SciPy.
-KINDS = ("visible", "turned", "orbit", "spun", "detour", "return", "unseen", "anywhere")
+from lfe_vision.vocabulary import START_KINDS as KINDS  # what a schedule entry may name
 
 #: ``build`` keyword -> ``StateSpaceBuilder`` hyperparameter.
 PARAMS = {

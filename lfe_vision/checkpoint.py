@@ -377,8 +377,8 @@ class RunCache:
     def _refusal(self, record: Checkpoint, exc: ConfigError) -> str:
         """Why ``out`` is refused: the recorded run's scale and the fields that differ."""
         try:
-            saved = json.loads(record.path.read_text()).get("run")
-        except (OSError, ValueError, AttributeError):
+            saved = read_json(record.path, what=record.what, error=record.error).get("run")
+        except (LfeError, AttributeError):
             saved = None
         if saved is None:
             return str(exc)

@@ -40,7 +40,11 @@ _RENDERER: dict[str, Any] = {}
 EpisodeJob = tuple[type, dict[str, Any], int]
 
 
-def _renderer(factory: type, recipe: dict[str, Any]) -> Any:
+def worker_renderer(factory: type, recipe: dict[str, Any]) -> Any:
+    """This worker process's renderer for ``recipe``: the one per-worker cache.
+
+    Made on first use; replaced (the old one closed) when another recipe or class arrives.
+    """
     key = json.dumps([factory.__module__, factory.__qualname__, recipe], sort_keys=True)
     if _RENDERER.get("key") != key:
         if _RENDERER.get("renderer") is not None:
@@ -53,7 +57,7 @@ def _renderer(factory: type, recipe: dict[str, Any]) -> Any:
 def render_episode_files(job: EpisodeJob) -> tuple[dict[str, Any], dict[str, bytes]]:
     """Render one episode (a job, run in a worker); return its record and its files' bytes."""
     factory, recipe, index = job
-    renderer = _renderer(factory, recipe)
+    renderer = worker_renderer(factory, recipe)
     scratch = "/dev/shm" if os.path.isdir("/dev/shm") else None
     with tempfile.TemporaryDirectory(prefix="lfe-episode-", dir=scratch) as tmp:
         folder = Path(tmp) / episode_name(index)

@@ -25,7 +25,6 @@ scene's ``sensor_delay`` matters only to a controller in closed loop, not to sto
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import shutil
 import sys
@@ -41,7 +40,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import lfe_vision
-from lfe_tools.data.dataset_jobs import make_episodes, publish_folder
+from lfe_tools.data.dataset_jobs import make_episodes, publish_folder, worker_renderer
 from lfe_tools.data.recipe import PolicySpec, Recipe
 from lfe_tools.running.execution import Backend, JobError, default_workers, run_jobs
 from lfe_tools.running.shutdown import sigterm_as_interrupt
@@ -312,7 +311,7 @@ class EpisodeRenderer:
             "segmentation": r.segmentation,
             "files": dict(sorted(files.items())),
         }
-        return json.loads(dump_json(record))
+        return as_json(record)
 
 
 def write_episode(
@@ -340,15 +339,12 @@ _WORKER: dict[str, Any] = {}
 
 def _init_worker(recipe: dict[str, Any], root: str, parent_pid: int) -> None:
     # After execution's own set-up: die with the parent (SIGKILL too), Ctrl-C left to it.
-    _WORKER.update(
-        recipe=Recipe.from_dict(recipe), root=Path(root), parent=parent_pid, renderer=None
-    )
+    _WORKER.update(recipe=recipe, root=Path(root), parent=parent_pid)
 
 
 def _work(index: int) -> dict[str, Any]:
-    if _WORKER["renderer"] is None:
-        _WORKER["renderer"] = EpisodeRenderer(_WORKER["recipe"])
-    return write_episode(_WORKER["renderer"], _WORKER["root"], index, _WORKER["parent"])
+    renderer = worker_renderer(EpisodeRenderer, _WORKER["recipe"])
+    return write_episode(renderer, _WORKER["root"], index, _WORKER["parent"])
 
 
 # The driver ---------------------------------------------------------------------------------

@@ -58,7 +58,7 @@ def test_batch_snapshot_restores_exactly(config):
 def train(cfg, scene, evaluate, **kw):
     env = BatchQEnv(cfg.batch_size, scene, seed=cfg.seed, threads=1, pool_size=64)
     try:
-        return QLearner(cfg, **kw).fit(env, evaluate)
+        return QLearner(cfg, **kw).fit(env, evaluate).result_
     finally:
         env.close()
 
@@ -119,7 +119,7 @@ def test_interrupted_run_resumes_to_the_same_result(tiny, tmp_path):
         env.close()
         assert ckpt.exists()
         env = BatchQEnv(cfg.batch_size, tiny, seed=cfg.seed, threads=1, pool_size=64)
-        resumed = QLearner(cfg).fit(env, evaluate, checkpoint=ckpt, resume=True)
+        resumed = QLearner(cfg).fit(env, evaluate, checkpoint=ckpt, resume=True).result_
         env.close()
         np.testing.assert_array_equal(resumed.q, whole.q)
         np.testing.assert_array_equal(resumed.visits, whole.visits)

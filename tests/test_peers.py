@@ -70,7 +70,7 @@ def easy_run(sb3, tmp_path_factory):
     untrained._new_model()
     untrained.close()
     run = PeerRun(cfg, out / "trained", scene=scene, validation=val, threads=1)
-    report = run.fit()
+    report = run.fit().report_
     run.close()
     return {
         "config": cfg,

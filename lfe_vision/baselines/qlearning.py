@@ -285,7 +285,7 @@ def search_time(curve: list[tuple], *, window: int, tolerance: float) -> tuple[f
 
 @dataclass(eq=False)  # holds arrays: compare by identity, not elementwise
 class TrainingResult:
-    """What ``QLearner.fit`` produced."""
+    """What ``QLearner.fit`` learned (``QLearner.result_``)."""
 
     q: np.ndarray  # (319, 9)
     visits: np.ndarray  # (319, 9) updates per state and action
@@ -446,8 +446,10 @@ class QLearner:
         *,
         checkpoint: str | Path | None = None,
         resume: bool = False,
-    ) -> TrainingResult:
+    ) -> QLearner:
         """Train until ``total_steps``; evaluate and checkpoint every ``eval_interval`` steps.
+
+        Returns the learner; what it learned is ``result_`` (a ``TrainingResult``).
 
         With ``resume`` and an existing ``checkpoint`` file the run continues where that file
         left it (the same settings are required; ``total_steps`` may grow), giving the same
@@ -486,7 +488,7 @@ class QLearner:
         plateau, search = search_time(
             self.curve, window=cfg.plateau_window, tolerance=cfg.plateau_tolerance
         )
-        return TrainingResult(
+        self.result_ = TrainingResult(
             q=self.q.copy(),
             visits=self.visits.copy(),
             steps=self.steps,
@@ -498,6 +500,7 @@ class QLearner:
             wall_seconds=self.wall,
             config=cfg,
         )
+        return self
 
     # -- checkpoints ----------------------------------------------------------------------------
     def _checkpoint(self, path: Path) -> Checkpoint:

@@ -419,8 +419,11 @@ class PeerRun:
             buf.pos, buf.full = int(z["pos"]), bool(z["full"])
 
     # -- the whole run ---------------------------------------------------------------------------
-    def fit(self, *, resume: bool = False) -> dict:
-        """Train to ``total_steps`` (from the checkpoint with ``resume``); return the curve."""
+    def fit(self, *, resume: bool = False) -> PeerRun:
+        """Train to ``total_steps`` (from the checkpoint with ``resume``); return the run.
+
+        What it learned is in ``model`` and its report (curve, plateau, search) in ``report_``.
+        """
         from stable_baselines3.common.callbacks import BaseCallback
 
         require_sb3()
@@ -466,7 +469,7 @@ class PeerRun:
             self.curve, window=cfg.plateau_window, tolerance=cfg.plateau_tolerance
         )
         episodes, goals = self._episodes()
-        return {
+        self.report_ = {
             "learner": cfg.learner,
             "observation": cfg.observation,
             "policy": cfg.policy_name,
@@ -489,6 +492,7 @@ class PeerRun:
             "steps_per_second": self.steps / self.wall if self.wall else None,
             "resumed": bool(resumed),
         }
+        return self
 
     def close(self) -> None:
         """Release the environments."""
@@ -585,7 +589,7 @@ def train_peer(
         progress=progress,
     )
     try:
-        report = run.fit(resume=resume)
+        report = run.fit(resume=resume).report_
         model = run.model
     finally:
         run.close()

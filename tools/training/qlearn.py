@@ -67,7 +67,7 @@ def qlearn(
             env = BatchQEnv(cfg.batch_size, scene, seed=cfg.seed, threads=threads)
             try:
                 learner = QLearner(cfg, thresholds=thresholds, progress=progress)
-                res = learner.fit(env, evaluator, checkpoint=ckpt, resume=resume)
+                res = learner.fit(env, evaluator, checkpoint=ckpt, resume=resume).result_
             finally:
                 env.close()
             results.append(res)

@@ -18,7 +18,7 @@ schedule, the learning curve and search steps still count control periods, as Q-
 do; SB3 counts decisions (``n_envs`` per vector step) and its discount is
 ``gamma ** action_repeat`` per decision, so the horizon in periods is Q-learning's. Why: held
 actions explore further through the motor lag, and on the full protocol DQN needed them while
-PPO did about as well either way; the measured numbers are in docs/peers.md.
+PPO did about as well either way; the measured numbers are in docs/notes.md (measurement logs).
 
 What the network sees (``observation``): ``"features"`` (the 9 columns of
 ``lfe_vision.features``, memoryless), ``"memory"`` (those and the 11 memory columns of

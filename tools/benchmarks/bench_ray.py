@@ -27,7 +27,7 @@ from typing import Any
 from lfe_tools.running.execution import Backend, default_workers, import_ray, ray_init
 from lfe_tools.running.provenance import provenance
 
-#: Steady-state Ray / local target of issue 27 (datasets and a small ``lfe reproduce``).
+#: Steady-state Ray / local target (datasets and a small ``lfe reproduce``).
 TARGET_STEADY_STATE = 0.9
 
 

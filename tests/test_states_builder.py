@@ -7,7 +7,8 @@ from lfe_tools.rollouts.closed_loop import run_map_fast
 from lfe_tools.rollouts.runners import FastTrialRunner
 from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError, StateMapError
-from lfe_vision.states.builder import StateSpaceBuilder, bounded_boundary
+from lfe_vision.states.boundary import bounded_boundary
+from lfe_vision.states.builder import StateSpaceBuilder
 from lfe_vision.states.statemap import StateMap
 from sim_render import PlacementSampler, SceneConfig
 from sim_render.sim import Outcome

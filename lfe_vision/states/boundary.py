@@ -18,6 +18,7 @@ Classification among overlapping states is the same for both (the smallest ``Del
 
 from __future__ import annotations
 
+import numpy as np
 from scipy.stats import chi2
 
 from lfe_vision.errors import ConfigError
@@ -38,3 +39,33 @@ def full_boundary(kind: str, m: int, quantile: float = 0.9) -> float:
             raise ConfigError(f"gaussian_quantile must be in (0, 1), got {quantile!r}")
         return float(chi2.ppf(quantile, m))
     raise ConfigError(f"boundary must be one of {BOUNDARIES}, got {kind!r}")
+
+
+def bounded_boundary(
+    d_pos: np.ndarray, d_neg: np.ndarray, full: float, precision_target: float, min_points: int
+) -> tuple[float, float, int]:
+    """Largest boundary ``b <= full`` whose inside has precision >= target.
+
+    Returns ``(b, precision, positives inside)``; ``b = 0`` when no boundary qualifies.
+    """
+    cand = np.sort(d_pos[d_pos <= full])
+    if len(cand) < min_points:
+        return 0.0, 0.0, 0
+    neg = np.sort(d_neg)
+    n_pos = np.arange(1, len(cand) + 1)
+    n_neg = np.searchsorted(neg, cand, side="right")
+    prec = n_pos / (n_pos + n_neg)
+    ok = (prec >= precision_target) & (n_pos >= min_points)
+    if not ok.any():
+        return 0.0, float(prec.max()), 0
+    j = int(np.flatnonzero(ok)[-1])
+    # Extend to just below the next negative (or the full boundary): same inside, larger margin.
+    nxt_neg = neg[n_neg[j]] if n_neg[j] < len(neg) else np.inf
+    nxt_pos = cand[j + 1] if j + 1 < len(cand) else np.inf
+    b = (
+        min(full, 0.5 * (cand[j] + min(nxt_neg, nxt_pos)))
+        if np.isfinite(min(nxt_neg, nxt_pos))
+        else full
+    )
+    b = max(b, cand[j])
+    return float(b), float(prec[j]), int(n_pos[j])

@@ -71,14 +71,15 @@ Interrupt and resume: with ``fit(runner, checkpoint=PATH)`` the builder writes i
 after every finished level (the map so far, the reports, the search steps and the kept
 positives, atomically) and, when ``PATH`` exists, continues after its last level. Every
 level's starts and trials are seeded by the level number alone, so a resumed build gives the
-same map as an uninterrupted one.
+same map as an uninterrupted one (the checkpoint: ``build_checkpoint``; the records it holds:
+``levels``).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -86,25 +87,32 @@ import numpy as np
 from scipy.cluster.vq import kmeans2
 
 from lfe_vision.actions import N_ACTIONS, Action
-from lfe_vision.checkpoint import READ_ERRORS, Checkpoint
+from lfe_vision.checkpoint import Checkpoint
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_FEATURES
 from lfe_vision.jsonfile import as_json
 from lfe_vision.states import runner as proto
-from lfe_vision.states.boundary import BOUNDARIES, full_boundary
+from lfe_vision.states.boundary import BOUNDARIES, bounded_boundary, full_boundary
+from lfe_vision.states.build_checkpoint import build_checkpoint, load_build, save_build
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
+from lfe_vision.states.levels import (
+    LevelReport,
+    Pilot,
+    Positives,
+    next_schedule_index,
+    schedule_entry,
+    view_coverage,
+)
 from lfe_vision.states.statemap import UNKNOWN, State, StateMap
 from lfe_vision.states.transform import Z_SCALE, transform_with_memory
 from lfe_vision.states.views import (
     KEY_NAMES,
     N_KEYS,
     VIEW_BOTH,
-    VIEW_NAMES,
     dims_of_key,
     keys_of,
     views_of,
 )
-from lfe_vision.vocabulary import START_KINDS
 
 #: Seeds the trials of a level's starts after its pilot (``StateSpaceBuilder.pilot_share``).
 PILOT_SEED_OFFSET = 1_000_003
@@ -147,141 +155,6 @@ def builder_defaults() -> dict[str, Any]:
 
     sig = inspect.signature(StateSpaceBuilder.__init__)
     return {k: p.default for k, p in sig.parameters.items() if k not in ("self", "progress")}
-
-
-def schedule_entry(entry: Any) -> tuple[str, float, float]:
-    """A schedule entry as ``(kind, lo, hi)``; a bare ``(lo, hi)`` means ``visible``."""
-    if isinstance(entry, (list, tuple)) and len(entry) == 2:
-        entry = ("visible", *entry)
-    if (
-        not isinstance(entry, (list, tuple))
-        or len(entry) != 3
-        or entry[0] not in START_KINDS
-        or not all(isinstance(v, (int, float)) for v in entry[1:])
-        or not 0.0 <= entry[1] <= entry[2] <= 1.0
-    ):
-        raise ConfigError(
-            f"difficulty_schedule entries must be (lo, hi) or (kind, lo, hi) with kind in "
-            f"{START_KINDS} and 0 <= lo <= hi <= 1, got {entry!r}"
-        )
-    return str(entry[0]), float(entry[1]), float(entry[2])
-
-
-@dataclass(frozen=True)
-class LevelReport:
-    """What one level added, and the steps it cost (``ledger``)."""
-
-    level: int
-    starts: int
-    trials: int
-    successes: int
-    positives: int
-    negatives: int
-    states: list[dict[str, Any]] = field(default_factory=list)
-    rejected: list[dict[str, Any]] = field(default_factory=list)
-    coverage: float = 0.0
-    search_steps: int = 0
-    seconds: float = 0.0
-    state_coverage: float = 0.0
-    coverage_steps: int = 0
-    kind: str = "visible"
-    schedule_index: int = 0
-    view_coverage: dict[str, float] = field(default_factory=dict)
-    successes_by_action: dict[str, int] = field(default_factory=dict)
-    trials_by_action: dict[str, int] = field(default_factory=dict)
-    coverage_anywhere: float = 0.0
-    closed_loop_score: float | None = None
-    kept: bool = True
-    drive_steps: int = 0
-    redrive_steps: int = 0
-    trial_steps: int = 0
-    verify_steps: int = 0
-    pilot_trials: int = 0
-    abandoned: bool = False
-
-    def ledger(self) -> dict[str, Any]:
-        """Where the level's search steps went; the four parts sum to ``search_steps``."""
-        return {
-            "level": self.level,
-            "kind": self.kind,
-            "kept": self.kept,
-            "abandoned": self.abandoned,
-            "trials": self.trials,
-            "trial_steps": self.trial_steps,
-            "verify_steps": self.verify_steps,
-            "coverage_steps": self.coverage_steps,
-            "drive_steps": self.drive_steps,
-            "search_steps": self.search_steps,
-            "coverage": self.coverage,
-            "coverage_anywhere": self.coverage_anywhere,
-        }
-
-
-@dataclass(frozen=True)
-class Pilot:
-    """What a level's pilot did: its trials, its coverage check's cost, and whether it gave up."""
-
-    trials: int = 0
-    check_steps: int = 0
-    abandoned: bool = False
-    why: str = ""
-    log: proto.EpisodeLog | None = None
-
-
-@dataclass(frozen=True, eq=False)  # holds arrays: identity ==
-class Positives:
-    """The vectors the builder kept (step 3): raw features (n, 5), winning action, level, key.
-
-    ``keys`` are the view keys (``views.py``); partial views have NaN columns.
-    """
-
-    vectors: np.ndarray
-    actions: np.ndarray
-    levels: np.ndarray
-    keys: np.ndarray
-
-    @classmethod
-    def concat(cls, parts: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]]) -> Positives:
-        """Join per-level ``(vectors, actions, level, keys)`` parts."""
-        if not parts:
-            e = np.empty(0, np.int64)
-            return cls(np.empty((0, N_FEATURES)), e, e.copy(), e.copy())
-        return cls(
-            np.concatenate([p[0] for p in parts]).reshape(-1, N_FEATURES),
-            np.concatenate([p[1] for p in parts]).astype(np.int64),
-            np.concatenate([np.full(len(p[1]), p[2]) for p in parts]).astype(np.int64),
-            np.concatenate([p[3] for p in parts]).astype(np.int64),
-        )
-
-
-def bounded_boundary(
-    d_pos: np.ndarray, d_neg: np.ndarray, full: float, precision_target: float, min_points: int
-) -> tuple[float, float, int]:
-    """Largest boundary ``b <= full`` whose inside has precision >= target.
-
-    Returns ``(b, precision, positives inside)``; ``b = 0`` when no boundary qualifies.
-    """
-    cand = np.sort(d_pos[d_pos <= full])
-    if len(cand) < min_points:
-        return 0.0, 0.0, 0
-    neg = np.sort(d_neg)
-    n_pos = np.arange(1, len(cand) + 1)
-    n_neg = np.searchsorted(neg, cand, side="right")
-    prec = n_pos / (n_pos + n_neg)
-    ok = (prec >= precision_target) & (n_pos >= min_points)
-    if not ok.any():
-        return 0.0, float(prec.max()), 0
-    j = int(np.flatnonzero(ok)[-1])
-    # Extend to just below the next negative (or the full boundary): same inside, larger margin.
-    nxt_neg = neg[n_neg[j]] if n_neg[j] < len(neg) else np.inf
-    nxt_pos = cand[j + 1] if j + 1 < len(cand) else np.inf
-    b = (
-        min(full, 0.5 * (cand[j] + min(nxt_neg, nxt_pos)))
-        if np.isfinite(min(nxt_neg, nxt_pos))
-        else full
-    )
-    b = max(b, cand[j])
-    return float(b), float(prec[j]), int(n_pos[j])
 
 
 class StateSpaceBuilder:
@@ -455,7 +328,7 @@ class StateSpaceBuilder:
             first = len(reports) + 1
             kept_reports = [r for r in reports if r.kept and r.closed_loop_score is not None]
             score = kept_reports[-1].closed_loop_score if kept_reports else -1.0
-            index = self._next_index(reports[-1], schedule) if reports else 0
+            index = next_schedule_index(reports[-1], schedule) if reports else 0
             self._say(f"resumed from {checkpoint} after level {len(reports)}")
         for level in range(first, 0 if finished else self.max_levels + 1):
             t0 = time.perf_counter()
@@ -526,7 +399,7 @@ class StateSpaceBuilder:
                     for st in states
                 ]
                 states = []
-            view_cov = self._view_coverage(smap, views, check_memory)
+            view_cov = view_coverage(smap, views, check_memory)
             state_cov = view_cov["both"]
             geometric_ok = all(v >= self.coverage_target for v in view_cov.values())
             if self.coverage == "states":
@@ -584,7 +457,7 @@ class StateSpaceBuilder:
             )
             last_kind = kind == schedule[-1][0]
             done = reached or (not states and last_kind)
-            index = self._next_index(rep, schedule)
+            index = next_schedule_index(rep, schedule)
             if checkpoint is not None:
                 self._save_checkpoint(Path(checkpoint), smap, reports, total_steps, coverage, done)
             if done:
@@ -698,35 +571,6 @@ class StateSpaceBuilder:
         rest = run(starts[k:], seed + PILOT_SEED_OFFSET)
         return proto.TrialResults.concat(res, rest), pilot
 
-    @staticmethod
-    def _next_index(rep: LevelReport, schedule: list[tuple[str, float, float]]) -> int:
-        """Schedule position after level ``rep``.
-
-        The next entry; past an empty level, the first entry of the next kind; the last entry
-        repeats.
-        """
-        i = rep.schedule_index
-        if not rep.states:
-            later = [j for j in range(i + 1, len(schedule)) if schedule[j][0] != rep.kind]
-            return later[0] if later else i
-        return min(i + 1, len(schedule) - 1)
-
-    @staticmethod
-    def _view_coverage(
-        smap: StateMap, views: np.ndarray, memory: np.ndarray | None = None
-    ) -> dict[str, float]:
-        """Share of first views in some state, per view kind (sides unknown, as at a start)."""
-        kind = views_of(views)
-        inside = (
-            smap.classify(views, memory=memory) != UNKNOWN
-            if len(smap)
-            else np.zeros(len(views), bool)
-        )
-        return {
-            name: float(inside[kind == v].mean()) if (kind == v).any() else 1.0
-            for v, name in enumerate(VIEW_NAMES)
-        }
-
     def _stop_reason(self, reports: list[LevelReport]) -> str:
         """Why the build ended: coverage reached, a level added nothing, or max_levels."""
         last = reports[-1] if reports else None
@@ -740,21 +584,10 @@ class StateSpaceBuilder:
             return "a level added nothing"
         return "max_levels"
 
-    # -- checkpoints ------------------------------------------------------------------------
+    # -- checkpoints (lfe_vision.states.build_checkpoint) ------------------------------------
     def _checkpoint(self, path: Path) -> Checkpoint:
-        """The checkpoint pair ``path`` (JSON) + ``path.with_suffix(".npz")`` (kept positives)."""
-        return Checkpoint(
-            path,
-            format="lfe-build-checkpoint",
-            version=3,
-            settings={"builder": self.params()},
-            ignore=("max_levels",),
-            what="build checkpoint",
-            error=StateMapError,
-            layout="json+npz",
-            unreadable_hint="remove both files or build without --resume",
-            mismatch_hint="remove it or build with the same settings",
-        )
+        """This build's checkpoint at ``path`` (its settings: the hyperparameters)."""
+        return build_checkpoint(path, self.params())
 
     def _save_checkpoint(
         self,
@@ -765,45 +598,16 @@ class StateSpaceBuilder:
         cov: float,
         done: bool,
     ) -> None:
-        """Progress after a level: JSON (map, reports, counters) + NPZ (kept positives)."""
-        kept = Positives.concat(getattr(self, "_kept", []))
-        arrays = {
-            "vectors": kept.vectors,
-            "actions": kept.actions,
-            "levels": kept.levels,
-            "keys": kept.keys,
-        }
-        check_log = getattr(self, "_check_log", None)
-        if check_log is not None:
-            arrays.update(check_log.arrays("check_"))
-        state = {
-            "state_map": smap.to_dict(),
-            "levels": [asdict(r) for r in reports],
-            "search_steps": int(steps),
-            "coverage": cov,
-            "finished": bool(done),
-        }
-        self._checkpoint(path).save(arrays, state)
+        """Progress after a level (``build_checkpoint.save_build``)."""
+        kept, log = getattr(self, "_kept", []), getattr(self, "_check_log", None)
+        save_build(self._checkpoint(path), smap, reports, steps, cov, done, kept, log)
 
     def _resume(self, path: Path):
         """Read a checkpoint written with the same hyperparameters (None when there is none)."""
-        ckpt = self._checkpoint(path)
-        loaded = ckpt.load()
+        loaded = load_build(self._checkpoint(path))
         if loaded is None:
             return None
-        arrays, doc = loaded
-        try:
-            smap = StateMap.from_dict(doc["state_map"], source=str(path))
-            reports = [LevelReport(**r) for r in doc["levels"]]
-            vec, act, lev, key = (arrays[k] for k in ("vectors", "actions", "levels", "keys"))
-            steps, cov, finished = int(doc["search_steps"]), float(doc["coverage"]), doc["finished"]
-            check_log = proto.EpisodeLog.from_arrays(arrays, "check_")
-        except READ_ERRORS as exc:
-            raise ckpt.unreadable(exc) from None
-        self._kept = [
-            (vec[lev == lv], act[lev == lv], int(lv), key[lev == lv]) for lv in np.unique(lev)
-        ]
-        self._check_log = check_log
+        smap, reports, steps, cov, finished, self._kept, self._check_log = loaded
         return smap, reports, steps, cov, finished
 
     def _starts(

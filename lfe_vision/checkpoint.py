@@ -104,18 +104,22 @@ def differences(
     return found
 
 
-def replace_folder(path: str | Path, fill: Callable[[Path], Any]) -> Any:
-    """Fill a fresh folder beside ``path``, then swap it in whole; returns ``fill``'s result.
+def replace_folder(
+    path: str | Path, fill: Callable[[Path], Any], *, scratch: str | Path | None = None
+) -> Any:
+    """Fill a fresh folder, then swap it in at ``path`` whole; returns ``fill``'s result.
 
-    The one folder swap of the project (a ``"dir"`` checkpoint, ``lfe dataset export``):
-    ``fill(PATH.new)`` writes the content into an empty ``PATH.new`` (leftovers of a killed run
-    are removed first); when it raises, ``PATH.new`` is removed and ``path`` is untouched. Then
-    the old ``path`` (if any) is renamed to ``PATH.old``, ``PATH.new`` to ``path``, and
-    ``PATH.old`` removed, with SIGINT/SIGTERM held for those renames: at every moment ``path``
-    is either the old whole folder, absent (the old one whole at ``PATH.old``), or the new one.
+    The one folder swap of the project (a ``"dir"`` checkpoint, ``lfe dataset export``, every
+    published dataset episode): ``fill(SCRATCH)`` writes the content into an empty ``SCRATCH``
+    (default ``PATH.new``; a dataset's episodes use ``.tmp/NAME``), leftovers of a killed run
+    removed first; when it raises, ``SCRATCH`` is removed and ``path`` is untouched. Then the
+    old ``path`` (if any) is renamed to ``PATH.old``, ``SCRATCH`` to ``path``, and ``PATH.old``
+    removed, with SIGINT/SIGTERM held for those renames: at every moment ``path`` is either the
+    old whole folder, absent (the old one whole at ``PATH.old``), or the new one.
     """
     path = Path(path)
-    new, old = path.with_name(path.name + ".new"), path.with_name(path.name + ".old")
+    new = Path(scratch) if scratch is not None else path.with_name(path.name + ".new")
+    old = path.with_name(path.name + ".old")
     shutil.rmtree(new, ignore_errors=True)
     new.mkdir(parents=True)
     try:

@@ -38,7 +38,7 @@ def test_fit_recovers_a_known_model_despite_gross_errors():
     perceived = known.apply(truth, rng)
     gross = rng.random(len(truth)) < 0.02
     perceived[gross] += rng.normal(0, 50, (gross.sum(), 5))  # e.g. a ball half behind a post
-    fitted = FeatureNoise.fit(perceived, truth)
+    fitted = FeatureNoise.estimate(perceived, truth)
     np.testing.assert_allclose(fitted.sigma, known.sigma, rtol=0.08)
     bias_error = np.abs(np.subtract(fitted.bias, known.bias))
     assert (bias_error < 0.05 * np.asarray(known.sigma)).all(), bias_error

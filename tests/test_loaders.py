@@ -140,7 +140,7 @@ def test_missing_file(tmp_path, error):
 
 
 def test_kd_partition(tmp_path):
-    from lfe_vision.baselines.kdtree import KdStates
+    from lfe_vision.baselines.kdtree import KdLearner, KdStates
 
     rng = np.random.default_rng(0)
     x = np.column_stack(
@@ -152,7 +152,7 @@ def test_kd_partition(tmp_path):
             rng.uniform(-1, 1, 200),
         ]
     )
-    kd = KdStates.fit(x, rng.integers(0, 9, 200), np.ones(200, int))
+    kd = KdLearner().fit(x, rng.integers(0, 9, 200), np.ones(200, int)).states_
     good = kd.to_dict()
     KdStates.from_dict(good, "kd.json")
     for part, name, value, field in [

@@ -7,7 +7,14 @@ import pytest
 from scipy.stats import chi2
 
 from lfe_vision.actions import Action
-from lfe_vision.baselines.kdtree import FORMAT, KdConfig, KdController, KdPolicy, KdStates
+from lfe_vision.baselines.kdtree import (
+    FORMAT,
+    KdConfig,
+    KdController,
+    KdLearner,
+    KdPolicy,
+    KdStates,
+)
 from lfe_vision.control import PolicyConfig
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import Features
@@ -113,7 +120,7 @@ def test_kd_leaves_respect_minimum_size_and_majority():
     noisy = a.copy()
     flip = rng.random(len(a)) < 0.1
     noisy[flip] = int(Action.BB)
-    ks = KdStates.fit(x, noisy, config=KdConfig(min_leaf=25))
+    ks = KdLearner(KdConfig(min_leaf=25)).fit(x, noisy).states_
     leaf = ks.leaf_of_z(transform(x))
     assert (leaf >= 0).all()
     counts = np.bincount(leaf, minlength=len(ks))
@@ -131,8 +138,8 @@ def test_kd_leaves_respect_minimum_size_and_majority():
 
 def test_kd_pure_stop_and_count():
     x, a, _ = _blobs()
-    pure = KdStates.fit(x, a, config=KdConfig(min_leaf=20))
-    full = KdStates.fit(x, a, config=KdConfig(min_leaf=20, stop_pure=False))
+    pure = KdLearner(KdConfig(min_leaf=20)).fit(x, a).states_
+    full = KdLearner(KdConfig(min_leaf=20, stop_pure=False)).fit(x, a).states_
     assert len(pure) < len(full)
     assert (pure.purity[pure.count >= 40] == 1.0).all()  # only pure nodes stay big
     assert (full.count < 40).all()
@@ -144,15 +151,15 @@ def test_kd_box_rules():
     far = inverse_transform(z.max(axis=0)[None] + 1.0)  # beyond every training vector
     nan = np.full((1, 5), np.nan)
     for box in ("cell", "points"):
-        ks = KdStates.fit(x, a, config=KdConfig(min_leaf=20, box=box))
+        ks = KdLearner(KdConfig(min_leaf=20, box=box)).fit(x, a).states_
         assert ks.classify(far)[0] == UNKNOWN and ks.classify(nan)[0] == UNKNOWN
     # Two pure blobs 2 apart in z1: the root splits in the gap. Its middle lies in a cell,
     # but in neither blob's own box.
     rng = np.random.default_rng(2)
     z2 = np.r_[rng.normal(3.0, 0.1, (200, 5)), rng.normal(3.0, 0.1, (200, 5)) + [2, 0, 0, 0, 0]]
     a2 = np.repeat([int(Action.FF), int(Action.BB)], 200)
-    cell = KdStates.fit(inverse_transform(z2), a2, config=KdConfig(min_leaf=20, box="cell"))
-    pts = KdStates.fit(inverse_transform(z2), a2, config=KdConfig(min_leaf=20, box="points"))
+    cell = KdLearner(KdConfig(min_leaf=20, box="cell")).fit(inverse_transform(z2), a2).states_
+    pts = KdLearner(KdConfig(min_leaf=20, box="points")).fit(inverse_transform(z2), a2).states_
     assert len(cell) == len(pts) == 2
     mid = inverse_transform(np.array([[4.0, 3.0, 3.0, 3.0, 3.0]]))
     assert cell.classify(mid)[0] != UNKNOWN and pts.classify(mid)[0] == UNKNOWN
@@ -160,7 +167,7 @@ def test_kd_box_rules():
 
 def test_kd_round_trip_and_controller(tmp_path):
     x, a, _ = _blobs()
-    ks = KdStates.fit(x, a, np.repeat([1, 2, 2], 200), KdConfig(min_leaf=20))
+    ks = KdLearner(KdConfig(min_leaf=20)).fit(x, a, np.repeat([1, 2, 2], 200)).states_
     path = ks.save(tmp_path / "kd.json")
     back = KdStates.load(path)
     assert back.to_dict() == ks.to_dict()
@@ -187,7 +194,7 @@ def test_kd_round_trip_and_controller(tmp_path):
 
 def test_kd_policy_hysteresis_and_the_rule_ablation():
     x, a, _ = _blobs()
-    ks = KdStates.fit(x, a, config=KdConfig(min_leaf=20))
+    ks = KdLearner(KdConfig(min_leaf=20)).fit(x, a).states_
     pol = KdPolicy(ks, PolicyConfig(fallback="line_up"))
     pol.reset(2)
     right = np.array([1, 1])
@@ -226,7 +233,7 @@ def test_kd_policy_hysteresis_and_the_rule_ablation():
 )
 def test_kd_bad_files(tmp_path, mutate, match):
     x, a, _ = _blobs()
-    d = KdStates.fit(x, a, config=KdConfig(min_leaf=20)).to_dict()
+    d = KdLearner(KdConfig(min_leaf=20)).fit(x, a).states_.to_dict()
     mutate(d)
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(d))
@@ -236,7 +243,7 @@ def test_kd_bad_files(tmp_path, mutate, match):
 
 def test_kd_corrupted_file(tmp_path):
     x, a, _ = _blobs()
-    path = KdStates.fit(x, a).save(tmp_path / "kd.json")
+    path = KdLearner().fit(x, a).states_.save(tmp_path / "kd.json")
     path.write_text(path.read_text()[:-40])
     with pytest.raises(StateMapError, match="corrupted"):
         KdStates.load(path)
@@ -256,7 +263,7 @@ def test_kd_bad_config(kwargs, match):
 def test_kd_policy_vectorised_equals_one_robot_at_a_time():
     """KdPolicy on n robots at once gives each robot what it gets alone."""
     x, a, _ = _blobs()
-    ks = KdStates.fit(x, a, np.repeat([1, 2, 2], 200), KdConfig(min_leaf=20))
+    ks = KdLearner(KdConfig(min_leaf=20)).fit(x, a, np.repeat([1, 2, 2], 200)).states_
     rng = np.random.default_rng(5)
     n, t = 6, 40
     seq = x[rng.integers(0, len(x), (t, n))]

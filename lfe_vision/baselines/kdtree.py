@@ -122,7 +122,7 @@ class KdStates:
 
     # -------------------------------------------------------------------------------------
     @classmethod
-    def fit(
+    def _grow(
         cls,
         vectors: np.ndarray,
         actions: np.ndarray,
@@ -436,3 +436,21 @@ def controller_factory(d: dict, perception: Any, policy: dict | None) -> KdContr
 def rule_factory(d: dict, policy: dict | None) -> KdPolicy:
     """The vectorised decision rule of a saved kd partition (``lfe_vision.policies.FORMATS``)."""
     return KdPolicy(KdStates.from_dict(d), PolicyConfig(**policy) if policy else None)
+
+
+class KdLearner:
+    """Grows kd-tree leaves from labelled feature vectors; scikit-learn estimator shape.
+
+    ``KdLearner(config).fit(vectors, actions, levels)`` sets ``states_``, the ``KdStates``
+    (as ``StateSpaceBuilder.fit`` sets ``state_map_``).
+    """
+
+    def __init__(self, config: KdConfig | None = None) -> None:
+        self.config = config or KdConfig()
+
+    def fit(
+        self, vectors: np.ndarray, actions: np.ndarray, levels: np.ndarray | None = None
+    ) -> KdLearner:
+        """Partition vectors (n, 5) labelled with actions (n,) (and levels) into ``states_``."""
+        self.states_ = KdStates._grow(vectors, actions, levels, self.config)
+        return self

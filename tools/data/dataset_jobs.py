@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import Any
 
 from lfe_tools.data.recipe import Recipe
 from lfe_tools.running.execution import Backend, JobError, run_jobs
+from lfe_vision.checkpoint import replace_folder
 from lfe_vision.dataset.format import (
     EPISODE_FILE,
     EPISODES_DIR,
@@ -69,19 +69,21 @@ def render_episode_files(job: EpisodeJob) -> tuple[dict[str, Any], dict[str, byt
 def publish_folder(root: Path, name: str, fill: Callable[[Path], dict[str, Any]]) -> dict[str, Any]:
     """Publish episode ``name`` in the dataset folder ``root``: the one way an episode appears.
 
-    Leftovers in ``root/.tmp/NAME`` are removed, ``fill(folder)`` writes the episode's files into
-    that fresh folder and returns its record, the record is written beside them
-    (``episode.json``), and the folder is renamed to ``root/episodes/NAME`` in one step. When
-    ``fill`` raises, nothing is published (the leftovers stay in ``.tmp`` for the next run).
+    The project's one folder swap (``lfe_vision.checkpoint.replace_folder``) with the scratch
+    folder ``root/.tmp/NAME``: ``fill(folder)`` writes the episode's files into that fresh folder
+    and returns its record, the record is written beside them (``episode.json``), and the
+    folder becomes ``root/episodes/NAME`` in one rename. When ``fill`` raises, nothing is
+    published and the scratch folder is removed.
     """
-    tmp = root / TMP_DIR / name
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.parent.mkdir(parents=True, exist_ok=True)
-    record = fill(tmp)
-    (tmp / EPISODE_FILE).write_bytes(dump_json(record))
-    os.rename(tmp, root / EPISODES_DIR / name)
-    return record
+
+    def fill_and_record(tmp: Path) -> dict[str, Any]:
+        record = fill(tmp)
+        (tmp / EPISODE_FILE).write_bytes(dump_json(record))
+        return record
+
+    (root / EPISODES_DIR).mkdir(parents=True, exist_ok=True)
+    scratch = root / TMP_DIR / name
+    return replace_folder(root / EPISODES_DIR / name, fill_and_record, scratch=scratch)
 
 
 def publish_episode(root: Path, record: dict[str, Any], files: dict[str, bytes]) -> dict[str, Any]:

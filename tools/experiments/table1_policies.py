@@ -99,16 +99,15 @@ def build_kd(scale: Scale, out: Path, paper: dict, say) -> dict:
     """kd-tree leaves over paper mode's kept vectors (the same trials, no search of its own)."""
     import numpy as np
 
-    from lfe_vision.baselines.kdtree import KdConfig, KdStates
+    from lfe_vision.baselines.kdtree import KdConfig, KdLearner
 
     t0 = time.perf_counter()
     with np.load(out / "policies" / "paper.positives.npz") as pos:
         both = pos["keys"] == 0  # kd leaves partition the both-in-view vectors
-        kd = KdStates.fit(
-            pos["vectors"][both],
-            pos["actions"][both],
-            pos["levels"][both],
-            KdConfig(min_leaf=scale.min_points),
+        kd = (
+            KdLearner(KdConfig(min_leaf=scale.min_points))
+            .fit(pos["vectors"][both], pos["actions"][both], pos["levels"][both])
+            .states_
         )
     fit = time.perf_counter() - t0
     kd.metadata.update({"search_steps": paper["search_steps"], "source": paper["policy"]})

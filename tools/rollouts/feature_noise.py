@@ -75,7 +75,7 @@ class FeatureNoise:
         return out
 
     @classmethod
-    def fit(cls, perceived: np.ndarray, truth: np.ndarray) -> FeatureNoise:
+    def estimate(cls, perceived: np.ndarray, truth: np.ndarray) -> FeatureNoise:
         """Estimate the model from perceived and true vectors (N, 5) of the same frames."""
         p = np.asarray(perceived, dtype=np.float64).reshape(-1, N_FEATURES)
         t = np.asarray(truth, dtype=np.float64).reshape(-1, N_FEATURES)
@@ -120,7 +120,7 @@ class FeatureNoise:
         fs = load_arrays(Dataset.open(path), frames=frames)
         perception = perception or Perception()
         perceived = np.stack([perception.extract(f).vector() for f in fs.frames])
-        noise = cls.fit(perceived, fs.truth)
+        noise = cls.estimate(perceived, fs.truth)
         noise.fit_report["dataset"] = str(path)
         return noise
 

@@ -84,20 +84,8 @@ def _first_reaching(curve: list[dict], success: float) -> dict | None:
     return next((p for p in curve if p["success"] >= success), None)
 
 
-def findings_markdown(table: dict) -> str:
-    """docs/results.md's "What it shows": the headline, Q-learning, the rule, the peers, Figure 5.
-
-    Every number is read from ``table`` (a ``table1.json``), and the words that depend on the
-    numbers (met / missed, fewer / not fewer, beats / does not reach) are chosen from them.
-    Bullets whose rows are missing are left out; "" when the headline row is missing.
-    """
-    from lfe_vision.curves import steps_to_reach
-
-    rows = {r["method"]: r for r in table["rows"]}
-    d = rows.get("default")
-    if d is None:
-        return ""
-    out = []
+def _headline(d: dict) -> str:
+    """The headline row: success, targets, what chose the actions."""
     vis, anw = (_rate(d, k) for k in _KINDS)
     views = ", ".join(f"{n} {v}" for v, n in (d.get("views") or {}).items())
     fallback = [d[f"vision_{k}"].get("fallback_share") or 0.0 for k in _KINDS]
@@ -129,200 +117,235 @@ def findings_markdown(table: dict) -> str:
             if holds
             else "."
         )
-    out.append(_wrap(text))
+    return _wrap(text)
 
-    factor = _paper_factor(table)
-    q = rows.get("previous")
-    if q is not None:
-        words = [_cmp(_rate(d, k), _rate(q, k), "higher", "lower", "the same") for k in _KINDS]
-        success = (
-            f"{words[0]} success from both kinds of placements"
-            if words[0] == words[1]
-            else f"{words[0]} success from `visible` and {words[1]} from `anywhere` placements"
-        )
-        ratio = d["search_steps"] / q["search_steps"]
-        fewer = ratio < 1
-        text = (
-            f"**Against Q-learning** on the {q['n_states']} hand-made states (the same "
-            "placements): "
-            + _cmp(q["n_states"], d["n_states"], "fewer", "more", "as many")
-            + f" states ({d['n_states']} against {q['n_states']}) and {success} "
-            f"({_p(_rate(d, 'visible'))} against {_p(_rate(q, 'visible'))}, "
-            f"{_p(_rate(d, 'anywhere'))} against {_p(_rate(q, 'anywhere'))}), "
-            + ("and **fewer search steps**" if fewer else "but **not fewer search steps**")
-            + f": {d['search_steps']:,} against {q['search_steps']:,} to Q-learning's plateau "
-            f"(validation episodes counted for both), a ratio of {ratio:.2f}; the target was at "
-            f"most 1/{round(1 / TARGETS['steps_ratio'])} "
-            f"({_met(ratio <= TARGETS['steps_ratio'])})"
-            + (f" and the paper's 1/{factor:.0f}." if factor else ".")
-        )
-        coverage_steps = (d.get("stop") or {}).get("coverage_steps")
-        dropped = any(not p.get("kept", True) for p in d.get("curve") or [])
-        if coverage_steps:
-            text += (
-                f" The builder's count includes its closed-loop coverage checks "
-                f"({coverage_steps:,} periods)"
-                + (" and the levels it tried and did not keep." if dropped else ".")
-            )
-        lean = rows.get("lean")
-        if lean is not None:
-            worse = all(_rate(lean, k) < _rate(d, k) for k in _KINDS)
-            text += (
-                f" The `lean` row ({lean['n_states']} states, {lean['search_steps']:,} steps, "
-                f"{lean['search_steps'] / q['search_steps']:.2f} of Q-learning's) "
-                + ("shows the price of fewer starts: " if worse else "scores ")
-                + f"{_both(lean)}."
-            )
-        out.append(_wrap(text))
 
+def _against_qlearning(rows: dict, d: dict, q: dict | None, factor: float | None) -> str | None:
+    """The headline against Q-learning: states, success, search steps (and the lean row)."""
+    if not (q is not None):
+        return None
+    words = [_cmp(_rate(d, k), _rate(q, k), "higher", "lower", "the same") for k in _KINDS]
+    success = (
+        f"{words[0]} success from both kinds of placements"
+        if words[0] == words[1]
+        else f"{words[0]} success from `visible` and {words[1]} from `anywhere` placements"
+    )
+    ratio = d["search_steps"] / q["search_steps"]
+    fewer = ratio < 1
+    text = (
+        f"**Against Q-learning** on the {q['n_states']} hand-made states (the same "
+        "placements): "
+        + _cmp(q["n_states"], d["n_states"], "fewer", "more", "as many")
+        + f" states ({d['n_states']} against {q['n_states']}) and {success} "
+        f"({_p(_rate(d, 'visible'))} against {_p(_rate(q, 'visible'))}, "
+        f"{_p(_rate(d, 'anywhere'))} against {_p(_rate(q, 'anywhere'))}), "
+        + ("and **fewer search steps**" if fewer else "but **not fewer search steps**")
+        + f": {d['search_steps']:,} against {q['search_steps']:,} to Q-learning's plateau "
+        f"(validation episodes counted for both), a ratio of {ratio:.2f}; the target was at "
+        f"most 1/{round(1 / TARGETS['steps_ratio'])} "
+        f"({_met(ratio <= TARGETS['steps_ratio'])})"
+        + (f" and the paper's 1/{factor:.0f}." if factor else ".")
+    )
+    coverage_steps = (d.get("stop") or {}).get("coverage_steps")
+    dropped = any(not p.get("kept", True) for p in d.get("curve") or [])
+    if coverage_steps:
+        text += (
+            f" The builder's count includes its closed-loop coverage checks "
+            f"({coverage_steps:,} periods)"
+            + (" and the levels it tried and did not keep." if dropped else ".")
+        )
+    lean = rows.get("lean")
+    if lean is not None:
+        worse = all(_rate(lean, k) < _rate(d, k) for k in _KINDS)
+        text += (
+            f" The `lean` row ({lean['n_states']} states, {lean['search_steps']:,} steps, "
+            f"{lean['search_steps'] / q['search_steps']:.2f} of Q-learning's) "
+            + ("shows the price of fewer starts: " if worse else "scores ")
+            + f"{_both(lean)}."
+        )
+    return _wrap(text)
+
+
+def _against_the_rule(rows: dict, d: dict) -> str | None:
+    """What the learned states add over the best hand-written rule."""
     rule = rows.get("rule")
-    if rule is not None:
-        gains = " and ".join(f"{100 * (_rate(d, k) - _rate(rule, k)):+.1f}" for k in _KINDS)
-        text = (
-            "**What the learned states add over the best hand-written rule:** the `line_up` "
-            f"rule alone (no states, no search) scores {_both(rule)}; the learned map alone "
-            f"{_both(d)}, i.e. {gains} points."
+    if not (rule is not None):
+        return None
+    gains = " and ".join(f"{100 * (_rate(d, k) - _rate(rule, k)):+.1f}" for k in _KINDS)
+    text = (
+        "**What the learned states add over the best hand-written rule:** the `line_up` "
+        f"rule alone (no states, no search) scores {_both(rule)}; the learned map alone "
+        f"{_both(d)}, i.e. {gains} points."
+    )
+    if "default_rule" in rows:
+        text += (
+            " The map with the rule acting where it has no state (`default_rule`, "
+            f"ablation) scores {_both(rows['default_rule'])}."
         )
-        if "default_rule" in rows:
-            text += (
-                " The map with the rule acting where it has no state (`default_rule`, "
-                f"ablation) scores {_both(rows['default_rule'])}."
-            )
-        out.append(_wrap(text))
+    return _wrap(text)
+
+
+def _against_peers(
+    table: dict, rows: dict, d: dict, q: dict | None, factor: float | None
+) -> str | None:
+    """The headline against the Stable-Baselines3 peers: success, curves, the paper's factor."""
+    from lfe_vision.curves import steps_to_reach
 
     peers = [k for k in ("ppo", "dqn") if k in rows]
-    if peers:
-        names = {"ppo": "PPO", "dqn": "DQN"}
-        trained = {k: max(p.get("training_steps", 0) for p in rows[k]["curve"]) for k in peers}
-        each = {f"{trained[k] / 1e6:.1f} M" for k in peers}
-        budget = (
-            f"{each.pop()} training steps" + (" each" if len(peers) > 1 else "")
-            if len(each) == 1
-            else " and ".join(f"{trained[k] / 1e6:.1f} M ({names[k]})" for k in peers)
-            + " training steps"
-        )
-        scored = [
-            f"{names[k]} scores {_both(rows[k])} with vision in the loop after "
-            f"{rows[k]['search_steps'] / 1e6:.2f} M search steps to its plateau"
-            if i == 0
-            else f"{names[k]} {_both(rows[k])} after {rows[k]['search_steps'] / 1e6:.2f} M"
-            for i, k in enumerate(peers)
-        ]
-        text = (
-            "**Against today's learners** (Stable-Baselines3 "
-            + " and ".join(names[k] for k in peers)
-            + f" on the same feature observations, Q-learning's protocol, {budget}, "
-            "[peers.md](peers.md)): " + ", ".join(scored) + "."
-        )
+    if not (peers):
+        return None
+    names = {"ppo": "PPO", "dqn": "DQN"}
+    trained = {k: max(p.get("training_steps", 0) for p in rows[k]["curve"]) for k in peers}
+    each = {f"{trained[k] / 1e6:.1f} M" for k in peers}
+    budget = (
+        f"{each.pop()} training steps" + (" each" if len(peers) > 1 else "")
+        if len(each) == 1
+        else " and ".join(f"{trained[k] / 1e6:.1f} M ({names[k]})" for k in peers)
+        + " training steps"
+    )
+    scored = [
+        f"{names[k]} scores {_both(rows[k])} with vision in the loop after "
+        f"{rows[k]['search_steps'] / 1e6:.2f} M search steps to its plateau"
+        if i == 0
+        else f"{names[k]} {_both(rows[k])} after {rows[k]['search_steps'] / 1e6:.2f} M"
+        for i, k in enumerate(peers)
+    ]
+    text = (
+        "**Against today's learners** (Stable-Baselines3 "
+        + " and ".join(names[k] for k in peers)
+        + f" on the same feature observations, Q-learning's protocol, {budget}, "
+        "[peers.md](peers.md)): " + ", ".join(scored) + "."
+    )
 
-        def verdict(good: list[str], verb: str, verbs: str, what: str) -> str:
-            """Which peers ``verb`` (``verbs``: its third person) ``what``, in one clause."""
-            one = names[peers[0]]
-            if len(good) == len(peers):
-                return f"both {verb} {what}" if len(peers) == 2 else f"{one} {verbs} {what}"
-            if not good:
-                return (
-                    f"neither {verbs} {what}"
-                    if len(peers) == 2
-                    else f"{one} does not {verb} {what}"
-                )
-            bad = [names[k] for k in peers if k not in good]
-            return f"{_join([names[k] for k in good])} {verbs} {what}, {_join(bad)} does not"
+    def verdict(good: list[str], verb: str, verbs: str, what: str) -> str:
+        """Which peers ``verb`` (``verbs``: its third person) ``what``, in one clause."""
+        one = names[peers[0]]
+        if len(good) == len(peers):
+            return f"both {verb} {what}" if len(peers) == 2 else f"{one} {verbs} {what}"
+        if not good:
+            return f"neither {verbs} {what}" if len(peers) == 2 else f"{one} does not {verb} {what}"
+        bad = [names[k] for k in peers if k not in good]
+        return f"{_join([names[k] for k in good])} {verbs} {what}, {_join(bad)} does not"
 
-        clauses = []
-        if q is not None:
-            beat = [k for k in peers if _beats(rows[k], q)]
-            clauses.append(verdict(beat, "beat", "beats", "Q-learning"))
-        reach_head = [k for k in peers if all(_rate(rows[k], kk) >= _rate(d, kk) for kk in _KINDS)]
-        clauses.append(verdict(reach_head, "reach", "reaches", f"the headline map's {_both(d)}"))
-        sentence = "; ".join(clauses)
-        text += " " + sentence[0].upper() + sentence[1:] + "."
-        reach = steps_to_reach(table)
-        curve = [p for p in d.get("curve") or [] if p.get("kept", True)]
-        if reach and curve:
-            target = next(iter(reach.values()))["target"]
-            at = _first_reaching(curve, target)
-            reached = [rows[k]["label"] for k, r in reach.items() if r["reached"]]
-            text += (
-                f" On the learning curves, the builder's map reaches {100 * target:.0f} % of its "
-                f"visible coverage starts after {at['search_steps'] / 1e6:.1f} M search steps "
-                f"(level {at['level']}) and "
-                + (
-                    "no other method's curve reaches that success within its budget"
-                    if not reached
-                    else f"of the other methods' curves {_join(reached)} reach it"
-                )
-                + " ("
-                + ", ".join(
-                    f"{names[k]}'s best validation point: {100 * reach[k]['best']:.0f} % within "
-                    f"{reach[k]['budget'] / 1e6:.1f} M search steps"
-                    if i == 0
-                    else f"{names[k]}'s {100 * reach[k]['best']:.0f} % within "
-                    f"{reach[k]['budget'] / 1e6:.1f} M"
-                    for i, k in enumerate(k for k in peers if k in reach)
-                )
-                + ")."
+    clauses = []
+    if q is not None:
+        beat = [k for k in peers if _beats(rows[k], q)]
+        clauses.append(verdict(beat, "beat", "beats", "Q-learning"))
+    reach_head = [k for k in peers if all(_rate(rows[k], kk) >= _rate(d, kk) for kk in _KINDS)]
+    clauses.append(verdict(reach_head, "reach", "reaches", f"the headline map's {_both(d)}"))
+    sentence = "; ".join(clauses)
+    text += " " + sentence[0].upper() + sentence[1:] + "."
+    reach = steps_to_reach(table)
+    curve = [p for p in d.get("curve") or [] if p.get("kept", True)]
+    if reach and curve:
+        target = next(iter(reach.values()))["target"]
+        at = _first_reaching(curve, target)
+        reached = [rows[k]["label"] for k, r in reach.items() if r["reached"]]
+        text += (
+            f" On the learning curves, the builder's map reaches {100 * target:.0f} % of its "
+            f"visible coverage starts after {at['search_steps'] / 1e6:.1f} M search steps "
+            f"(level {at['level']}) and "
+            + (
+                "no other method's curve reaches that success within its budget"
+                if not reached
+                else f"of the other methods' curves {_join(reached)} reach it"
             )
-            k0 = peers[0]
-            if k0 in reach:
-                best = reach[k0]["best"]
-                peer_at = _first_reaching(rows[k0]["curve"], best)
-                own_at = _first_reaching(curve, best)
-                if own_at is not None:
-                    fewer_than_peer = own_at["search_steps"] < peer_at["search_steps"]
+            + " ("
+            + ", ".join(
+                f"{names[k]}'s best validation point: {100 * reach[k]['best']:.0f} % within "
+                f"{reach[k]['budget'] / 1e6:.1f} M search steps"
+                if i == 0
+                else f"{names[k]}'s {100 * reach[k]['best']:.0f} % within "
+                f"{reach[k]['budget'] / 1e6:.1f} M"
+                for i, k in enumerate(k for k in peers if k in reach)
+            )
+            + ")."
+        )
+        k0 = peers[0]
+        if k0 in reach:
+            best = reach[k0]["best"]
+            peer_at = _first_reaching(rows[k0]["curve"], best)
+            own_at = _first_reaching(curve, best)
+            if own_at is not None:
+                fewer_than_peer = own_at["search_steps"] < peer_at["search_steps"]
+                text += (
+                    f" To reach {names[k0]}'s best point ({100 * best:.0f} %) the builder's "
+                    f"curve needs {own_at['search_steps'] / 1e6:.2f} M search steps (level "
+                    f"{own_at['level']}), {names[k0]}'s {peer_at['search_steps'] / 1e6:.2f} "
+                    "M: the builder "
+                    + ("needs fewer" if fewer_than_peer else "does not need fewer")
+                    + f" steps than {names[k0]} to reach {names[k0]}'s level"
+                )
+                if not any(reach[k]["reached"] for k in peers if k in reach):
                     text += (
-                        f" To reach {names[k0]}'s best point ({100 * best:.0f} %) the builder's "
-                        f"curve needs {own_at['search_steps'] / 1e6:.2f} M search steps (level "
-                        f"{own_at['level']}), {names[k0]}'s {peer_at['search_steps'] / 1e6:.2f} "
-                        "M: the builder "
-                        + ("needs fewer" if fewer_than_peer else "does not need fewer")
-                        + f" steps than {names[k0]} to reach {names[k0]}'s level"
+                        ", it reaches a level "
+                        + " and ".join(names[k] for k in peers)
+                        + " do not reach at all"
                     )
-                    if not any(reach[k]["reached"] for k in peers if k in reach):
-                        text += (
-                            ", it reaches a level "
-                            + " and ".join(names[k] for k in peers)
-                            + " do not reach at all"
-                        )
-                    text += "."
-        if factor:
-            others = [k for k in ("previous", *peers) if k in rows]
-            done = [k for k in others if d["search_steps"] * factor <= rows[k]["search_steps"]]
-            label = {"previous": "Q-learning", **names}
-            text += f" The paper's claim of {factor:.0f}x fewer steps than its Q-learning is " + (
-                "not reproduced against any of them."
-                if not done
-                else "reproduced against all of them."
-                if len(done) == len(others)
-                else f"reproduced against {_join([label[k] for k in done])} only."
-            )
-        out.append(_wrap(text))
-
-    trials = (table.get("figure5") or {}).get("level2_trials")
-    if trials:
-        made = trials.get("states") or []
-        tried, won = trials["trials"], trials["successes"]
-        best = max(won, key=won.get)
-        text = (
-            "**Figure 5 after level 2:** the paper-mode build's level 2 made "
-            + (f"{', '.join(made)} state(s)" if made else "no state")
-            + ("; a backward one (BB)." if "BB" in made else "; no backward one.")
+                text += "."
+    if factor:
+        others = [k for k in ("previous", *peers) if k in rows]
+        done = [k for k in others if d["search_steps"] * factor <= rows[k]["search_steps"]]
+        label = {"previous": "Q-learning", **names}
+        text += f" The paper's claim of {factor:.0f}x fewer steps than its Q-learning is " + (
+            "not reproduced against any of them."
+            if not done
+            else "reproduced against all of them."
+            if len(done) == len(others)
+            else f"reproduced against {_join([label[k] for k in done])} only."
         )
-        if "BB" in tried:
-            text += (
-                " Repeated `BB` from level 2's starts reached level 1's state and scored from "
-                f"there in {won['BB']} of {tried['BB']} trials"
-                + (f" (`{best}`: {won[best]} of {tried[best]})" if best != "BB" else "")
-            )
-            why = (trials.get("rejected") or {}).get("BB")
-            text += (
-                ", so there were not enough backward successes for a state "
-                f"(`figure5.level2_trials` in the JSON: {why})."
-                if why
-                else "."
-            )
-        out.append(_wrap(text))
-    return "\n".join(out) + "\n"
+    return _wrap(text)
+
+
+def _figure5(table: dict) -> str | None:
+    """What level 2 of the paper-mode build made (the paper's Figure 5)."""
+    trials = (table.get("figure5") or {}).get("level2_trials")
+    if not (trials):
+        return None
+    made = trials.get("states") or []
+    tried, won = trials["trials"], trials["successes"]
+    best = max(won, key=won.get)
+    text = (
+        "**Figure 5 after level 2:** the paper-mode build's level 2 made "
+        + (f"{', '.join(made)} state(s)" if made else "no state")
+        + ("; a backward one (BB)." if "BB" in made else "; no backward one.")
+    )
+    if "BB" in tried:
+        text += (
+            " Repeated `BB` from level 2's starts reached level 1's state and scored from "
+            f"there in {won['BB']} of {tried['BB']} trials"
+            + (f" (`{best}`: {won[best]} of {tried[best]})" if best != "BB" else "")
+        )
+        why = (trials.get("rejected") or {}).get("BB")
+        text += (
+            ", so there were not enough backward successes for a state "
+            f"(`figure5.level2_trials` in the JSON: {why})."
+            if why
+            else "."
+        )
+    return _wrap(text)
+
+
+def findings_markdown(table: dict) -> str:
+    """docs/results.md's "What it shows": the headline, Q-learning, the rule, the peers, Figure 5.
+
+    Every number is read from ``table`` (a ``table1.json``), and the words that depend on the
+    numbers (met / missed, fewer / not fewer, beats / does not reach) are chosen from them.
+    Bullets whose rows are missing are left out; "" when the headline row is missing.
+    """
+    rows = {r["method"]: r for r in table["rows"]}
+    d = rows.get("default")
+    if d is None:
+        return ""
+    q, factor = rows.get("previous"), _paper_factor(table)
+    parts = [
+        _headline(d),
+        _against_qlearning(rows, d, q, factor),
+        _against_the_rule(rows, d),
+        _against_peers(table, rows, d, q, factor),
+        _figure5(table),
+    ]
+    return "\n".join(p for p in parts if p is not None) + "\n"
 
 
 def summary_markdown(table: dict) -> str:

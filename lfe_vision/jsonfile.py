@@ -139,3 +139,28 @@ def read_json(path: str | Path, *, what: str, error: type[LfeError]) -> Any:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise error(f"{what} {path} is corrupted (not JSON: {exc})") from None
+
+
+class JsonFile:
+    """``save``/``load`` for a class that round-trips through ``to_dict``/``from_dict``.
+
+    One JSON file, written atomically with strict JSON (no NaN); ``load`` reads it through
+    ``read_json`` and names the file in every error. Subclasses set ``FILE_WHAT`` (the words
+    errors use) and ``FILE_ERROR`` (their ``LfeError`` subclass).
+    """
+
+    FILE_WHAT: str = "file"
+    FILE_ERROR: type[LfeError] = LfeError
+
+    def save(self, path: str | Path) -> Path:
+        """Write the JSON file atomically (parents created); returns the path."""
+        return write_json(path, self.to_dict(), allow_nan=False)  # type: ignore[attr-defined]
+
+    @classmethod
+    def load(cls, path: str | Path) -> Any:
+        """Read a file written by ``save`` (``FILE_ERROR`` if missing, corrupted or foreign)."""
+        d = read_json(path, what=cls.FILE_WHAT, error=cls.FILE_ERROR)
+        try:
+            return cls.from_dict(d)  # type: ignore[attr-defined]
+        except cls.FILE_ERROR as exc:
+            raise cls.FILE_ERROR(f"{path}: {exc}") from None

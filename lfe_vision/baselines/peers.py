@@ -46,7 +46,6 @@ import base64
 import io
 import zipfile
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -57,7 +56,7 @@ from lfe_vision.control import VectorController
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_OBS, OBS_HIGH, OBS_LOW, encode, resize_frame
 from lfe_vision.fileformat import check_header
-from lfe_vision.jsonfile import read_json, write_json
+from lfe_vision.jsonfile import JsonFile
 from lfe_vision.memory import (
     N_OBS_MEMORY,
     OBS_MEMORY_HIGH,
@@ -211,8 +210,11 @@ def inference_network(peer: PeerPolicy) -> Any:
 
 # -- the file ----------------------------------------------------------------------------------
 @dataclass(eq=False)  # holds a model and arrays: compare by identity
-class PeerPolicy:
+class PeerPolicy(JsonFile):
     """A trained SB3 model with its settings, as saved and loaded (see the module docstring)."""
+
+    FILE_WHAT = "peer policy"
+    FILE_ERROR = PeerPolicyError
 
     learner: str
     observation: str
@@ -356,18 +358,6 @@ class PeerPolicy:
             versions=dict(d.get("versions") or {}),
         )
 
-    def save(self, path: str | Path) -> Path:
-        """Write the JSON file atomically (parents created); returns the path."""
-        return write_json(path, self.to_dict(), allow_nan=False)
-
-    @classmethod
-    def load(cls, path: str | Path) -> PeerPolicy:
-        """Read a file written by ``save`` (PeerPolicyError if missing, corrupted or foreign)."""
-        d = read_json(path, what="peer policy", error=PeerPolicyError)
-        try:
-            return cls.from_dict(d)
-        except PeerPolicyError as exc:
-            raise PeerPolicyError(f"{path}: {exc}") from None
 
     # -- the network -------------------------------------------------------------------------
     def model(self) -> Any:

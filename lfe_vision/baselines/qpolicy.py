@@ -18,7 +18,6 @@ File (JSON, floats written with ``repr`` precision, so a load gives back the sam
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,7 +29,7 @@ from lfe_vision.baselines.qlearning import StateTracker
 from lfe_vision.control import VectorController
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.fileformat import check_header
-from lfe_vision.jsonfile import read_json, write_json
+from lfe_vision.jsonfile import JsonFile
 
 FORMAT = "lfe-q-table"
 FORMAT_VERSION = 1
@@ -48,8 +47,11 @@ def _flat(value: Any) -> list:
 
 
 @dataclass(eq=False)  # holds arrays: compare by identity, not elementwise
-class QTablePolicy:
+class QTablePolicy(JsonFile):
     """A greedy policy over the hand-made states, as saved and loaded."""
+
+    FILE_WHAT = "Q-table policy"
+    FILE_ERROR = QTableError
 
     q: np.ndarray  # (319, 9)
     thresholds: handmade.Thresholds = field(default_factory=handmade.Thresholds)
@@ -132,18 +134,6 @@ class QTablePolicy:
             report=dict(d.get("report") or {}),
         )
 
-    def save(self, path: str | Path) -> Path:
-        """Write the JSON file atomically (parents created); returns the path."""
-        return write_json(path, self.to_dict(), allow_nan=False)
-
-    @classmethod
-    def load(cls, path: str | Path) -> QTablePolicy:
-        """Read a file written by ``save`` (QTableError if missing, corrupted or foreign)."""
-        d = read_json(path, what="Q-table policy", error=QTableError)
-        try:
-            return cls.from_dict(d)
-        except QTableError as exc:
-            raise QTableError(f"{path}: {exc}") from None
 
 
 class QPolicy:

@@ -43,6 +43,7 @@ import numpy as np
 from lfe_vision.errors import ConfigError, LfeError, StateMapError
 from lfe_vision.fileformat import check_header
 from lfe_vision.jsonfile import as_json, atomic_path, json_default, read_json, write_json
+from lfe_vision.progress import Progress
 
 #: What reading a damaged checkpoint raises (truncated zip, bad JSON, missing keys ...).
 READ_ERRORS = (OSError, KeyError, TypeError, ValueError, EOFError, zipfile.BadZipFile)
@@ -339,7 +340,7 @@ class RunCache:
         self,
         out: str | Path,
         settings: dict | None,
-        say: Callable[[str], None],
+        say: Progress,
         restart: bool = False,
         *,
         folder: str = "rows",

@@ -1,53 +1,88 @@
-"""Progress of long per-episode work on a stream (``lfe dataset make``, ``lfe dataset export``).
+"""Progress of long work: one callback type, one line of text per step, an ETA on counted work.
 
-On a terminal one line is updated in place; otherwise (a log file, a pipe) a line is printed
-at most every two seconds and once at the end, so logs stay short. ``None`` as the stream is
-quiet.
+Every long-running function takes ``progress: Progress | None`` (None: quiet) and calls it with
+one line of text per step (a level built, a chunk of episodes run, an episode written), never
+per internal candidate. ``Steps`` counts the steps of work whose total is known and writes each
+line with an ETA. The CLI shows progress one way: ``cli_progress`` (each line on stderr).
 """
 
 from __future__ import annotations
 
+import math
+import sys
 import time
-from typing import IO
+from collections.abc import Callable
+
+#: The one progress callback: called with one line of text per step of long work.
+Progress = Callable[[str], None]
 
 
-class EpisodeProgress:
-    """``LABEL: 3/16 episodes, 180 frames VERB, 95.2 frames/s, ETA 12 s`` after each episode."""
+def eta_text(seconds: float) -> str:
+    """``"12 s"``, ``"3 min 05 s"``; ``"?"`` before any step has been timed."""
+    if not math.isfinite(seconds) or seconds < 0:
+        return "?"
+    s = round(seconds)
+    return f"{s} s" if s < 120 else f"{s // 60} min {s % 60:02d} s"
+
+
+class Steps:
+    """``LABEL: 3/16 UNIT, NOTE, ETA 12 s`` after each step (to ``progress``; None: quiet).
+
+    The ETA is the mean time of the steps done so far (since construction) times the steps
+    left. ``every``: at most one line per ``every`` seconds, and always the last one, so that
+    logs of fast work stay short. ``clock``: the time source (tests give their own).
+    """
 
     def __init__(
         self,
-        stream: IO[str] | None,
+        progress: Progress | None,
         total: int,
-        done: int,
-        frames_hint: float,
         *,
-        label: str = "make",
-        verb: str = "written",
+        label: str,
+        unit: str = "steps",
+        done: int = 0,
+        every: float = 0.0,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self.stream, self.total, self.done = stream, total, done
-        self.start = time.perf_counter()
-        self.frames = 0
-        self.frames_hint = frames_hint  # frames an episode still to do holds (for the ETA)
-        self.label, self.verb = label, verb
-        self.last = 0.0
-        self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
+        self.progress, self.total, self.done = progress, total, done
+        self.label, self.unit, self.every, self.clock = label, unit, every, clock
+        self.start = clock()
+        self.first = done
+        self.last = -math.inf
 
-    def update(self, frames: int) -> None:
-        """One more episode of ``frames`` frames is done."""
-        self.done += 1
-        self.frames += frames
-        now = time.perf_counter()
-        if self.stream is None or (
-            not self.tty and now - self.last < 2.0 and self.done < self.total
-        ):
+    @property
+    def elapsed(self) -> float:
+        """Seconds since construction."""
+        return self.clock() - self.start
+
+    def eta(self) -> float:
+        """Seconds left at the mean pace so far (NaN before any step of this run)."""
+        ran = self.done - self.first
+        if ran <= 0:
+            return float("nan")
+        return (self.total - self.done) * self.elapsed / ran
+
+    def advance(self, n: int = 1, note: str = "") -> None:
+        """``n`` more steps are done; report them (``note``: what else to say about them)."""
+        self.done += n
+        if self.progress is None:
+            return
+        now = self.clock()
+        if now - self.last < self.every and self.done < self.total:
             return
         self.last = now
-        dt = now - self.start
-        fps = self.frames / dt if dt > 0 else 0.0
-        left = (self.total - self.done) * self.frames_hint / fps if fps > 0 else float("nan")
-        line = (
-            f"{self.label}: {self.done}/{self.total} episodes, {self.frames} frames {self.verb}, "
-            f"{fps:.1f} frames/s, ETA {left:.0f} s"
+        extra = f", {note}" if note else ""
+        self.progress(
+            f"{self.label}: {self.done}/{self.total} {self.unit}{extra}, "
+            f"ETA {eta_text(self.eta())}"
         )
-        end = "\n" if not self.tty or self.done == self.total else ""
-        print(("\r" if self.tty else "") + line, end=end, file=self.stream, flush=True)
+
+
+def cli_progress(quiet: bool = False) -> Progress | None:
+    """How the CLI shows progress: each line on stderr at once; None (quiet) with ``quiet``."""
+    if quiet:
+        return None
+    return lambda line: print(line, file=sys.stderr, flush=True)
+
+
+__all__ = ["Progress", "Steps", "cli_progress", "eta_text"]

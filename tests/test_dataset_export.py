@@ -292,11 +292,11 @@ def test_an_interrupted_export_leaves_nothing_that_looks_whole(tmp_path, monkeyp
 
     calls = []
 
-    def stop(self, frames):
-        calls.append(frames)
+    def stop(self, n=1, note=""):
+        calls.append(n)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(progress.EpisodeProgress, "update", stop)
+    monkeypatch.setattr(progress.Steps, "advance", stop)
     for fmt in ("coco", "lerobot"):
         out = tmp_path / fmt
         with pytest.raises(KeyboardInterrupt):

@@ -217,16 +217,19 @@ def test_rendered_episodes_are_the_same_on_ray_and_local(cluster, monkeypatch) -
     cfg = SceneConfig(max_steps=30)
     places = PlacementSampler(cfg, "visible").sample(4, seed=12)
     spec = EpisodeSpec(cfg, tiny_map().to_dict())
-    seen: list[tuple[int, int]] = []
+    seen: list[str] = []
     on_ray = run_episodes(
         spec,
         places,
         seed=1,
         backend=Backend("ray", workers=2),
-        progress=lambda done, total: seen.append((done, total)),
+        progress=seen.append,
     )
     local = run_episodes(spec, places, seed=1, backend=Backend("local", workers=2))
-    assert seen == [(2, 4), (4, 4)]
+    assert [line.split(",")[0] for line in seen] == [
+        "episodes: 2/4 episodes",
+        "episodes: 4/4 episodes",
+    ]
     detail = on_ray.pop("episodes_detail")
     assert [d["index"] for d in detail] == [0, 1, 2, 3]
     assert all(1 <= d["steps"] <= 30 for d in detail)

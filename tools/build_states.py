@@ -26,9 +26,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
+from lfe_vision.progress import cli_progress
 from sim_render.harness.arguments import (
     default_of,
     nonnegative_int,
@@ -132,7 +132,7 @@ def main(args: argparse.Namespace) -> int:
         policy=args.policy,
         perception=args.perception,
         noise_from=args.noise_from,
-        progress=lambda line: print(line, file=sys.stderr, flush=True),
+        progress=cli_progress(),
         resume=args.resume,
         **{k: getattr(args, k) for k in PARAMS},
     )

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
+from lfe_vision.progress import cli_progress
 from sim_render.harness.arguments import index_list, positive_int
 from sim_render.harness.execution import BACKENDS, make_backend
 
@@ -90,7 +90,7 @@ def cmd_make(args: argparse.Namespace) -> int:
 
     recipe, backend = load_recipe(args.recipe), make_backend(args.backend, args.address)
     opts = {"workers": args.workers, "resume": args.resume, "backend": backend}
-    result = make_dataset(recipe, args.out, progress=None if args.quiet else sys.stderr, **opts)
+    result = make_dataset(recipe, args.out, progress=cli_progress(args.quiet), **opts)
     print(json.dumps(result.to_dict(), indent=2) if args.json else format_make(result))
     return 0
 
@@ -144,6 +144,6 @@ def cmd_export(args: argparse.Namespace) -> int:
     """Check the source, then write the export (docs/datasets.md)."""
     from sim_render.harness.dataset_export import export, format_export
 
-    result = export(args.dir, args.format, args.out, progress=None if args.quiet else sys.stderr)
+    result = export(args.dir, args.format, args.out, progress=cli_progress(args.quiet))
     print(json.dumps(result, indent=2) if args.json else format_export(result))
     return 0

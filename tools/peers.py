@@ -29,10 +29,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_vision.baselines.peer_config import DEFAULT_ENVS, PeerConfig
+from lfe_vision.progress import cli_progress
 from sim_render.harness.arguments import default_of, nonnegative_int, positive_int, probability
 from sim_render.harness.peer_run import format_peer, run_peer
 
@@ -115,7 +115,7 @@ def main(args: argparse.Namespace) -> int:
         resume=args.resume,
         test_episodes=args.test_episodes,
         threads=args.threads,
-        progress=lambda line: print(line, file=sys.stderr, flush=True),
+        progress=cli_progress(),
     )
     print(format_peer(report))
     if args.json:

@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_vision.jsonfile import json_default
+from lfe_vision.progress import cli_progress
 from sim_render.harness.arguments import (
     default_of,
     nonnegative_int,
@@ -95,7 +95,7 @@ def main(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         test_episodes=args.test_episodes,
         threads=args.threads,
-        progress=lambda line: print(line, file=sys.stderr, flush=True),
+        progress=cli_progress(),
     )
     print(format_qlearn(report))
     if args.json:

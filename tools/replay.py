@@ -28,10 +28,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_vision.jsonfile import json_default
+from lfe_vision.progress import cli_progress
 from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
 from sim_render.harness.execution import BACKENDS, make_backend
 from sim_render.harness.replay import format_replay, replay
@@ -99,9 +99,7 @@ def main(args: argparse.Namespace) -> int:
         policy_config=args.policy,
         workers=args.workers,
         backend=make_backend(args.backend, args.address, args.workers),
-        progress=lambda done, total: print(
-            f"  {done}/{total} episodes", file=sys.stderr, flush=True
-        ),
+        progress=cli_progress(),
         rrd=args.rrd,
         record=args.record,
     )

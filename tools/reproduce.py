@@ -55,10 +55,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_vision.jsonfile import json_default
+from lfe_vision.progress import cli_progress
 from sim_render.harness.arguments import default_of, positive_int
 from sim_render.harness.execution import BACKENDS, make_backend
 from sim_render.harness.reproduce import SCALES, reproduce
@@ -127,7 +127,7 @@ def main(args: argparse.Namespace) -> int:
         restart=args.restart,
         peers=False if args.no_peers else None,
         peers_from=args.peers_from,
-        say=lambda s: print(s, file=sys.stderr, flush=True),
+        say=cli_progress(),
     )
     print(table["markdown"])
     print(

@@ -27,10 +27,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_vision.jsonfile import json_default
+from lfe_vision.progress import cli_progress
 from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
 from sim_render.harness.disturbances import SWEEPS
 from sim_render.harness.execution import BACKENDS, make_backend
@@ -131,7 +131,7 @@ def main(args: argparse.Namespace) -> int:
         quick=args.quick,
         variants=args.variants,
         base_only=args.base_only,
-        progress=lambda line: print(line, file=sys.stderr, flush=True),
+        progress=cli_progress(),
     )
     if args.json:
         print(json.dumps(report, indent=2, default=json_default))

@@ -18,9 +18,9 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
+from lfe_vision.progress import cli_progress
 from sim_render.harness.arguments import default_of, nonnegative_int, positive_int
 
 
@@ -86,7 +86,7 @@ def main(args: argparse.Namespace) -> int:
         vision_episodes=args.vision_episodes,
         peers_from=args.peers_from,
         workers=args.workers,
-        say=lambda line: print(line, file=sys.stderr, flush=True),
+        say=cli_progress(),
     )
     print(memory_markdown(doc))
     print(f"-> {Path(args.out) / 'memory_study.json'}")

@@ -61,6 +61,7 @@ from lfe_vision.actions import N_ACTIONS
 from lfe_vision.baselines import handmade
 from lfe_vision.checkpoint import Checkpoint
 from lfe_vision.errors import ConfigError, StateMapError, check_keys
+from lfe_vision.progress import Progress
 
 #: Stages of the default LEM schedule: (start fraction of total steps, difficulty lo, hi).
 DEFAULT_LEM = ((0.0, 0.0, 0.25), (0.1, 0.0, 0.5), (0.25, 0.0, 0.75), (0.4, 0.0, 1.0))
@@ -335,7 +336,7 @@ class QLearner:
         config: QLearningConfig | None = None,
         *,
         thresholds: handmade.Thresholds | None = None,
-        progress: Callable[[str], None] | None = None,
+        progress: Progress | None = None,
     ) -> None:
         self.config = config or QLearningConfig()
         self.thresholds = thresholds or handmade.Thresholds()

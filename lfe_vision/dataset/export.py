@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from lfe_vision.checkpoint import replace_folder
 from lfe_vision.dataset.reader import Dataset
 from lfe_vision.dataset.verify import verify_dataset
 from lfe_vision.errors import ConfigError, DatasetError
-from lfe_vision.progress import EpisodeProgress
+from lfe_vision.progress import Progress, Steps
 
 #: Export formats.
 FORMATS = ("coco", "lerobot")
@@ -54,7 +54,7 @@ def export_dataset(
     fmt: str,
     out: str | Path,
     *,
-    progress: IO[str] | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Export the dataset ``source`` as ``fmt`` (``FORMATS``) into the new folder ``out``.
 
@@ -80,10 +80,16 @@ def export_dataset(
         from lfe_vision.dataset.export_lerobot import export_lerobot as write
 
         check_lerobot_packages()
-    bar = EpisodeProgress(
-        progress, len(ds), 0, ds.n_frames / max(len(ds), 1), label="export", verb="exported"
-    )
-    counts = replace_folder(out, lambda folder: write(ds, folder, bar.update))
+    bar = Steps(progress, len(ds), label="export", unit="episodes", every=2.0)
+    frames = 0
+
+    def exported(n: int) -> None:
+        nonlocal frames
+        frames += n
+        fps = frames / bar.elapsed if bar.elapsed > 0 else 0.0
+        bar.advance(note=f"{frames} frames exported, {fps:.1f} frames/s")
+
+    counts = replace_folder(out, lambda folder: write(ds, folder, exported))
     seconds = time.perf_counter() - start
     return {
         "format": fmt,

@@ -77,7 +77,6 @@ same map as an uninterrupted one.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -90,6 +89,7 @@ from lfe_vision.checkpoint import READ_ERRORS, Checkpoint
 from lfe_vision.errors import ConfigError, StateMapError
 from lfe_vision.features import N_FEATURES
 from lfe_vision.jsonfile import as_json
+from lfe_vision.progress import Progress, eta_text
 from lfe_vision.states import runner as proto
 from lfe_vision.states.boundary import BOUNDARIES, full_boundary
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
@@ -324,7 +324,7 @@ class StateSpaceBuilder:
         reuse_checks: bool = True,
         pilot_share: float = 1.0,
         seed: int = 0,
-        progress: Callable[[str], None] | None = None,
+        progress: Progress | None = None,
     ) -> None:
         self.mode = mode
         self.boundary = boundary
@@ -495,10 +495,6 @@ class StateSpaceBuilder:
                         runner, check_starts, smap, previous=pilot.log
                     )
                     cov_steps += run_steps
-                    self._say(
-                        f"level {level}: coverage check, {len(check_starts)} episodes "
-                        f"({run_steps:,} periods run)"
-                    )
                     n_vis = len(feasible_starts)
                     level_score = float(np.mean(scored)) if len(scored) else 0.0
                     if states and level_score < score:
@@ -575,10 +571,10 @@ class StateSpaceBuilder:
                 f"{len(states)} states ({', '.join(_label(s) for s in states) or 'none'}), "
                 f"coverage {coverage:.1%} ({self.coverage}; views "
                 + ", ".join(f"{k} {v:.0%}" for k, v in view_cov.items())
-                + f"), {rep.search_steps:,} steps, {rep.seconds:.1f} s"
+                + f"), {rep.search_steps:,} steps, {rep.seconds:.1f} s, "
+                f"{len(rejected)} candidates rejected (in the map's level reports), "
+                + _eta_levels(reports, level, self.max_levels, first)
             )
-            for r in rejected:
-                self._say(f"  not a state: {r}")
             reached = geometric_ok and (
                 self.coverage == "states" or coverage >= self.coverage_target
             )
@@ -1067,6 +1063,14 @@ class StateSpaceBuilder:
 def _preroll(start: Any) -> int:
     """Periods the robot drove to reach ``start`` (``Placement.preroll_steps``; 0 if placed)."""
     return int(getattr(start, "preroll_steps", 0))
+
+
+def _eta_levels(reports: list[LevelReport], level: int, max_levels: int, first: int) -> str:
+    """``ETA at most 40 s (8 levels left at most)``: this run's mean level time times the rest."""
+    left = max_levels - level
+    ran = reports[first - 1 :]
+    mean = sum(r.seconds for r in ran) / len(ran) if ran else float("nan")
+    return f"ETA at most {eta_text(left * mean)} ({left} levels left at most)"
 
 
 def _label(state: State) -> str:

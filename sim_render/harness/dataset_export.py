@@ -7,12 +7,12 @@ is ``.OUT.lock`` beside ``OUT``, not inside it, since ``OUT`` appears only when 
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from lfe_vision.dataset.export import FORMATS, check_new_output, export_dataset, format_export
 from lfe_vision.outputs import output_lock
+from lfe_vision.progress import Progress
 
 __all__ = ["FORMATS", "export", "format_export"]
 
@@ -22,7 +22,7 @@ def export(
     format: str,
     out: str | Path,
     *,
-    progress: IO[str] | None = sys.stderr,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Export ``source`` as ``format`` into the new folder ``out`` (see the module docstring)."""
     out = check_new_output(out)

@@ -28,12 +28,11 @@ import dataclasses
 import json
 import os
 import shutil
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import cv2
 import numpy as np
@@ -75,7 +74,7 @@ from lfe_vision.features import FEATURE_NAMES, SideTracker
 from lfe_vision.fileformat import check_header
 from lfe_vision.jsonfile import as_json
 from lfe_vision.outputs import DIR_LOCK, locks_outputs
-from lfe_vision.progress import EpisodeProgress
+from lfe_vision.progress import Progress, Steps
 from sim_render.appearance import Appearance, AppearanceApplier, add_pixel_noise
 from sim_render.camera import CameraIntrinsics
 from sim_render.config import SceneConfig
@@ -392,7 +391,7 @@ def _episode_intact(folder: Path, record: dict[str, Any]) -> bool:
 
 
 def _prepare(
-    recipe: Recipe, out: Path, resume: bool, log: IO[str] | None
+    recipe: Recipe, out: Path, resume: bool, progress: Progress | None
 ) -> dict[int, dict[str, Any]]:
     """Check ``out`` and return the records of episodes already complete there."""
     meta_path = out / METADATA_FILE
@@ -443,8 +442,8 @@ def _prepare(
         if ok:
             done[index] = record
         else:
-            if log is not None:
-                print(f"make: {folder} is damaged; rendering it again", file=log)
+            if progress is not None:
+                progress(f"make: {folder} is damaged; rendering it again")
             shutil.rmtree(folder)
     if not meta_path.exists() or not resume:
         write_bytes_atomic(meta_path, dump_json(dataset_metadata(recipe, [], complete=False)))
@@ -459,7 +458,7 @@ def make_dataset(
     *,
     workers: int | None = None,
     resume: bool = False,
-    progress: IO[str] | None = sys.stderr,
+    progress: Progress | None = None,
     backend: Any = None,
 ) -> MakeResult:
     """Render ``recipe`` into the folder ``out``.
@@ -469,7 +468,8 @@ def make_dataset(
         out: the dataset folder; created, or finished when ``resume`` is true.
         workers: worker processes (default: all cores); 1 renders in this process.
         resume: keep the complete episodes already in ``out`` and render the rest.
-        progress: stream for progress lines (None: quiet).
+        progress: called with one line per episode written, at most every two seconds
+            (``lfe_vision.progress``; None: quiet).
         backend: an ``execution.Backend``; with ``name="ray"`` the episodes are Ray tasks that
             return their files and this process writes them (same bytes; ``dataset_jobs``).
             None or ``local``: the worker processes above (``run_jobs``' local backend; the
@@ -489,8 +489,14 @@ def make_dataset(
     records = _prepare(recipe, out, resume, progress)
     todo = [i for i in range(recipe.episodes) if i not in records]
     n_workers = max(1, min(n_workers, len(todo)))
-    bar = EpisodeProgress(progress, recipe.episodes, len(records), recipe.frames)
+    bar = Steps(
+        progress, recipe.episodes, label="make", unit="episodes", done=len(records), every=2.0
+    )
     frames = 0
+
+    def written_note() -> str:
+        fps = frames / bar.elapsed if bar.elapsed > 0 else 0.0
+        return f"{frames} frames written, {fps:.1f} frames/s"
     try:
         if todo and backend is not None and backend.name == "ray":
 
@@ -498,7 +504,7 @@ def make_dataset(
                 nonlocal frames
                 records[record["index"]] = record
                 frames += record["n_frames"]
-                bar.update(record["n_frames"])
+                bar.advance(note=written_note())
 
             on = dataclasses.replace(backend, workers=backend.workers or workers)
             make_episodes(EpisodeRenderer, recipe, out, todo, on, arrived)
@@ -508,7 +514,7 @@ def make_dataset(
                 for index in todo:
                     records[index] = write_episode(renderer, out, index)
                     frames += records[index]["n_frames"]
-                    bar.update(records[index]["n_frames"])
+                    bar.advance(note=written_note())
             finally:
                 renderer.close()
         elif todo:
@@ -519,7 +525,7 @@ def make_dataset(
                 nonlocal frames
                 records[record["index"]] = record
                 frames += record["n_frames"]
-                bar.update(record["n_frames"])
+                bar.advance(note=written_note())
 
             try:
                 run_jobs(
@@ -539,11 +545,9 @@ def make_dataset(
     except KeyboardInterrupt:
         shutil.rmtree(out / TMP_DIR, ignore_errors=True)  # the workers are stopped: no writer
         if progress is not None:
-            print(
-                f"\nmake: interrupted; {len(records)}/{recipe.episodes} episodes are complete "
-                f"in {out}; "
-                "run the same command with --resume to finish",
-                file=progress,
+            progress(
+                f"make: interrupted; {len(records)}/{recipe.episodes} episodes are complete "
+                f"in {out}; run the same command with --resume to finish"
             )
         raise
     ordered = [records[i] for i in range(recipe.episodes)]

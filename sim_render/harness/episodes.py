@@ -21,6 +21,7 @@ import numpy as np
 
 from lfe_vision.errors import ConfigError
 from lfe_vision.evaluation import reason_shares, summarize_episodes
+from lfe_vision.progress import Progress, Steps
 from sim_render.config import SceneConfig
 from sim_render.harness.execution import Backend, default_workers, run_jobs
 from sim_render.harness.shutdown import sigterm_as_interrupt
@@ -193,7 +194,7 @@ def run_episodes(
     *,
     seed: int = 0,
     workers: int | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
     backend: Backend | None = None,
 ) -> dict[str, Any]:
     """Run one rendered episode per placement (parallel); summarise success and failures.
@@ -202,7 +203,8 @@ def run_episodes(
     (None: local worker processes, ``workers`` of them, default all cores; one local worker
     runs them in this process). ``workers`` with a ray backend that gives none bounds the
     tasks in flight. Episode ``i`` is seeded by ``seed`` and ``i``, so the results do not
-    depend on the backend or the number of workers. ``progress(done, total)`` after each chunk.
+    depend on the backend or the number of workers. ``progress``: one line (``episodes: 10/40
+    episodes, ETA 12 s``) after each chunk.
     """
     n = len(placements)
     if workers is not None and workers < 1:
@@ -211,11 +213,11 @@ def run_episodes(
     backend = replace(backend, workers=backend.workers or workers)
     chunks = episode_chunks(placements, seed)
     results: list[EpisodeResult] = []
+    steps = Steps(progress, n, label="episodes", unit="episodes")
 
     def arrived(_: int, part: list[EpisodeResult]) -> None:
         results.extend(part)
-        if progress:
-            progress(len(results), n)
+        steps.advance(len(part))
 
     local_workers = backend.workers or default_workers()
     if backend.name == "local" and min(local_workers, n or 1) == 1:

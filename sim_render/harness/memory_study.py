@@ -19,7 +19,6 @@ renders the committed JSON.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ import numpy as np
 from lfe_vision.errors import ConfigError
 from lfe_vision.evaluation import wilson_interval
 from lfe_vision.jsonfile import json_default, read_json, write_json
+from lfe_vision.progress import Progress
 from sim_render.harness.protocol import HELD_OUT_EPISODES, HELD_OUT_SEED
 from sim_render.harness.provenance import provenance
 
@@ -60,7 +60,7 @@ def memory_study(
     vision_episodes: int = HELD_OUT_EPISODES,
     peers_from: Path | None = None,
     workers: int | None = None,
-    say: Callable[[str], None] = print,
+    say: Progress = print,
 ) -> dict[str, Any]:
     """Run the study into ``out`` (module docstring); returns what it wrote.
 
@@ -99,7 +99,7 @@ def memory_study(
                 try:
                     builder = StateSpaceBuilder(
                         seed=seed,
-                        progress=lambda s: None if s.startswith("  ") else say("    " + s),
+                        progress=lambda s: say("    " + s),
                         **VARIANTS[variant][1],
                     ).fit(runner, checkpoint=path.with_suffix(".partial.json"))
                 finally:
@@ -184,7 +184,7 @@ def _measure_peer(
     key: str,
     places: dict[str, list],
     cfg: Any,
-    say: Callable[[str], None],
+    say: Progress,
 ) -> dict[str, Any]:
     """A trained peer on the study's placements, on exact features (as every row is compared)."""
     from lfe_vision.baselines.peers import PeerPolicy

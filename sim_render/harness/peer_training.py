@@ -58,6 +58,7 @@ from lfe_vision.errors import ConfigError, LfeError, StateMapError
 from lfe_vision.evaluation import summarize_episodes
 from lfe_vision.jsonfile import as_json, write_json
 from lfe_vision.outputs import locks_outputs
+from lfe_vision.progress import Progress
 from sim_render.batch import BatchSim
 from sim_render.config import SceneConfig
 from sim_render.harness.peer_envs import FeatureVecEnv, derived_seed, pixel_vec_env
@@ -72,7 +73,6 @@ MODEL_FILE, BUFFER_FILE = "model.zip", "replay_buffer.npz"  # in the checkpoint 
 BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 SB3_COUNTERS = ("num_timesteps", "_n_updates", "_episode_num", "_n_calls", "exploration_rate")
 
-Progress = Callable[[str], None]
 
 
 class PeerCheckpointError(StateMapError):

@@ -27,6 +27,7 @@ from lfe_vision.curves import builder_curve
 from lfe_vision.jsonfile import json_default, write_json, write_text_atomic
 from lfe_vision.outputs import locks_outputs
 from lfe_vision.policies import load_policy_dict, rule_from_dict
+from lfe_vision.progress import Progress
 from sim_render.harness.protocol import HELD_OUT_SEED
 from sim_render.harness.provenance import provenance
 from sim_render.harness.table1 import PAPER, failures_markdown, markdown_from_json, table_markdown
@@ -122,7 +123,7 @@ def _evaluate_rendered(
         sets["visible"] + sets["anywhere"],
         seed=HELD_OUT_SEED,
         workers=scale.workers,
-        progress=lambda d, t: say(f"    {d}/{t} episodes"),
+        progress=lambda line: say("    " + line),
         backend=backend,
     )
     return rendered_summary(sets, res["episodes_detail"], time.perf_counter() - t0)
@@ -207,7 +208,7 @@ def reproduce(
     restart: bool = False,
     peers: bool | None = None,
     peers_from: Path | None = None,
-    say: Callable[[str], None] = print,
+    say: Progress = print,
     backend: Any = None,
 ) -> dict:
     """Run every method into ``out`` (resumable); write and return Table 1 and Figure 5.
@@ -358,7 +359,7 @@ def make_row(
     key: str,
     scale: Scale,
     out: Path,
-    say: Callable[[str], None],
+    say: Progress,
     built: dict[str, dict],
     runner: Callable[[], Any],
     q_table: Path | None = None,

@@ -19,7 +19,6 @@ import dataclasses
 import hashlib
 import json
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from lfe_vision.jsonfile import (
     write_text_atomic,
 )
 from lfe_vision.outputs import locks_outputs
+from lfe_vision.progress import Progress
 from sim_render.harness.provenance import provenance
 
 #: Variants of every method: perception without and with Kalman smoothing.
@@ -148,7 +148,7 @@ def robustness(
     quick: bool = False,
     variants: list[str] | None = None,
     base_only: bool = False,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
     backend: Any = None,
 ) -> dict:
     """Run (or resume) the sweep, write the table, JSON and plots under ``out``; return the JSON.

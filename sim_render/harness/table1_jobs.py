@@ -43,6 +43,7 @@ from lfe_vision.checkpoint import RunCache
 from lfe_vision.errors import ConfigError
 from lfe_vision.jsonfile import read_json, write_bytes_atomic
 from lfe_vision.policies import load_policy_dict
+from lfe_vision.progress import Progress
 from sim_render.harness.execution import Backend, Job, default_workers, run_jobs, where
 from sim_render.harness.protocol import HELD_OUT_SEED
 from sim_render.harness.table1_scales import Scale
@@ -186,7 +187,7 @@ def run_steps(
     methods: Sequence[str],
     scale: Scale,
     out: Path,
-    say: Callable[[str], None],
+    say: Progress,
     backend: Backend,
     steps: RowSteps,
     *,

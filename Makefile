@@ -14,7 +14,7 @@ EXPORT_STAMP := $(VENV)/.installed-export
 # each; docs/peers.md has the full-scale command).
 PEER_STEPS ?= 200000
 
-.PHONY: demo test test-fast test-peers test-ray test-export test-soak test-chaos peers lint bench clean
+.PHONY: demo table1-small test test-fast test-peers test-ray test-export test-soak test-chaos peers lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -22,8 +22,15 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# The toolkit's jobs in about two minutes: a dataset made and verified, the committed maps
+# driving with vision in the loop, a recording and a PNG strip, the committed headline figures.
 demo: $(STAMP)
 	$(BIN)/lfe demo --out out/demo
+
+# Table 1 at the small scale: every method on the same held-out placements, vision in the loop
+# (about ten minutes; cached in out/reproduce, so a re-run is quick; docs/results.md).
+table1-small: $(STAMP)
+	$(BIN)/lfe reproduce --out out/reproduce
 
 # One pytest worker per core (pytest-xdist), each test file in one worker, so that a module's
 # fixtures (a full default build, a tiny Table 1) are made once.

@@ -1,4 +1,6 @@
-"""Rerun logging of the pipeline's stages for one frame (used by ``lfe tune --rrd``).
+"""The pipeline's stages for one frame: logged to Rerun, or drawn on the frame itself.
+
+``log_debug`` is used by ``lfe tune --rrd``; ``draw_perception`` by the PNG strip of ``lfe demo``.
 
 Entities, all under ``prefix`` (default ``perception``), on the caller's current time:
 
@@ -75,4 +77,39 @@ def log_debug(
             rec.log(f"{prefix}/truth/{name}", rr.Scalars(float(truth[k])))
 
 
-__all__ = ["ENTITIES", "ellipse_strip", "log_debug"]
+def draw_perception(
+    frame: np.ndarray,
+    dbg: PerceptionDebug,
+    caption: tuple[str, ...] = (),
+    *,
+    scale: float = 1.0,
+) -> np.ndarray:
+    """A copy of the RGB ``frame`` with the perception drawn on it.
+
+    The ball's fitted silhouette in cyan and the goal poles' axes in magenta, then the image
+    resized by ``scale``, then ``caption`` lines in white on black at the top left (so that
+    text stays legible on a small copy).
+    """
+    import cv2
+
+    out = np.ascontiguousarray(frame, dtype=np.uint8).copy()
+    ellipse = dbg.ball_ellipse()
+    if ellipse is not None:
+        pts = np.round(ellipse_strip(*ellipse)).astype(np.int32)
+        cv2.polylines(out, [pts], True, (0, 255, 255), 2, cv2.LINE_AA)
+    for top, bottom in dbg.pole_segments():
+        a = tuple(int(round(v)) for v in top)
+        b = tuple(int(round(v)) for v in bottom)
+        cv2.line(out, a, b, (255, 0, 255), 3, cv2.LINE_AA)
+    if scale != 1.0:
+        h, w = out.shape[:2]
+        size = (max(1, round(w * scale)), max(1, round(h * scale)))
+        out = cv2.resize(out, size, interpolation=cv2.INTER_AREA)
+    for k, text in enumerate(caption):
+        org = (5, 16 + 16 * k)
+        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+__all__ = ["ENTITIES", "draw_perception", "ellipse_strip", "log_debug"]

@@ -1,187 +1,291 @@
-"""The whole pipeline at a small scale on the default scene (``lfe demo``, ``make demo``).
+"""The toolkit's jobs on the default scene in a few minutes (``lfe demo``, ``make demo``).
 
-Build a state map (``harness.build``) and one with states over memory (``memory=True``, what
-left the view: ``lfe_vision.memory``), replay both with vision in the loop from held-out
-``visible`` and ``anywhere`` placements (``harness.replay``), record the first episodes and
-write the first one's onboard frames as PNGs, then Table 1 at the small scale
-(``harness.reproduce``).
+1. A small rendered dataset, driven by the state map, made by the dataset writer and checked by
+   the verifier (``lfe dataset make`` / ``lfe dataset verify``).
+2. The robot shooting in closed loop with vision in the loop (rendered frames -> perception ->
+   map) from held-out ``visible`` and ``anywhere`` placements, with the map without memory and
+   the one over memory (``harness.replay``). The maps are the committed full-scale ones in
+   ``datasets/maps`` (``COMMITTED``), or, with ``build=True``, ones built here.
+3. The first episodes as a Rerun recording, and the first one as a strip of PNG frames with the
+   perceived features drawn on them (``lfe_vision.perception.viz.draw_perception``).
+4. The committed full-scale Table 1 headline (``docs/results/table1_full.json``, through
+   ``table1.headline_markdown``) and the commands that reproduce it.
 """
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 from lfe_vision.outputs import locks_outputs
+from lfe_vision.progress import Progress
 
-#: Levels of the demo's build over memory (``MEMORY_SCHEDULE`` has 15 entries; the memory
-#: study's setting) and its starts per level: a small scale (the full one takes minutes more;
-#: its measured figures are docs/results.md's "Memory").
+_ROOT = Path(__file__).resolve().parents[2]
+
+#: The committed full-scale maps the demo drives with, by name: ``lfe build-states --out
+#: datasets/maps/default.json`` (the builder's defaults, seed 0) and ``lfe build-states --memory
+#: --max-levels 16 --out datasets/maps/memory.json`` (the memory study's setting, seed 0).
+COMMITTED = {
+    "memoryless": _ROOT / "datasets" / "maps" / "default.json",
+    "memory": _ROOT / "datasets" / "maps" / "memory.json",
+}
+
+#: The committed full-scale Table 1 whose headline the demo prints.
+TABLE1_FULL = _ROOT / "docs" / "results" / "table1_full.json"
+
+#: How the committed figures are reproduced (printed under them).
+REPRODUCE = (
+    "reproduce: `make table1-small` (Table 1 at the small scale, minutes); "
+    "`lfe reproduce --full --q-table out/q.json` (the full scale, hours; docs/results.md)"
+)
+
+#: Levels of a map over memory built here (``build=True``; the memory study's setting).
 MEMORY_LEVELS = 16
-MEMORY_STARTS = 30
+
+#: Frames of the PNG strip (evenly spaced over the first recorded episode).
+STRIP_FRAMES = 6
+
+
+def demo_recipe(state_map: Path, *, episodes: int, frames: int) -> Any:
+    """The demo dataset's recipe: ``visible`` starts, driven by ``state_map``, with segmentation."""
+    from sim_render.harness.recipe import PlacementSpec, PolicySpec, Recipe
+
+    return Recipe(
+        name="demo",
+        description="the demo's episodes: visible starts driven by the state map, segmentation",
+        seed=1,
+        episodes=episodes,
+        frames=frames,
+        segmentation=True,
+        placement=PlacementSpec(kind="visible", difficulty=(0.0, 0.7)),
+        policy=PolicySpec(kind="state_map", path=str(state_map)),
+    )
 
 
 @locks_outputs(out="dir")
 def run_demo(
     out: Path,
     *,
-    seed: int = 0,
+    episodes: int = 16,
+    record: int = 2,
+    dataset_episodes: int = 2,
+    dataset_frames: int = 40,
+    memory: bool = True,
+    build: bool = False,
     starts: int | None = None,
     levels: int | None = None,
-    episodes: int = 40,
-    record: int = 2,
-    memory: bool = True,
-    table: bool = True,
-    say=print,
-) -> dict:
-    """Run the small pipeline into ``out`` and return what it measured and wrote."""
+    seed: int = 0,
+    say: Progress = print,
+) -> dict[str, Any]:
+    """Run the demo into ``out`` (module docstring) and return what it measured and wrote.
+
+    ``build``: build the maps here (``starts``, ``levels``, ``seed``; None: the builder's
+    defaults) instead of driving with the committed ones.
+    """
+    from lfe_vision.dataset.verify import verify_dataset
+    from lfe_vision.errors import ConfigError
+    from lfe_vision.jsonfile import read_json
     from lfe_vision.states.statemap import StateMap
-    from sim_render.harness.build import build
+    from sim_render.harness.dataset_writer import make_dataset
     from sim_render.harness.protocol import HELD_OUT_SEED
     from sim_render.harness.recording import record_episodes
     from sim_render.harness.replay import replay
+    from sim_render.harness.table1 import headline_markdown
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    say("1/5 building a state map (the builder's defaults where not given)")
-    built = build(
-        out / "state_map.json",
-        starts=starts,
-        max_levels=levels,
-        seed=seed,
+    names = ["memoryless", "memory"] if memory else ["memoryless"]
+    total = 4 + (len(names) if build else 0)
+    step = 0
+
+    def header(text: str) -> None:
+        nonlocal step
+        step += 1
+        say(f"{step}/{total} {text} ({time.perf_counter() - t0:.0f} s so far)")
+
+    maps: dict[str, dict[str, Any]] = {}
+    for name in names:
+        if build:
+            from sim_render.harness.build import build as build_map
+
+            header(f"building the {name} map here (builder defaults where not given)")
+            path = out / f"state_map_{name}.json"
+            build_map(
+                path,
+                starts=starts,
+                max_levels=levels or (MEMORY_LEVELS if name == "memory" else None),
+                seed=seed,
+                memory=name == "memory" or None,
+                progress=lambda s: say("    " + s),
+            )
+            source = f"built here ({starts or 'default'} starts per level)"
+        else:
+            path = COMMITTED[name]
+            if not path.is_file():
+                raise ConfigError(f"the committed {name} map {path} is missing; use --build")
+            source = f"committed, full scale ({path.relative_to(_ROOT)})"
+        smap = StateMap.load(path)
+        maps[name] = {
+            "state_map": str(path),
+            "source": source,
+            "n_states": len(smap),
+            "views": smap.view_counts(),
+            "search_steps": int(smap.metadata["search_steps"]),
+        }
+
+    header(f"making a rendered dataset ({dataset_episodes} episodes) and verifying it")
+    made = make_dataset(
+        demo_recipe(
+            Path(maps["memoryless"]["state_map"]), episodes=dataset_episodes, frames=dataset_frames
+        ),
+        out / "dataset",
         progress=lambda s: say("    " + s),
     )
-    say(
-        f"    {built['n_states']} states {built['views']}, {built['search_steps']:,} search "
-        f"steps, coverage {built['coverage']:.1%}, stopped: {built['stopped_because']}"
-    )
-    maps = {"memoryless": out / "state_map.json"}
-    memory_built = None
-    if memory:
-        say(
-            f"2/5 building a state map over memory at a small scale ({starts or MEMORY_STARTS} "
-            "starts per level; MEMORY_SCHEDULE: driven and unseen starts)"
-        )
-        maps["memory"] = out / "state_map_memory.json"
-        memory_built = build(
-            maps["memory"],
-            starts=starts or MEMORY_STARTS,
-            max_levels=levels or MEMORY_LEVELS,
-            seed=seed,
-            memory=True,
-            progress=lambda s: say("    " + s),
-        )
-        say(
-            f"    {memory_built['n_states']} states {memory_built['views']}, "
-            f"{memory_built['search_steps']:,} search steps"
-        )
-    replays: dict[str, dict] = {}
-    for name, path in maps.items():
-        replays[name] = {}
+    report = verify_dataset(out / "dataset")
+    dataset = {**made.to_dict(), "verified": report.to_dict()}
+
+    header(f"closed loop with vision in the loop: {episodes} episodes from each kind, each map")
+    for name, m in maps.items():
+        m["replay"] = {}
         for kind in ("visible", "anywhere"):
-            say(f"3/5 replaying the {name} map: {episodes} {kind} episodes, vision in the loop")
-            replays[name][kind] = replay(
-                path,
+            r = replay(
+                Path(m["state_map"]),
                 episodes=episodes,
                 placements=kind,
-                progress=lambda d, n: say(f"    {d}/{n} episodes"),
+                progress=lambda s, tag=f"{name}, {kind}": say(f"    {tag}: {s}"),
             )
-            replays[name][kind].pop("episodes_detail")
-    summaries = replays["memoryless"]
-    say(f"4/5 recording {record} episodes")
-    smap = StateMap.load(out / "state_map.json")
-    rrd = record_episodes(smap, out / "replay.rrd", episodes=record, seed=HELD_OUT_SEED)
-    frames = out / "frames"
-    n_frames = write_onboard_frames(smap, frames, seed=HELD_OUT_SEED)
-    table1 = None
-    if table:
-        from sim_render.harness.reproduce import reproduce
+            m["replay"][kind] = r
+            lo, hi = r["ci95"]
+            say(f"    {name}, {kind}: {r['success_rate']:.1%} (95% CI {lo:.1%}-{hi:.1%})")
 
-        say("5/5 Table 1 at the small scale (every method, vision in the loop)")
-        table1 = reproduce(
-            out / "reproduce", scale="small", restart=True, say=lambda s: say("    " + s)
-        )
+    header(f"recording {record} episodes (Rerun) and a strip of {STRIP_FRAMES} frames (PNG)")
+    smap = StateMap.load(maps["memoryless"]["state_map"])
+    rrd = record_episodes(smap, out / "replay.rrd", episodes=record, seed=HELD_OUT_SEED)
+    first = maps["memoryless"]["replay"]["visible"]["episodes_detail"][0]
+    strip = write_strip(smap, out / "frames", seed=HELD_OUT_SEED, length=first["steps"])
+
+    header("the committed full-scale Table 1 headline")
+    table1 = read_json(TABLE1_FULL, what="Table 1 results", error=ConfigError)
     return {
-        "table1": table1,
-        "table1_path": str(out / "reproduce" / "table1.md"),
-        "state_map": str(out / "state_map.json"),
-        "n_states": built["n_states"],
-        "search_steps": built["search_steps"],
-        "views": built["views"],
-        "replay": summaries,
-        "memory": None
-        if memory_built is None
-        else {
-            "state_map": str(maps["memory"]),
-            "n_states": memory_built["n_states"],
-            "starts": starts or MEMORY_STARTS,
-            "search_steps": memory_built["search_steps"],
-            "views": memory_built["views"],
-            "replay": replays["memory"],
-        },
+        "dataset": dataset,
+        "maps": maps,
         "rrd": str(rrd),
-        "frames": n_frames,
-        "frames_dir": str(frames),
+        "strip": strip,
+        "headline": headline_markdown(table1),
+        "headline_source": str(TABLE1_FULL.relative_to(_ROOT)),
         "seconds": time.perf_counter() - t0,
     }
 
 
-def write_onboard_frames(smap, folder: Path, *, seed: int) -> int:
-    """One ``visible`` episode's onboard frames as lossless PNGs in ``folder``; returns how many."""
+def write_strip(
+    smap: Any, folder: Path, *, seed: int, frames: int = STRIP_FRAMES, length: int | None = None
+) -> dict:
+    """The first ``visible`` episode of ``seed`` (the recording's and the replay's first), drawn.
+
+    Writes ``frames`` evenly spaced onboard frames with the perceived features on them as
+    ``step_NNNN.png`` and side by side (halved) as ``strip.png``; returns the steps drawn, the
+    episode's outcome and length, and the paths. ``length``: the episode's periods if known
+    (else it is run once more to count them; only the drawn frames are kept).
+    """
     import cv2
+    import numpy as np
 
     from lfe_vision.jsonfile import write_bytes_atomic
+    from lfe_vision.perception import Perception
+    from lfe_vision.perception.viz import draw_perception
     from sim_render import PlacementSampler, SceneConfig
-    from sim_render.harness.episodes import EpisodeSpec, episode_steps
+    from sim_render.harness.episodes import EpisodeSpec, episode_chunks, episode_steps
 
     folder.mkdir(parents=True, exist_ok=True)
     for old in folder.glob("*.png"):
         old.unlink()
     cfg = SceneConfig()
-    place = PlacementSampler(cfg, "visible").sample(1, seed=seed)[0]
-    n_frames = 0
-    for rec in episode_steps(EpisodeSpec(cfg, smap.to_dict()), place, 0):
-        _, png = cv2.imencode(".png", cv2.cvtColor(rec["frame"], cv2.COLOR_RGB2BGR))
-        write_bytes_atomic(folder / f"onboard_{rec['step']:04d}.png", png.tobytes())
-        n_frames += 1
-    return n_frames
+    spec = EpisodeSpec(cfg, smap.to_dict())
+    places = PlacementSampler(cfg, "visible").sample(1, seed=seed)
+    ((_, place, episode_seed),) = episode_chunks(places, seed)[0]
+    if length is None:
+        length = sum(1 for _ in episode_steps(spec, place, episode_seed))
+    picks = {int(k) for k in np.linspace(0, length - 1, min(frames, length))}
+    perception = Perception()
+    drawn, paths, steps, n, outcome = [], [], [], 0, None
+    for k, r in enumerate(episode_steps(spec, place, episode_seed)):
+        n, outcome = k + 1, r["outcome"].name
+        if k not in picks:
+            continue
+        caption, dbg = _caption(r), perception.debug(r["frame"])
+        image = draw_perception(r["frame"], dbg, caption)
+        path = folder / f"step_{r['step']:04d}.png"
+        _, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        write_bytes_atomic(path, png.tobytes())
+        paths.append(str(path))
+        steps.append(int(r["step"]))
+        drawn.append(draw_perception(r["frame"], dbg, caption, scale=0.5))
+    strip_path = folder / "strip.png"
+    _, png = cv2.imencode(".png", cv2.cvtColor(np.hstack(drawn), cv2.COLOR_RGB2BGR))
+    write_bytes_atomic(strip_path, png.tobytes())
+    return {
+        "steps": steps,
+        "outcome": outcome,
+        "episode_steps": n,
+        "frames": paths,
+        "strip": str(strip_path),
+    }
 
 
-def format_demo(res: dict) -> str:
-    """What ``lfe demo`` prints at the end."""
+def _caption(r: dict[str, Any]) -> tuple[str, ...]:
+    """What a strip frame says: the step, the action and what chose it, the perceived features."""
+    f, info = r["info"]["features"], r["info"]
+    action = r["action"].name
+    why = f"state {info['state']}" if info["reason"] == "state" else info["reason"]
+    ball = f"ball size {f.ball_size:.0f} at {f.ball_pos:+.0f}" if f.ball_visible else "no ball"
+    goal = (
+        f"goal size {f.goal_size:.0f} at {f.goal_pos:+.0f}, orient {f.goal_orient:+.2f}"
+        if f.goal_visible
+        else "no goal"
+    )
+    return (f"step {r['step']}: {action} by {why}", ball, goal)
+
+
+def format_demo(res: dict[str, Any]) -> str:
+    """What ``lfe demo`` prints at the end: what was made, measured and where it is."""
+    ds = res["dataset"]
+    v = ds["verified"]
     lines = [
-        f"state map: {res['n_states']} states {res['views']}, {res['search_steps']:,} search "
-        f"steps -> {res['state_map']}"
+        f"dataset: {ds['episodes']} episodes, {ds['frames_written']} frames -> {ds['path']}; "
+        f"verified: {'ok' if v['ok'] else 'PROBLEMS ' + '; '.join(v['problems'])} "
+        f"({v['files_checked']} files checked)"
     ]
-    for kind, r in res["replay"].items():
-        lo, hi = r["ci95"]
+    for name, m in res["maps"].items():
         lines.append(
-            f"vision in the loop, {kind}: {r['successes']}/{r['episodes']} scored = "
-            f"{r['success_rate']:.1%} (95% CI {lo:.1%}-{hi:.1%}); periods: state "
-            f"{r['state_share']:.1%}, hold {r['hold_share']:.1%}, rule {r['fallback_share']:.1%}; "
-            f"failures {r['failure_causes'] or 'none'}"
+            f"{name} map: {m['n_states']} states {m['views']}, {m['search_steps']:,} search "
+            f"steps, {m['source']}"
         )
-    mem = res.get("memory")
-    if mem is not None:
-        lines.append(
-            f"state map over memory ({mem['starts']} starts per level): {mem['n_states']} "
-            f"states {mem['views']}, {mem['search_steps']:,} search steps -> {mem['state_map']}"
-        )
+        for kind, r in m["replay"].items():
+            lo, hi = r["ci95"]
+            lines.append(
+                f"  vision in the loop, {kind}: {r['successes']}/{r['episodes']} scored = "
+                f"{r['success_rate']:.1%} (95% CI {lo:.1%}-{hi:.1%}); failures "
+                f"{r['failure_causes'] or 'none'}"
+            )
+    if "memory" in res["maps"]:
+        mem, plain = res["maps"]["memory"]["replay"], res["maps"]["memoryless"]["replay"]
         lines.append(
             "success with vision in the loop, without / with memory: "
             + "; ".join(
-                f"{kind} {res['replay'][kind]['success_rate']:.1%} / "
-                f"{mem['replay'][kind]['success_rate']:.1%}"
-                for kind in res["replay"]
+                f"{kind} {plain[kind]['success_rate']:.1%} / {mem[kind]['success_rate']:.1%}"
+                for kind in plain
             )
         )
+    s = res["strip"]
     lines.append(
-        f"recording: {res['rrd']} (view with: rerun {res['rrd']}); "
-        f"{res['frames']} PNG frames in {res['frames_dir']}"
+        f"recording: {res['rrd']} (view with: rerun {res['rrd']}); strip of the first episode "
+        f"({s['outcome']} after {s['episode_steps']} steps): {s['strip']} and "
+        f"{len(s['frames'])} frames beside it"
     )
-    if res["table1"] is not None:
-        lines.append(f"Table 1, small scale ({res['table1_path']}):")
-        lines.append(res["table1"]["markdown"])
+    lines.append(f"Table 1 at full scale (committed, {res['headline_source']}):")
+    lines.append(res["headline"])
+    lines.append(REPRODUCE)
     lines.append(f"took {res['seconds']:.0f} s")
     return "\n".join(lines)

@@ -91,6 +91,35 @@ def tree_bytes(root: Path) -> dict[str, bytes]:
     }
 
 
+def group_members(pgid: int) -> set[int]:
+    """Pids of the live (not zombie) processes of the process group ``pgid`` (from /proc)."""
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            found.add(int(stat.parent.name))
+    return found
+
+
+def group_gone(pgid: int, seconds: float = 60.0) -> bool:
+    """Poll until no live process is left in the process group ``pgid`` (True), or give up.
+
+    For subprocesses started with ``start_new_session=True`` (their pid is the group): once it
+    holds, nothing of that run is left to write anything. ``seconds`` only bounds a failure.
+    """
+    import time
+
+    deadline = time.monotonic() + seconds
+    while group_members(pgid):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
 def count_stepped(runner) -> list[int]:
     """Make ``runner.sim.step`` record how many worlds each call steps; the list it fills.
 

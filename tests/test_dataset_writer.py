@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import tree_bytes
+from conftest import group_gone, tree_bytes
 
 from lfe_vision.dataset import OUTCOME_NAMES, SEGMENTATION_LABELS, Dataset, verify_dataset
 from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file
@@ -153,11 +153,11 @@ def test_resume_rerenders_a_damaged_episode(made: Path, tmp_path: Path) -> None:
     frame = out / "episodes/ep_00002/frames/000003.png"
     frame.write_bytes(frame.read_bytes()[:100])
     shutil.rmtree(out / "episodes/ep_00000")
-    log = tmp_path / "log.txt"
-    with open(log, "w") as fh:
-        result = make_dataset(small_recipe(), out, workers=1, resume=True, progress=fh)
+    lines: list[str] = []
+    result = make_dataset(small_recipe(), out, workers=1, resume=True, progress=lines.append)
     assert (result.written, result.skipped) == (2, 1)
-    assert "ep_00002 is damaged; rendering it again" in log.read_text()
+    assert any("ep_00002 is damaged; rendering it again" in line for line in lines)
+    assert lines[-1].startswith("make: 3/3 episodes, ")  # the last line always comes
     assert tree_bytes(out) == tree_bytes(made)
 
 
@@ -262,7 +262,7 @@ def test_ctrl_c_stops_the_workers_and_says_how_to_resume(tmp_path: Path) -> None
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "--resume" in err
-    time.sleep(0.5)  # any orphan would publish within this time; none may exist
+    assert group_gone(proc.pid)  # no worker outlived the run: nothing can publish later
     names = sorted(p.name for p in (out / "episodes").iterdir())
     for name in names:
         assert (out / "episodes" / name / EPISODE_FILE).exists()

@@ -218,16 +218,21 @@ def test_committed_results_record_the_command_and_commit_that_wrote_them():
         assert re.fullmatch(r"[0-9a-f]{40}", prov["commit"]), path
 
 
-def test_learning_curves_are_drawn_from_every_learned_row():
+def test_learning_curves_are_drawn_from_every_learned_row(tmp_path):
     import cv2
+
+    from sim_render.harness.table1 import curves_from_json
 
     table = json.loads((RESULTS / "table1_full.json").read_text())
     drawn = [r["method"] for r in table["rows"] if r.get("curve")]
     assert set(drawn) == {
         "default", "previous", "paper", "split", "gaussian", "lean", "ppo", "dqn",
     }  # fmt: skip
-    img = cv2.imread(str(RESULTS / "learning_curves.png"))
-    assert img is not None and img.shape[:2] == (605, 990)
+    # The committed picture is what the committed JSON draws today, pixel for pixel.
+    drawn_now = curves_from_json(RESULTS / "table1_full.json", tmp_path / "curves.png")
+    committed, again = (cv2.imread(str(p)) for p in (RESULTS / "learning_curves.png", drawn_now))
+    assert committed is not None and again is not None
+    assert committed.shape == again.shape and (committed == again).all()
     assert "results/learning_curves.png" in (ROOT / "docs" / "results.md").read_text()
 
 

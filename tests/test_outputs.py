@@ -85,11 +85,13 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path: Path, kind: str)
         )
         held = json.loads(lock_path(target, kind).read_text())
         assert held["pid"] == proc.pid and held["command"] == command
-        t0 = time.perf_counter()
         with pytest.raises(OutputLockedError) as info:
             with output_lock(target, "lfe other", kind=kind):
                 pytest.fail("took a held lock")
-        assert time.perf_counter() - t0 < 1.0  # refused at once, not waiting
+        # refused while the holder still holds it (the holder never lets go: a waiting
+        # writer would never have returned)
+        assert proc.poll() is None
+        assert json.loads(lock_path(target, kind).read_text())["pid"] == proc.pid
         message = str(info.value)
         assert f"{target} is being written by pid {proc.pid} ({command})" in message
         assert "wait for it or choose another --out" in message
@@ -172,9 +174,7 @@ def test_a_concurrent_resume_is_refused_and_the_first_run_completes(
             assert time.monotonic() < deadline, "the first run never took the lock"
             time.sleep(0.02)
         monkeypatch.setattr(cli, "SUBCOMMANDS", ("dataset",))
-        t0 = time.perf_counter()
         assert cli.main(args) == 2
-        assert time.perf_counter() - t0 < 2.0
         err = capsys.readouterr().err.strip()
         assert first.poll() is None, "the first run ended before the second was refused"
         assert "\n" not in err and err.startswith("lfe dataset: error: ")
@@ -295,16 +295,28 @@ def test_the_cli_turns_an_os_error_into_one_line(monkeypatch, capsys, tmp_path: 
     )
 
 
-def test_build_states_under_a_file_fails_at_once_in_one_line(tmp_path: Path) -> None:
+def test_build_states_under_a_file_fails_at_once_in_one_line(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    from lfe_vision.tools import cli
+
+    from lfe_vision.states.builder import StateSpaceBuilder
+
     blocker = _file(tmp_path / "blocker")
-    t0 = time.perf_counter()
+
+    def no_trials(*args, **kwargs):
+        raise AssertionError("the build started before the output was checked")
+
+    monkeypatch.setattr(StateSpaceBuilder, "fit", no_trials)
+    monkeypatch.setattr(cli, "SUBCOMMANDS", ("build-states",))
+    assert cli.main(["build-states", "--out", str(blocker / "map.json")]) == 2
+    assert f"{blocker} is a file, not a folder" in capsys.readouterr().err
     proc = _lfe(tmp_path, "build-states", "--out", str(blocker / "map.json"))
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 2, err
     assert "Traceback" not in err
     assert err.count("\n") == 1 and err.startswith("lfe build-states: error: cannot write ")
     assert f"{blocker} is a file, not a folder" in err
-    assert time.perf_counter() - t0 < 60  # no trial ran (a build takes minutes)
     assert blocker.read_text() == "x"
 
 
@@ -364,9 +376,12 @@ def test_every_other_writer_is_locked_too(tmp_path, capsys, monkeypatch, argv, t
     holder = _hold(tmp_path, path, "lfe holder", kind)
     try:
         monkeypatch.setattr(cli, "SUBCOMMANDS", (argv[0],))
-        t0 = time.perf_counter()
         assert cli.main([a.format(t=path) for a in argv]) == 2
-        assert time.perf_counter() - t0 < 5.0  # refused before any long work
+        # refused before any work: nothing but the holder's lock was written
+        if kind == "dir":
+            assert [p.name for p in path.iterdir()] == [DIR_LOCK]
+        else:
+            assert not path.exists()
     finally:
         holder.kill()
         holder.wait()

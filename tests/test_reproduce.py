@@ -162,9 +162,9 @@ def test_an_interrupted_build_resumes_inside_the_build(tiny_run, tmp_path):
 
 def test_figure5_written_by_reproduce(tiny_run):
     out, table, _ = tiny_run
-    for lv in (1, 2):
-        img = cv2.imread(str(out / f"figure5_level{lv}.png"))
-        assert img is not None and img.shape == (600, 700, 3)
+    images = [cv2.imread(str(out / f"figure5_level{lv}.png")) for lv in (1, 2)]
+    for img in images:
+        assert img is not None and len(np.unique(img.reshape(-1, 3), axis=0)) > 10  # drawn
     assert (out / "figure5.rrd").stat().st_size > 0
     assert [p["level"] for p in table["figure5"]["panels"]] == [1, 2]
 

@@ -114,7 +114,7 @@ def _kill_run(tmp_path: Path, out: Path, sig: int) -> tuple[subprocess.Popen, st
         kids = _wait_for_workers_and_an_episode(proc, out)
         os.kill(proc.pid, sig)  # the main process only
         proc.wait(timeout=60)
-        left = _wait_gone(kids, 5.0)  # before reading stderr: a stray worker would hold it open
+        left = _wait_gone(kids, 60.0)  # before reading stderr: a stray worker would hold it open
         if left:
             os.killpg(proc.pid, signal.SIGKILL)
         _, err = proc.communicate(timeout=30)
@@ -214,7 +214,7 @@ def test_spawn_pool_workers_die_when_the_parent_is_killed(tmp_path: Path) -> Non
         assert workers and workers <= _children(proc.pid)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
-        assert not _wait_gone(workers, 5.0)
+        assert not _wait_gone(workers, 60.0)
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)

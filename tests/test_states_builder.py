@@ -35,6 +35,23 @@ def default_build(runner):
     return StateSpaceBuilder().fit(runner)
 
 
+def _assert_stop_matches_the_reports(builder) -> None:
+    """The stop reason is what the level reports show: the target met on every view, a last
+    level that added no state before ``max_levels``, or ``max_levels`` levels run."""
+    rep = builder.report_
+    covered = all(
+        v >= builder.coverage_target for v in rep[-1].view_coverage.values()
+    ) and rep[-1].coverage >= builder.coverage_target
+    if covered:
+        expected = "coverage reached"
+    elif not rep[-1].states:
+        expected = "a level added nothing"
+    else:
+        expected = "max_levels"
+        assert len(rep) == builder.max_levels
+    assert builder.stopped_because_ == expected
+
+
 @pytest.mark.slow
 def test_default_build_learns_views_beyond_both_in_sight(runner, default_build):
     """S1 is forward; later levels add states for partial views; no rule drives the map."""
@@ -44,11 +61,7 @@ def test_default_build_learns_views_beyond_both_in_sight(runner, default_build):
     views = smap.view_counts()
     assert views["both"] >= 3 and views["goal"] >= 1 and views["none"] >= 1, views
     assert {r.kind for r in default_build.report_} >= {"visible", "turned"}
-    assert default_build.stopped_because_ in (
-        "coverage reached",
-        "a level added nothing",
-        "max_levels",
-    )
+    _assert_stop_matches_the_reports(default_build)
     assert smap.metadata["stopped_because"] == default_build.stopped_because_
     assert smap.metadata["policy_config"]["fallback"] == "map"  # verified with no rule
     assert set(default_build.view_coverage_) == {"both", "ball", "goal", "none"}
@@ -122,7 +135,8 @@ def test_search_steps_and_report(small_build):
     # only the episodes the new states change: it may cost nothing).
     assert rep[0].coverage_steps > 0
     assert all(r.coverage_steps == 0 for r in rep[1:] if not r.states)
-    assert small_build.stopped_because_ in ("max_levels", "a level added nothing")
+    _assert_stop_matches_the_reports(small_build)
+    assert small_build.stopped_because_ != "coverage reached"  # too small to cover the views
     assert small_build.state_map_.metadata["search_steps"] == small_build.search_steps_
 
 

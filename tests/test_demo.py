@@ -19,6 +19,8 @@ def demo(tmp_path_factory):
     from sim_render.harness.demo import run_demo
 
     out = tmp_path_factory.mktemp("demo") / "demo"
+    (out / "dataset").mkdir(parents=True)
+    (out / "dataset" / "dataset.json").write_text("{}")  # an earlier run's: made anew
     lines: list[str] = []
     res = run_demo(
         out, episodes=1, record=1, dataset_episodes=1, dataset_frames=6, say=lines.append
@@ -143,3 +145,28 @@ def test_draw_perception_marks_the_ball_and_the_poles_and_nothing_else():
     assert text[:30, :120].sum() > 30 and not text[30:, :].any() and not text[:, 120:].any()
     half = draw_perception(frame, dbg, scale=0.5)
     assert half.shape == (frame.shape[0] // 2, frame.shape[1] // 2, 3)
+
+
+@pytest.mark.slow
+def test_with_build_the_demo_drives_with_the_map_it_built(tmp_path):
+    from lfe_vision.states.statemap import StateMap
+    from sim_render.harness.demo import format_demo, run_demo
+
+    res = run_demo(
+        tmp_path / "demo",
+        build=True,
+        starts=8,
+        levels=1,
+        memory=False,
+        episodes=1,
+        record=1,
+        dataset_episodes=1,
+        dataset_frames=4,
+        say=lambda s: None,
+    )
+    m = res["maps"]["memoryless"]
+    assert m["state_map"] == str(tmp_path / "demo" / "state_map_memoryless.json")
+    built = StateMap.load(m["state_map"])
+    assert built.metadata["builder"]["starts_per_level"] == 8 and len(built) == m["n_states"]
+    assert "built here (8 starts per level)" in format_demo(res)
+    assert "memory" not in res["maps"] and "without / with memory" not in format_demo(res)

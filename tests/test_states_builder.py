@@ -68,6 +68,17 @@ def test_default_build_learns_views_beyond_both_in_sight(runner, default_build):
 
 
 @pytest.mark.slow
+def test_the_committed_default_map_is_what_the_defaults_build(default_build):
+    """``datasets/maps/default.json`` (what ``lfe demo`` drives with) is this build's map."""
+    from sim_render.harness.demo import COMMITTED
+
+    committed = StateMap.load(COMMITTED["memoryless"]).to_dict()
+    built = default_build.state_map_.to_dict()
+    assert committed["states"] == built["states"]
+    assert committed["metadata"]["search_steps"] == default_build.search_steps_
+
+
+@pytest.mark.slow
 def test_closed_loop_coverage_predicts_held_out_success(default_build):
     """Independent truth: the plain evaluation loop (no rule) on 300 other placements."""
     cfg = SceneConfig()

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -136,6 +137,7 @@ def run_demo(
         }
 
     header(f"making a rendered dataset ({dataset_episodes} episodes) and verifying it")
+    shutil.rmtree(out / "dataset", ignore_errors=True)  # an earlier demo's: made anew
     made = make_dataset(
         demo_recipe(
             Path(maps["memoryless"]["state_map"]), episodes=dataset_episodes, frames=dataset_frames

@@ -87,8 +87,8 @@ def draw_perception(
     """A copy of the RGB ``frame`` with the perception drawn on it.
 
     The ball's fitted silhouette in cyan and the goal poles' axes in magenta, then the image
-    resized by ``scale``, then ``caption`` lines in white on black at the top left (so that
-    text stays legible on a small copy).
+    resized by ``scale``, then ``caption`` lines in white on a darkened box at the top left (so
+    that text stays legible on a small copy).
     """
     import cv2
 
@@ -105,10 +105,13 @@ def draw_perception(
         h, w = out.shape[:2]
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
         out = cv2.resize(out, size, interpolation=cv2.INTER_AREA)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    if caption:
+        width = max(cv2.getTextSize(t, font, 0.4, 1)[0][0] for t in caption)
+        box = out[: 6 + 16 * len(caption), : min(out.shape[1], width + 10)]
+        box[:] = box // 3  # darkened under the text, so it reads on any background
     for k, text in enumerate(caption):
-        org = (5, 16 + 16 * k)
-        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(out, text, (5, 15 + 16 * k), font, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
     return out
 
 

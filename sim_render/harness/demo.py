@@ -68,7 +68,7 @@ def demo_recipe(state_map: Path, *, episodes: int, frames: int) -> Any:
 def run_demo(
     out: Path,
     *,
-    episodes: int = 16,
+    episodes: int = 12,
     record: int = 2,
     dataset_episodes: int = 2,
     dataset_frames: int = 40,

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_tools.cli.arguments import (
@@ -36,6 +35,7 @@ from lfe_tools.cli.arguments import (
     positive_probability,
 )
 from lfe_tools.training.build import PARAMS, build, format_build, parse_difficulty
+from lfe_vision.progress import cli_progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -132,7 +132,7 @@ def main(args: argparse.Namespace) -> int:
         policy=args.policy,
         perception=args.perception,
         noise_from=args.noise_from,
-        progress=lambda line: print(line, file=sys.stderr, flush=True),
+        progress=cli_progress(),
         resume=args.resume,
         **{k: getattr(args, k) for k in PARAMS},
     )

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_tools.cli.arguments import (
@@ -34,6 +33,7 @@ from lfe_tools.cli.arguments import (
 )
 from lfe_tools.training.qlearn import FULL_STEPS, format_qlearn, run_qlearn
 from lfe_vision.jsonfile import json_default
+from lfe_vision.progress import cli_progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -95,7 +95,7 @@ def main(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         test_episodes=args.test_episodes,
         threads=args.threads,
-        progress=lambda line: print(line, file=sys.stderr, flush=True),
+        progress=cli_progress(),
     )
     print(format_qlearn(report))
     if args.json:

@@ -28,13 +28,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_tools.cli.arguments import default_of, nonnegative_int, positive_int
 from lfe_tools.rollouts.replay import format_replay, replay
 from lfe_tools.running.execution import BACKENDS, make_backend
 from lfe_vision.jsonfile import json_default
+from lfe_vision.progress import cli_progress
 from sim_render.presets import PRESET_NAMES
 
 
@@ -99,9 +99,7 @@ def main(args: argparse.Namespace) -> int:
         policy_config=args.policy,
         workers=args.workers,
         backend=make_backend(args.backend, args.address, args.workers),
-        progress=lambda done, total: print(
-            f"  {done}/{total} episodes", file=sys.stderr, flush=True
-        ),
+        progress=cli_progress(),
         rrd=args.rrd,
         record=args.record,
     )

@@ -55,7 +55,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_tools.cli.arguments import default_of, positive_int
@@ -63,6 +62,7 @@ from lfe_tools.experiments.reproduce import SCALES, reproduce
 from lfe_tools.experiments.table1 import curves_from_json, markdown_from_json
 from lfe_tools.running.execution import BACKENDS, make_backend
 from lfe_vision.jsonfile import json_default
+from lfe_vision.progress import cli_progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -127,7 +127,7 @@ def main(args: argparse.Namespace) -> int:
         restart=args.restart,
         peers=False if args.no_peers else None,
         peers_from=args.peers_from,
-        say=lambda s: print(s, file=sys.stderr, flush=True),
+        say=cli_progress(),
     )
     print(table["markdown"])
     print(

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from lfe_tools.cli.arguments import default_of, nonnegative_int, positive_int
@@ -43,6 +42,7 @@ from lfe_tools.experiments.robustness import (
 from lfe_tools.rollouts.disturbances import SWEEPS
 from lfe_tools.running.execution import BACKENDS, make_backend
 from lfe_vision.jsonfile import json_default
+from lfe_vision.progress import cli_progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -131,7 +131,7 @@ def main(args: argparse.Namespace) -> int:
         quick=args.quick,
         variants=args.variants,
         base_only=args.base_only,
-        progress=lambda line: print(line, file=sys.stderr, flush=True),
+        progress=cli_progress(),
     )
     if args.json:
         print(json.dumps(report, indent=2, default=json_default))

@@ -46,6 +46,7 @@ from lfe_vision.checkpoint import RunCache
 from lfe_vision.errors import ConfigError
 from lfe_vision.jsonfile import read_json, write_bytes_atomic
 from lfe_vision.policies import load_policy_dict
+from lfe_vision.progress import Progress
 
 #: Rows made in the driver: no learning of their own (an empty map, another row's map).
 DRIVER_ROWS = ("rule", "default_rule")
@@ -186,7 +187,7 @@ def run_steps(
     methods: Sequence[str],
     scale: Scale,
     out: Path,
-    say: Callable[[str], None],
+    say: Progress,
     backend: Backend,
     steps: RowSteps,
     *,

@@ -6,7 +6,7 @@ import pytest
 from lfe_vision.tools.cli import main as lfe
 
 from lfe_vision.perception.config import HsvRange, PerceptionConfig
-from lfe_vision.perception.tuning import fit_hsv_range
+from lfe_vision.perception.tuning import detection_loss, fit_hsv_range
 from lfe_vision.perception.viz import ENTITIES
 
 
@@ -97,3 +97,75 @@ def test_bench_perception_json():
     assert result["speed_ratio"] > 1.0
     for name in ("ball_size", "goal_pos"):
         assert result["errors"][name]["median"] < result["baseline_errors"][name]["median"]
+
+
+@pytest.mark.slow
+def test_the_tuned_config_beats_the_default_on_held_out_randomized_frames(tmp_path):
+    """Tuned on randomized frames of one seed, scored on frames of another seed."""
+    from lfe_vision.perception import Perception
+    from lfe_vision.perception.tuning import detection_loss
+    from sim_render.frameset import render_frameset
+    from sim_render.harness.perception_conditions import condition_report
+    from sim_render.harness.tune import tune
+
+    result = tune(out=tmp_path / "tuned.json", frames=60, seed=1, appearance="randomized")
+    tuned = PerceptionConfig.load(result["config"])
+    held = render_frameset(60, seed=4242, preset="randomized", segmentation=False)
+    scores = {}
+    for who, cfg in (("default", PerceptionConfig()), ("tuned", tuned)):
+        vectors = np.array([Perception(cfg).measure(f).vector() for f in held.frames])
+        scores[who] = (detection_loss(vectors, held.truth), condition_report(vectors, held))
+    (loss_d, rep_d), (loss_t, rep_t) = scores["default"], scores["tuned"]
+    assert loss_t < loss_d
+    assert rep_t["goal_false"]["rate"] < rep_d["goal_false"]["rate"]
+    assert rep_t["goal_recall"]["rate"] >= rep_d["goal_recall"]["rate"]
+
+
+def test_detection_loss_counts_false_and_missed_detections():
+    nan = float("nan")
+    truth = np.array([[10, 0, 5, 0, 0], [nan, nan, 5, 0, 0], [nan, nan, nan, nan, nan]])
+    right = truth.copy()
+    assert detection_loss(right, truth) == 0.0
+    wrong = np.array([[nan, nan, 5, 0, 0], [12, 1, nan, nan, nan], [nan, nan, nan, nan, nan]])
+    # ball: missed on 1 of 1 frame with it, false on 1 of 2 without; goal: missed 1 of 2
+    assert detection_loss(wrong, truth) == pytest.approx(1.0 + 0.5 + 0.5)
+
+
+def test_shape_checks_drop_a_squat_blue_blob_but_keep_the_goal():
+    """A goal-coloured box on the floor is no pole or crossbar once the checks are on."""
+    from lfe_vision.perception import Perception
+    from sim_render.frameset import render_frameset
+
+    fs = render_frameset(1, seed=2, mix={"visible": 1.0}, segmentation=False, appearance=False)
+    frame = fs.frames[0].copy()
+    blob = frame.copy()
+    blob[:] = (90, 140, 60)  # grass-like, no goal
+    blob[300:360, 200:290] = (12, 20, 110)  # a dark blue box, 90 x 60 px
+    plain, checked = (
+        Perception(),
+        Perception(PerceptionConfig(min_pole_aspect=3, min_crossbar_aspect=3)),
+    )
+    assert plain.measure(blob).goal_visible  # today's default takes it for a goal
+    assert not checked.measure(blob).goal_visible
+    assert checked.measure(frame).goal_visible and fs.goal_visible[0]
+    np.testing.assert_allclose(checked.measure(frame).vector(), plain.measure(frame).vector())
+
+
+def test_tune_refuses_to_tune_on_the_held_out_seed(tmp_path, capsys):
+    from sim_render.harness.bench_perception import PRESET_SEED
+
+    code = lfe(
+        [
+            "tune",
+            "--seed",
+            str(PRESET_SEED),
+            "--held-out",
+            "studio",
+            "--out",
+            str(tmp_path / "p.json"),
+        ]
+    )
+    assert code != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "held-out" in err[0]
+    assert not (tmp_path / "p.json").exists()

@@ -14,6 +14,7 @@ Examples::
     lfe tune --frames 300 --seed 1 --out out/perception.json --rrd out/tune.rrd
     lfe tune --config my.json --out out/tuned.json --json
     lfe tune --dataset datasets/reference/reference_clean --out out/perception.json
+    lfe tune --appearance randomized --held-out all --out out/tuned.json --report out/tune.json
 """
 
 from __future__ import annotations
@@ -56,6 +57,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="tune on up to --frames frames of a dataset with segmentation instead",
     )
     p.add_argument(
+        "--appearance",
+        help="appearance preset of the rendered tuning frames (e.g. randomized)",
+    )
+    p.add_argument(
+        "--held-out",
+        metavar="PRESET",
+        help="also score the starting and the tuned config on this preset's (or all) "
+        "held-out frames",
+    )
+    p.add_argument(
+        "--held-out-frames",
+        type=positive_int,
+        default=default_of(tune, "held_out_frames"),
+        help="held-out frames per preset (default %(default)s)",
+    )
+    p.add_argument("--report", type=Path, help="also write the result as JSON to this file")
+    p.add_argument(
         "--json", action="store_true", help="print the result as JSON instead of a table"
     )
     p.set_defaults(func=main)
@@ -70,6 +88,10 @@ def main(args: argparse.Namespace) -> int:
         config=args.config,
         rrd=args.rrd,
         dataset=args.dataset,
+        appearance=args.appearance,
+        held_out=args.held_out,
+        held_out_frames=args.held_out_frames,
+        report=args.report,
     )
     print(json.dumps(result, indent=2, sort_keys=True) if args.json else format_result(result))
     return 0

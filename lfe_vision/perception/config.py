@@ -197,6 +197,11 @@ class PerceptionConfig:
             pole cannot tell.
         fit_trim_px: edge points further than this from the first ball fit are dropped before
             the final fit (other red things touching the ball).
+        min_pole_aspect: a pole whole in the image (not cut by a border) is visible only when
+            it is at least this many widths tall (a pole is about ``pole_aspect``; a blue bag or
+            robot is 1-3); 0 turns the check off.
+        min_crossbar_aspect: the crossbar is visible only when its visible length is at least
+            this many times its thickness (a blue box is about 2); 0 turns the check off.
         max_components: at most this many colour blobs (largest first) are examined per frame.
         smoothing: optional Kalman smoothing (off by default).
     """
@@ -213,6 +218,8 @@ class PerceptionConfig:
     pole_run_ratio: float = 2.0
     pole_aspect: float = 6.75
     fit_trim_px: float = 3.0
+    min_pole_aspect: float = 0.0
+    min_crossbar_aspect: float = 0.0
     max_components: int = 8
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
 
@@ -228,7 +235,14 @@ class PerceptionConfig:
             raise ConfigError(f"grid_step must be 1, 2, 4 or 8, got {self.grid_step!r}")
         if self.focal_px is not None and (not _is_number(self.focal_px) or self.focal_px <= 0):
             raise ConfigError(f"focal_px must be a positive number or None, got {self.focal_px!r}")
-        for name in ("min_ball_area", "min_pole_height", "min_crossbar_length", "fit_trim_px"):
+        for name in (
+            "min_ball_area",
+            "min_pole_height",
+            "min_crossbar_length",
+            "fit_trim_px",
+            "min_pole_aspect",
+            "min_crossbar_aspect",
+        ):
             value = getattr(self, name)
             if not _is_number(value) or value < 0:
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")

@@ -329,6 +329,8 @@ def _measure_pole(
             # about pole_aspect times as tall as it is wide.
             y_top = max(y_bot - pole_aspect(x0 + k * y_bot - 0.5 * W, ctx.config) * wexp, 0.0)
     y_mid = 0.5 * (y_top + y_bot)
+    # Whole in the image (not cut by a border): its shape can be checked against a pole's.
+    whole = border == 0 and y_top > 0.0 and y_bot < H - 1
     u = x0 + k * y_mid - 0.5 * W
     top, bottom = 0.5 * H - y_top, 0.5 * H - y_bot
     fill = _pole_fill(ctx, x0, k, y_top, y_bot, wexp) if math.isfinite(u) else NAN
@@ -339,6 +341,7 @@ def _measure_pole(
         and top - bottom >= max(ctx.config.min_pole_height, 1.5 * wexp)
         and abs(u) <= 0.5 * W
         and fill >= MIN_GOAL_FILL
+        and (not whole or top - bottom >= ctx.config.min_pole_aspect * wexp)
     )
     return PoleMeasurement(x0, k, y_top, y_bot, wexp, border, float(u), top, bottom, visible, fill)
 
@@ -427,7 +430,12 @@ def _measure_crossbar(
     mid_line = 0.5 * (top_line[0] + bottom_line[0]) + 0.5 * (top_line[1] + bottom_line[1]) * xs
     mid = np.floor(np.clip(mid_line, 0, H - 1)).astype(np.intp)
     fill = float(np.count_nonzero(ctx.inside(mid, xc))) / n
-    visible = bool(x_max - x_min >= ctx.config.min_crossbar_length and fill >= MIN_GOAL_FILL)
+    thickness = float(np.median(y_bot - y_top))
+    visible = bool(
+        x_max - x_min >= ctx.config.min_crossbar_length
+        and fill >= MIN_GOAL_FILL
+        and x_max - x_min >= ctx.config.min_crossbar_aspect * thickness
+    )
     return CrossbarMeasurement(
         visible,
         x_min,

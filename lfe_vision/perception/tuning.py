@@ -13,12 +13,19 @@ For one object, with its pixels ``O`` and all other pixels ``B`` in 8-bit HSV:
    at 255.
 
 No label means the object was never in view: its box is left as it was.
+
+The goal's shape checks (``min_pole_aspect``, ``min_crossbar_aspect``: blue bags and robots are
+not poles or a crossbar) and the choice between the starting and the fitted colour boxes are
+then picked by ``fit_config``: every candidate of a small grid is run on the labelled frames and
+the one with the fewest detection mistakes (``detection_loss``) wins, the earlier candidate
+(fitted colours, less strict checks) on ties.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import replace
 
 import cv2
@@ -126,4 +133,73 @@ def fit_colours(
     return replace(config, **boxes)
 
 
-__all__ = ["fit_colours", "fit_hsv_range", "labelled_pixels"]
+#: Candidate ``min_pole_aspect`` and ``min_crossbar_aspect`` values of ``fit_config`` (0: off).
+POLE_ASPECTS = (0.0, 2.5, 3.0, 3.5, 4.0)
+CROSSBAR_ASPECTS = (0.0, 2.0, 3.0, 4.0, 6.0)
+
+
+def detection_loss(perceived: np.ndarray, truth: np.ndarray) -> float:
+    """Detection mistakes of perceived feature vectors (N, 5) against the true ones (N, 5).
+
+    The sum over ball and goal of the share of frames without the object where it is perceived
+    and the share of frames with it where it is not (visible = finite size / position).
+    """
+    p, t = np.asarray(perceived, dtype=np.float64), np.asarray(truth, dtype=np.float64)
+    loss = 0.0
+    for k in (0, 2):  # ball size, goal position: finite exactly when visible
+        seen, there = np.isfinite(p[:, k]), np.isfinite(t[:, k])
+        if (~there).any():
+            loss += float(seen[~there].mean())
+        if there.any():
+            loss += float((~seen[there]).mean())
+    return loss
+
+
+def fit_config(
+    frames: Sequence[np.ndarray],
+    labels: Sequence[np.ndarray],
+    truth: np.ndarray,
+    config: PerceptionConfig | None = None,
+    *,
+    pole_aspects: Sequence[float] = POLE_ASPECTS,
+    crossbar_aspects: Sequence[float] = CROSSBAR_ASPECTS,
+) -> tuple[PerceptionConfig, list[dict[str, float | bool]]]:
+    """The config with the fewest detection mistakes on labelled frames, and every score.
+
+    Candidates: the fitted colour boxes (``fit_colours``) or ``config``'s own, times every pair
+    of ``pole_aspects`` and ``crossbar_aspects``; each is run on ``frames`` and scored by
+    ``detection_loss`` against ``truth`` (N, 5); the first best wins (fitted colours and the
+    checks off first). Returns the best and one row per candidate.
+    """
+    from lfe_vision.perception.pipeline import Perception
+
+    config = config or PerceptionConfig()
+    fitted = fit_colours(frames, labels, config)
+    best, best_loss, scores = config, math.inf, []
+    for colours, pole, bar in itertools.product((True, False), pole_aspects, crossbar_aspects):
+        base = fitted if colours else config
+        cand = replace(base, min_pole_aspect=float(pole), min_crossbar_aspect=float(bar))
+        perception = Perception(cand)
+        loss = detection_loss(np.array([perception.measure(f).vector() for f in frames]), truth)
+        scores.append(
+            {
+                "fitted_colours": colours,
+                "min_pole_aspect": pole,
+                "min_crossbar_aspect": bar,
+                "loss": loss,
+            }
+        )
+        if loss < best_loss:
+            best, best_loss = cand, loss
+    return best, scores
+
+
+__all__ = [
+    "CROSSBAR_ASPECTS",
+    "POLE_ASPECTS",
+    "detection_loss",
+    "fit_colours",
+    "fit_config",
+    "fit_hsv_range",
+    "labelled_pixels",
+]

@@ -153,12 +153,47 @@ def presets_markdown(record: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def tuned_markdown(record: dict[str, Any]) -> str:
+    """The default and the tuned config on each preset's held-out frames (``lfe tune`` JSON)."""
+    from sim_render.presets import PRESET_NAMES
+
+    rank = {name: i for i, name in enumerate(PRESET_NAMES)}
+    held = dict(sorted(record["held_out"].items(), key=lambda kv: rank.get(kv[0], len(rank))))
+    lines = [
+        f"Tuned on {record['frames']} `{record.get('appearance', 'dataset')}` frames (seed "
+        f"{record['seed']}): min_pole_aspect {record['min_pole_aspect']:g}, "
+        f"min_crossbar_aspect {record['min_crossbar_aspect']:g}, ball_hsv "
+        f"{_hsv(record['ball_hsv'])}, goal_hsv {_hsv(record['goal_hsv'])}. Scored on "
+        f"{record['held_out_frames']} held-out frames per preset (seed "
+        f"{record['held_out_seed']}); rates with the number of frames they count in brackets.",
+        "",
+        "| preset | config | ball recall | ball false | goal recall | goal false | "
+        "ball centre p95 | ball size p95 | centre p95, < half | goal pos p95 |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, rec in held.items():
+        for who in ("default", "tuned"):
+            r = rec[who]
+            lines.append(
+                f"| {name} | {who} | {_pct(r['ball_recall'])} | {_pct(r['ball_false'])} | "
+                f"{_pct(r['goal_recall'])} | {_pct(r['goal_false'])} | "
+                f"{_px(r['ball_centre_p95'])} | {_px(r['ball_size_p95'])} | "
+                f"{_px(r['ball_centre_p95_cut'])} | {_px(r['goal_pos_p95'])} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _hsv(box: dict[str, int]) -> str:
+    return f"h {box['h_lo']}-{box['h_hi']}, s >= {box['s_min']}, v >= {box['v_min']}"
+
+
 __all__ = [
     "MIN_RECALL_DIAMETER_PX",
     "ball_fraction",
     "both_poles",
     "condition_report",
     "presets_markdown",
+    "tuned_markdown",
 ]
 
 

@@ -1,12 +1,17 @@
-"""Fit the perception's colour boxes to rendered (or dataset) frames (``lfe tune``).
+"""Fit a perception config to rendered (or dataset) frames (``lfe tune``).
 
-Renders a seeded frame set (``sim_render.frameset``) or reads one from a dataset, fits the
-ball and goal HSV boxes (``lfe_vision.perception.tuning``), writes the tuned config, measures
-the per-feature error before and after, and optionally writes a Rerun recording.
+Renders a seeded frame set (``sim_render.frameset``, optionally of an appearance preset) or
+reads one from a dataset, fits the ball and goal HSV boxes and picks the goal's shape checks
+(``lfe_vision.perception.tuning.fit_config``), writes the tuned config, measures the per-feature
+error before and after, and optionally writes a Rerun recording. With ``held_out`` it also
+scores the starting and the tuned config on each preset's held-out frames (seed
+``bench_perception.PRESET_SEED``, never used to tune) by condition
+(``perception_conditions.condition_report``).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +55,7 @@ def write_rrd(path: Path, frameset: Any, perception: Any) -> Path:
     return path
 
 
-@locks_outputs(out="file", rrd="file")
+@locks_outputs(out="file", rrd="file", report="file")
 def tune(
     *,
     out: Path,
@@ -59,23 +64,46 @@ def tune(
     config: Path | None = None,
     rrd: Path | None = None,
     dataset: Path | None = None,
+    appearance: str | None = None,
+    held_out: str | None = None,
+    held_out_frames: int = 300,
+    report: Path | None = None,
 ) -> dict[str, Any]:
-    """Render, fit, evaluate, write; returns what it wrote and the before/after errors."""
+    """Render, fit, evaluate, write; returns what it wrote and the before/after errors.
+
+    ``appearance``: the preset of the rendered tuning frames (default: the frame set's mild
+    randomisation on ``studio``); ``held_out``: a preset name or ``all``, whose held-out frames
+    (``held_out_frames`` each) score the starting and the tuned config; ``report``: also write
+    the result, with provenance, as JSON there.
+    """
     from lfe_vision.errors import ConfigError
     from lfe_vision.perception import Perception, PerceptionConfig
-    from lfe_vision.perception.tuning import fit_colours
+    from lfe_vision.perception.tuning import fit_config
     from sim_render.frameset import render_frameset
+    from sim_render.harness.bench_perception import PRESET_SEED
+    from sim_render.presets import PRESET_NAMES
+    from sim_render.presets import preset as resolve_preset
 
     if frames < 1:
         raise ConfigError(f"--frames must be >= 1, got {frames}")
+    if held_out_frames < 1:
+        raise ConfigError(f"--held-out-frames must be >= 1, got {held_out_frames}")
+    if dataset is not None and appearance is not None:
+        raise ConfigError("--appearance renders the tuning frames: it cannot go with --dataset")
+    look = resolve_preset(appearance).name if appearance is not None else None
+    presets = None
+    if held_out is not None:
+        if dataset is None and seed == PRESET_SEED:
+            raise ConfigError(f"--seed {seed} is the held-out frames' seed: tune on another one")
+        presets = list(PRESET_NAMES) if held_out == "all" else [resolve_preset(held_out).name]
     start = PerceptionConfig.load(config) if config else PerceptionConfig()
     if dataset is not None:
         from lfe_vision.dataset import Dataset, load_arrays
 
         fs = load_arrays(Dataset.open(dataset), frames=frames, segmentation=True)
     else:
-        fs = render_frameset(frames, seed=seed)
-    tuned = fit_colours(fs.frames, fs.segmentation, start)
+        fs = render_frameset(frames, seed=seed, preset=look)
+    tuned, scores = fit_config(fs.frames, fs.segmentation, fs.truth, start)
     before = _evaluate(Perception(start), fs.frames, fs.truth)
     after = _evaluate(Perception(tuned), fs.frames, fs.truth)
     written = tuned.save(out)
@@ -83,16 +111,52 @@ def tune(
         "config": str(written),
         "frames": len(fs.frames),
         "seed": fs.seed,
+        "appearance": look or "studio",
         "ball_hsv": tuned.to_dict()["ball_hsv"],
         "goal_hsv": tuned.to_dict()["goal_hsv"],
+        "min_pole_aspect": tuned.min_pole_aspect,
+        "min_crossbar_aspect": tuned.min_crossbar_aspect,
+        "candidates": scores,
         "before": before,
         "after": after,
     }
     if dataset is not None:
         result["dataset"] = str(dataset)
+        del result["appearance"]
+    if presets is not None:
+        result["held_out"] = held_out_report(start, tuned, presets, held_out_frames, PRESET_SEED)
+        result["held_out_seed"] = PRESET_SEED
+        result["held_out_frames"] = held_out_frames
     if rrd is not None:
         result["rrd"] = str(write_rrd(rrd, fs, Perception(tuned)))
+    if report is not None:
+        from lfe_vision.jsonfile import write_text_atomic
+        from sim_render.harness.provenance import provenance
+
+        result["provenance"] = provenance()
+        result["report"] = str(report)
+        write_text_atomic(report, json.dumps(result, indent=2, sort_keys=True) + "\n")
     return result
+
+
+def held_out_report(
+    start: Any, tuned: Any, presets: list[str], n: int, seed: int
+) -> dict[str, dict[str, Any]]:
+    """Per preset, the condition tables of the starting and the tuned config on ``n`` frames."""
+    from lfe_vision.perception import Perception
+    from sim_render.frameset import render_frameset
+    from sim_render.harness.perception_conditions import condition_report
+
+    out = {}
+    for name in presets:
+        fs = render_frameset(n, seed=seed, segmentation=False, preset=name)
+        out[name] = {
+            who: condition_report(
+                np.array([Perception(cfg).measure(f).vector() for f in fs.frames]), fs
+            )
+            for who, cfg in (("default", start), ("tuned", tuned))
+        }
+    return out
 
 
 def format_result(result: dict[str, Any]) -> str:
@@ -100,9 +164,12 @@ def format_result(result: dict[str, Any]) -> str:
     from lfe_vision.perception.evaluate import format_table
 
     lines = [
-        f"tuned on {result['frames']} rendered frames (seed {result['seed']})",
+        f"tuned on {result['frames']} frames (seed {result['seed']}"
+        + (f", {result['appearance']})" if "appearance" in result else ")"),
         f"ball_hsv {result['ball_hsv']}",
         f"goal_hsv {result['goal_hsv']}",
+        f"min_pole_aspect {result['min_pole_aspect']:g}, "
+        f"min_crossbar_aspect {result['min_crossbar_aspect']:g}",
         "",
         format_table({"before": result["before"]["errors"], "after": result["after"]["errors"]}),
         "",
@@ -112,6 +179,10 @@ def format_result(result: dict[str, Any]) -> str:
         + ", ".join(f"{result['after']['visibility'][k]:.4f}" for k in ("ball", "goal", "both")),
         f"wrote {result['config']}",
     ]
+    if "held_out" in result:
+        from sim_render.harness.perception_conditions import tuned_markdown
+
+        lines += ["", tuned_markdown(result).rstrip()]
     if "rrd" in result:
         lines.append(f"wrote {result['rrd']} (open it with: rerun {result['rrd']})")
     return "\n".join(lines)

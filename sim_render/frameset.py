@@ -14,7 +14,8 @@ frames of a mix of placement kinds (the fractions are ``DEFAULT_MIX``):
   image and the poles are often out of view.
 
 Each frame gets a mild appearance randomisation (``Appearance.sample``: light +-20 %, every colour
-channel +-10 %, Gaussian pixel noise of 2 grey levels) unless ``appearance=False``. The same
+channel +-10 %, Gaussian pixel noise of 2 grey levels) unless ``appearance=False``. Frames are
+stills: a preset's camera model applies without motion blur (``sim_render.sensor``). The same
 ``seed`` gives the same frames, bit for bit.
 
 Example::
@@ -236,7 +237,7 @@ def iter_frames(
             features = sim.reset(placement)
             geometry = sim.camera.compute(sim.robot.copy(), sim.ball.copy())
             frame = add_pixel_noise(renderer.render(sim.data), look.noise_sigma, rng)
-            frame = episode.sensor.apply(frame, look_rng)
+            frame = episode.sensor.apply(frame, look_rng)  # a still: no motion blur
             seg = renderer.segmentation(sim.data) if segmentation else None
             yield EvalFrame(frame, seg, features, geometry, placement, kind, look, episode.record)
     finally:

@@ -24,7 +24,8 @@ Presets (``preset(name)``, ``PRESET_NAMES``):
 - ``randomized``: every factor drawn per episode from the ranges in ``RANDOM_RANGES``
   (robosuite's DomainRandomizationWrapper style): floor texture, light direction, colour
   temperature, intensity, shadows, ambient, distractor positions, camera pose and fovy, and the
-  camera model's exposure, noise, vignetting, white balance and JPEG quality.
+  camera model's exposure, noise, vignetting, white balance and JPEG quality, and the
+  shutter time that gives motion blur while the robot turns (``sim_render.sensor``).
 
 Ground truth stays exact under every preset: features come from the geometry of the (jittered)
 camera, and segmentation from the renderer, with distractors as their own label
@@ -171,6 +172,8 @@ RANDOM_RANGES: dict[str, Any] = {
     "camera_height_m": 0.01,  # +-
     "camera_fovy_deg": 1.0,  # +-
     "exposure": (0.7, 1.4),
+    # The shutter is open longer the more exposure is needed (2.8-5.6 ms): motion blur.
+    "shutter_ms_per_exposure": 4.0,
     "read_noise": (0.0, 4.0),
     "shot_noise_gain": (0.0, 1.0),
     "vignetting": (0.0, 0.35),

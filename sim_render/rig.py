@@ -198,8 +198,10 @@ def _random_sensor(rng: np.random.Generator) -> SensorModel:
     r = RANDOM_RANGES
     wb = r["white_balance"]
     q = int(rng.integers(r["jpeg_quality"][0], r["jpeg_quality"][1] + 1))
+    exposure = float(rng.uniform(*r["exposure"]))
     return SensorModel(
-        exposure=float(rng.uniform(*r["exposure"])),
+        exposure=exposure,
+        shutter_ms=r["shutter_ms_per_exposure"] * exposure,
         white_balance=(float(1 + rng.uniform(-wb, wb)), 1.0, float(1 + rng.uniform(-wb, wb))),
         vignetting=float(rng.uniform(*r["vignetting"])),
         shot_noise_gain=float(rng.uniform(*r["shot_noise_gain"])),

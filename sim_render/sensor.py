@@ -1,11 +1,21 @@
-"""The camera model applied to a rendered frame: exposure, white balance, vignetting, noise, JPEG.
+"""The camera model applied to a rendered frame: motion blur, exposure, colour, noise, JPEG.
 
-MuJoCo renders an ideal image; a real camera scales it by exposure and gain, tints it by its
-white balance, darkens the corners (vignetting), adds signal-dependent noise and compresses it.
-``SensorModel.apply`` does this in that order on a uint8 RGB frame, drawing the noise from a
-seeded generator (same seed, same bytes). The noise is Poisson-Gaussian: a pixel of value ``s``
+MuJoCo renders an ideal image; a real camera smears it along the image's motion while the
+shutter is open, scales it by exposure and gain, tints it by its white balance, darkens the
+corners (vignetting), adds signal-dependent noise and compresses it. ``SensorModel.apply`` does
+this in that order on a uint8 RGB frame, drawing the noise from a seeded generator (same seed,
+same bytes). The noise is Poisson-Gaussian: a pixel of value ``s``
 (grey levels, after exposure) becomes ``gain * Poisson(s / gain) + Normal(0, read_noise)``, so
 its variance is ``gain * s + read_noise^2``: shot noise grows with the signal, read noise does not.
+
+Motion blur comes from the robot's own turning: with yaw rate ``w`` the image moves sideways at
+about ``focal_px * w`` px/s (``SoccerSim.image_speed``), so over a shutter of ``shutter_ms``
+every pixel is the mean of a horizontal segment of that length, centred on it (a box kernel,
+fractional ends).
+The frame is rendered at the pose of the middle of the exposure, so the ground truth of that
+pose stays exact for the blurred frame. Driving straight is not blurred: its image motion is
+radial and small (a point 1 m ahead at the image border moves under 1 px in 5.6 ms at 0.5 m/s,
+against about 8 px for turning on the spot). A still robot's frame is not blurred at all.
 
 The default model is the identity and draws nothing, so frames of the studio look are unchanged.
 There is no lens distortion on purpose: the features are defined for a pinhole camera and the
@@ -32,8 +42,11 @@ class SensorModel:
     shot_noise_gain: float = 0.0  # grey levels per photo-electron (0: no shot noise)
     read_noise: float = 0.0  # sigma of the signal-independent noise, grey levels
     jpeg_quality: int | None = None  # JPEG round trip at this quality (None: none)
+    shutter_ms: float = 0.0  # exposure time: with the image's speed, the motion blur's length
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.shutter_ms <= 100.0:
+            raise ConfigError(f"shutter_ms must be in [0, 100], got {self.shutter_ms!r}")
         if not 0.0 < self.exposure <= 10.0:
             raise ConfigError(f"exposure must be in (0, 10], got {self.exposure!r}")
         if len(self.white_balance) != 3 or not all(0.0 < g <= 3.0 for g in self.white_balance):
@@ -53,11 +66,20 @@ class SensorModel:
         """Nothing to do: the frame passes through unchanged."""
         return self == SensorModel()
 
-    def apply(self, frame: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """The frame as this camera would deliver it, uint8 RGB of the same shape."""
+    def apply(
+        self, frame: np.ndarray, rng: np.random.Generator, image_speed: float = 0.0
+    ) -> np.ndarray:
+        """The frame as this camera would deliver it, uint8 RGB of the same shape.
+
+        ``image_speed``: the image's sideways speed in px/s during the exposure
+        (``SoccerSim.image_speed``); 0 for a still robot.
+        """
         if self.is_identity:
             return frame
         x = frame.astype(np.float32)
+        blur = abs(float(image_speed)) * 1e-3 * self.shutter_ms
+        if blur > 0:
+            x = motion_blur(x, blur)
         gains = self.exposure * np.asarray(self.white_balance, dtype=np.float32)
         if self.vignetting > 0:
             x *= _vignette(frame.shape[0], frame.shape[1], self.vignetting)[..., None] * gains
@@ -82,6 +104,27 @@ def _vignette(height: int, width: int, strength: float) -> np.ndarray:
     return 1.0 - strength * r2
 
 
+def blur_kernel(length: float) -> np.ndarray:
+    """A centred box of ``length`` px (ends weighted by the fraction they cover), sum 1."""
+    if length <= 1.0:
+        return np.ones(1, dtype=np.float32)
+    half = 0.5 * length
+    n = int(np.ceil(half - 0.5))  # taps each side of the centre
+    k = np.ones(2 * n + 1, dtype=np.float32)
+    k[0] = k[-1] = half - (n - 0.5)  # the part of the end pixels the segment covers
+    return k / k.sum()
+
+
+def motion_blur(image: np.ndarray, length: float) -> np.ndarray:
+    """``image`` (H, W, C) float32 smeared horizontally over ``length`` px, centred."""
+    import cv2
+
+    k = blur_kernel(length)
+    if len(k) == 1:
+        return image
+    return cv2.filter2D(image, -1, k[None, :], borderType=cv2.BORDER_REPLICATE)
+
+
 def jpeg_round_trip(frame: np.ndarray, quality: int) -> np.ndarray:
     """Encode an RGB frame as JPEG at ``quality`` and decode it again (deterministic)."""
     import cv2
@@ -92,4 +135,4 @@ def jpeg_round_trip(frame: np.ndarray, quality: int) -> np.ndarray:
     return cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].copy()
 
 
-__all__ = ["SensorModel", "jpeg_round_trip"]
+__all__ = ["SensorModel", "blur_kernel", "jpeg_round_trip", "motion_blur"]

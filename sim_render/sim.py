@@ -233,6 +233,14 @@ class SoccerSim:
         return self.data.qvel[BALL_QVEL].copy()
 
     @property
+    def image_speed(self) -> float:
+        """The onboard image's sideways speed (px/s) from the robot's yaw rate, ``focal * w``.
+
+        What the camera model's motion blur smears the frame along (``sim_render.sensor``).
+        """
+        return self.camera.intrinsics.focal_px * float(self.data.qvel[ROBOT_QVEL][2])
+
+    @property
     def observed_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(robot, ball) as the camera sees them now, i.e. ``sensor_delay`` periods ago."""
         return self._history[0]

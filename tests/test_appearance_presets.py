@@ -180,3 +180,58 @@ def test_condition_report_scores_truth_perfectly_and_blindness_as_missing() -> N
     assert blind["ball_recall"]["rate"] == 0.0 and blind["goal_recall"]["rate"] == 0.0
     everything = condition_report(np.ones_like(fs.truth), fs)
     assert everything["ball_false"]["rate"] == 1.0 or everything["ball_false"]["n"] == 0
+
+
+def test_motion_blur_follows_the_robot_turning_and_a_still_robot_is_sharp() -> None:
+    """A turning robot's frame is smeared sideways over speed x shutter px; a still one is not."""
+    from lfe_vision.actions import Action
+    from sim_render.placement import PlacementSampler
+    from sim_render.render import Renderer
+    from sim_render.sim import SoccerSim
+
+    sim = SoccerSim(None, "studio")
+    cfg = sim.config
+    place = PlacementSampler(cfg, "visible").sample(1, seed=3)[0]
+    camera = SensorModel(shutter_ms=5.0)
+    with Renderer(sim.model, cfg) as renderer:
+        sim.reset(place)
+        for _ in range(3):
+            sim.step(Action.SS)  # come to rest
+        still = renderer.render(sim.data)
+        assert abs(sim.image_speed) < 1.0
+        assert camera.apply(still, np.random.default_rng(0), sim.image_speed).tobytes() == (
+            still.tobytes()
+        )
+        for _ in range(4):
+            sim.step(Action.FB)  # left wheel forward, right back: turning right on the spot
+        yaw = float(sim.robot[2])
+        sim.step(Action.FB)
+        turned = (float(sim.robot[2]) - yaw + math.pi) % (2 * math.pi) - math.pi
+        turning = renderer.render(sim.data)
+    speed = sim.image_speed
+    # The image's speed is the focal length times the yaw turned per second (negative: right).
+    rate = turned / cfg.control_period
+    assert rate < 0 and speed == pytest.approx(sim.camera.intrinsics.focal_px * rate, rel=0.1)
+    blurred = camera.apply(turning, np.random.default_rng(0), speed).astype(np.float64)
+    sharp = turning.astype(np.float64)
+    # Edge energy (squared differences; a smeared edge keeps its total variation, not this):
+    dx = lambda im: np.square(np.diff(im, axis=1)).mean()  # noqa: E731
+    dy = lambda im: np.square(np.diff(im, axis=0)).mean()  # noqa: E731
+    assert dx(blurred) < 0.4 * dx(sharp)  # along the motion: vertical edges smeared (0.17)
+    assert dy(blurred) > 0.7 * dy(sharp)  # horizontal edges kept, but at their ends (0.83)
+
+
+def test_motion_blur_is_a_centred_segment_of_the_blur_length() -> None:
+    """Ground truth is for the mid-exposure pose: the smear is centred and as long as asked."""
+    from sim_render.sensor import blur_kernel
+
+    frame = np.zeros((4, 101, 3), dtype=np.uint8)
+    frame[:, 50] = 200
+    for length in (2.0, 3.0, 7.5):
+        k = blur_kernel(length)
+        assert (k / k.max()).sum() == pytest.approx(length)
+        out = SensorModel(shutter_ms=1.0).apply(frame, np.random.default_rng(0), 1000 * length)
+        row = out[2, :, 0].astype(np.float64)
+        assert (row * np.arange(101)).sum() / row.sum() == pytest.approx(50.0, abs=0.05)
+        assert np.count_nonzero(row) == len(k)
+    assert blur_kernel(0.8).tolist() == [1.0]

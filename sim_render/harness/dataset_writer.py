@@ -252,7 +252,7 @@ class EpisodeRenderer:
         k = 0
         while True:
             frame = add_pixel_noise(self.renderer.render(sim.data), look.noise_sigma, noise_rng)
-            frame = episode_look.sensor.apply(frame, look_rng)
+            frame = episode_look.sensor.apply(frame, look_rng, sim.image_speed)
             put(f"{FRAMES_DIR}/{frame_name(k)}", encode_frame(frame))
             if r.segmentation:
                 put(

@@ -105,7 +105,7 @@ def episode_steps(
     controller.reset()
     frames: deque[np.ndarray] = deque(maxlen=spec.config.sensor_delay + 1)
     while True:
-        frames.append(sensor.apply(renderer.render(sim.data), look_rng))
+        frames.append(sensor.apply(renderer.render(sim.data), look_rng, sim.image_speed))
         frame = frames[0]
         if hook is not None:
             frame = hook(frame, rng)

@@ -32,6 +32,7 @@ TABLE1 = "docs/results/table1_full.json"
 ROBUSTNESS = "docs/results/robustness_base.json"
 MEMORY = "docs/results/memory_study.json"
 PERCEPTION_PRESETS = "docs/results/perception_presets.json"
+PERCEPTION_TUNED = "docs/results/perception_tuned.json"
 BENCH_RAY = "docs/results/bench_dataset_ray.json+docs/results/bench_reproduce_ray.json"
 
 MARKER = re.compile(
@@ -57,6 +58,7 @@ GENERATORS = {
     "sim_render.harness.memory_study.memory_failures_markdown": M.memory_failures_markdown,
     "sim_render.harness.memory_study.memory_summary_markdown": M.memory_summary_markdown,
     "sim_render.harness.perception_conditions.presets_markdown": P.presets_markdown,
+    "sim_render.harness.perception_conditions.tuned_markdown": P.tuned_markdown,
     "sim_render.harness.bench_ray.speed_markdown": B.speed_markdown,
     "sim_render.harness.cluster_estimate.estimate_markdown": C.estimate_markdown,
     "sim_render.harness.perception_conditions.presets_summary_markdown": P.presets_summary_markdown,
@@ -83,7 +85,10 @@ PAGES = {
         ("robustness.against_table1_markdown", f"{ROBUSTNESS}+{TABLE1}"),
     ],
     "docs/baselines.md": [("table1_findings.previous_work_markdown", TABLE1)],
-    "docs/perception.md": [("perception_conditions.presets_markdown", PERCEPTION_PRESETS)],
+    "docs/perception.md": [
+        ("perception_conditions.presets_markdown", PERCEPTION_PRESETS),
+        ("perception_conditions.tuned_markdown", PERCEPTION_TUNED),
+    ],
     "docs/cluster.md": [
         ("bench_ray.speed_markdown", BENCH_RAY),
         ("cluster_estimate.estimate_markdown", f"{TABLE1}+docs/results/bench_reproduce_ray.json"),

@@ -133,3 +133,50 @@ def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):
     assert only == ["[1/1] proposed/kalman base: cached"]
     assert sub["sweeps"] == [] and list(sub["base_level"]) == ["proposed/kalman"]
     assert sub["base_level"]["proposed/kalman"] == report["base_level"]["proposed/kalman"]
+
+
+def test_the_base_level_under_appearance_presets(map_path, tmp_path):
+    """--appearance runs the base level's cell again on each preset, from the same starts."""
+    from lfe_vision.errors import ConfigError
+    from sim_render import PlacementSampler, SceneConfig
+    from sim_render.harness.episodes import EpisodeSpec, run_episodes
+
+    kw = dict(base_only=True, episodes=2, base_episodes=2, max_steps=40, workers=1)
+    report = rob.robustness(
+        map_path, appearances=["dim", "studio"], variants=["raw"], out=tmp_path, **kw
+    )
+    assert report["appearances"]["presets"] == ["dim"]  # studio is the base level itself
+    cells = [json.loads(p.read_text()) for p in sorted((tmp_path / "cells").glob("*.json"))]
+    (looked,) = [c for c in cells if c["cell"].get("appearance") == "dim"]
+    (base,) = [c for c in cells if "appearance" not in c["cell"]]  # keys as before
+    assert looked["cell"]["disturbances"] == base["cell"]["disturbances"]
+    # Independent truth: the paper's robot (DEFAULT, written out) on dim, run directly.
+    robot = {"sensor_delay": 1, "motor_lag": 0.1, "wheel_speed_noise": 0.05}
+    robot |= {"command_drop_prob": 0.02}
+    frames = {"body_rows": 0, "colour_shift": 0.0, "blur": 0.0, "pixel_noise": 2.0}
+    hook = {**robot, "light_scale": 1.0, **frames, "frame_drop_prob": 0.0, "drop_mode": "black"}
+    assert looked["cell"]["disturbances"] == hook
+    places = PlacementSampler(SceneConfig(), "visible").sample(2, seed=report["seed"])
+    for look, cell in (("dim", looked), ("studio", base)):
+        spec = EpisodeSpec(
+            SceneConfig(max_steps=40, **robot),
+            json.loads(map_path.read_text()),
+            None,
+            frame_hook="sim_render.harness.disturbances:FrameDisturber.from_dict",
+            frame_hook_config=hook,
+            appearance=look,
+        )
+        run = run_episodes(spec, places, seed=report["seed"], workers=1)
+        assert [e["steps"] for e in run["episodes_detail"]] == cell["summary"]["steps"]
+        for k in ("state_share", "hold_share", "fallback_share"):
+            assert cell["summary"][k] == pytest.approx(run[k]), (look, k)
+    summary = report["appearances"]["results"]["proposed/raw"][0]
+    assert summary["episodes"] == 2
+    # The look reached the frames: dim's noisy dark frames lose a state match (measured: 1 of
+    # the 80 periods held), studio's none.
+    assert summary["hold_share"] > 0
+    assert report["base_level"]["proposed/raw"]["hold_share"] == 0
+    md = (tmp_path / "robustness.md").read_text()
+    assert "| studio (base) |" in md and "| dim |" in md
+    with pytest.raises(ConfigError, match="unknown appearance"):
+        rob.robustness(map_path, appearances=["foggy"], out=tmp_path / "x", **kw)

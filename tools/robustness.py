@@ -21,6 +21,7 @@ Examples::
     lfe robustness --state-map out/map.json --disturbances sensor_delay frame_drop --episodes 100
     lfe robustness --state-map out/map.json --quick --out /tmp/rob      # a small end-to-end run
     lfe robustness --state-map out/map.json --out out/rob --backend ray   # cells' episodes on Ray
+    lfe robustness --state-map out/map.json --base-only --appearance clutter randomized
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from sim_render.harness.robustness import (
     robustness,
     summary,
 )
+from sim_render.presets import PRESET_NAMES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -106,6 +108,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--address", help="ray: join this cluster (default $RAY_ADDRESS; else local)")
     p.add_argument("--variants", nargs="+", choices=VARIANTS, help="smoothing off/on")
     p.add_argument("--base-only", action="store_true", help="only the base level, no sweeps")
+    p.add_argument(
+        "--appearance",
+        nargs="+",
+        choices=PRESET_NAMES,
+        help="also run the base level under these appearance presets (--episodes each)",
+    )
     p.add_argument("--quick", action="store_true", help="two strengths, 3 short episodes a cell")
     p.add_argument("--json", action="store_true", help="print the results JSON")
     p.set_defaults(func=main)
@@ -131,6 +139,7 @@ def main(args: argparse.Namespace) -> int:
         quick=args.quick,
         variants=args.variants,
         base_only=args.base_only,
+        appearances=args.appearance,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
     )
     if args.json:

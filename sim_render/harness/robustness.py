@@ -3,8 +3,10 @@
 For each disturbance of ``sim_render.harness.disturbances.SWEEPS`` and each of its strengths
 (the other disturbances at the base level), every method runs rendered episodes with vision in
 the loop from the same seeded held-out placements, once without and once with Kalman
-smoothing. ``robustness(state_map, ...)`` writes ``robustness.json``, ``robustness.md`` and one
-``<disturbance>.png`` per sweep under ``out``.
+smoothing. With ``appearances`` (``--appearance``), the base level also runs under each of
+those appearance presets (``sim_render.presets``; the base level itself is ``studio``), the
+same starts and disturbances. ``robustness(state_map, ...)`` writes ``robustness.json``,
+``robustness.md`` and one ``<disturbance>.png`` per sweep under ``out``.
 
 Every (method, variant, disturbances) cell is de-duplicated (the base level, which every sweep
 shares, runs once) and cached through the one ``RunCache`` (``lfe_vision.checkpoint``) in
@@ -101,6 +103,7 @@ def run_cell(
     max_steps: int | None,
     workers: int | None,
     backend: Any = None,
+    appearance: str = "studio",
 ) -> dict:
     """Rendered episodes of one policy under one ``Disturbances`` from ``placements``.
 
@@ -121,6 +124,7 @@ def run_cell(
         if disturbances.affects_frames
         else None,
         frame_hook_config=disturbances.to_dict() if disturbances.affects_frames else None,
+        appearance=appearance,
     )
     summary = run_episodes(spec, placements, seed=seed, workers=workers, backend=backend)
     detail = summary.pop("episodes_detail")
@@ -150,8 +154,12 @@ def robustness(
     base_only: bool = False,
     progress: Callable[[str], None] | None = None,
     backend: Any = None,
+    appearances: list[str] | None = None,
 ) -> dict:
     """Run (or resume) the sweep, write the table, JSON and plots under ``out``; return the JSON.
+
+    ``appearances``: presets the base level also runs under (``episodes`` each; ``studio`` is
+    the base level's own).
 
     ``backend``: an ``execution.Backend`` for each cell's rendered episodes (None: local
     processes); like ``workers`` it is not part of a cell's cache key.
@@ -163,10 +171,13 @@ def robustness(
     from sim_render import PlacementSampler, SceneConfig
     from sim_render.harness.disturbances import CLEAN, DEFAULT, SWEEPS
     from sim_render.harness.protocol import HELD_OUT_SEED
+    from sim_render.presets import preset as resolve_preset
 
     say = progress or (lambda line: None)
     names = list(disturbances or (list(SWEEPS) if not quick else ["sensor_delay", "frame_drop"]))
     names = [] if base_only else names
+    looks = [resolve_preset(a).name for a in appearances or []]  # unknown: a ConfigError
+    looks = [a for a in dict.fromkeys(looks) if a != "studio"]
     variants = list(variants or VARIANTS)
     if not variants or set(variants) - set(VARIANTS):
         raise ConfigError(f"variants must be some of {VARIANTS}, got {variants!r}")
@@ -220,12 +231,13 @@ def robustness(
     # together: a partial run already compares the methods.
     base_key = _digest(base_d.to_dict())
     order = [base_key] + [k for k in unique if k != base_key]
-    jobs = [(m, v, k) for k in order for m in all_methods for v in variants]
+    jobs = [(m, v, k, "studio") for k in order for m in all_methods for v in variants]
+    jobs += [(m, v, base_key, a) for a in looks for m in all_methods for v in variants]
     t0 = time.perf_counter()
     results: dict[tuple[str, str, str], dict] = {}
-    for i, (m, variant, key) in enumerate(jobs, 1):
+    for i, (m, variant, key, look) in enumerate(jobs, 1):
         d = unique[key]
-        n = base_episodes if d == base_d else episodes
+        n = base_episodes if d == base_d and look == "studio" else episodes
         percept = _perception_dict(pcfg, variant, kal)
         ident = {
             "policy": _digest(policies[m.name]),
@@ -238,8 +250,11 @@ def robustness(
             "version": 3,
         }
         head = f"[{i}/{len(jobs)}] {m.name}/{variant} {_label(d, base_d)}"
+        if look != "studio":  # studio cells keep the keys they had before appearances
+            ident["appearance"] = look
+            head += f" on {look}"
 
-        def make(m=m, d=d, n=n, percept=percept, ident=ident, head=head) -> dict:
+        def make(m=m, d=d, n=n, percept=percept, ident=ident, head=head, look=look) -> dict:
             t = time.perf_counter()
             summary = run_cell(
                 policies[m.name],
@@ -251,6 +266,7 @@ def robustness(
                 max_steps=max_steps,
                 workers=workers,
                 backend=backend,
+                appearance=look,
             )
             summary["seconds"] = time.perf_counter() - t
             say(
@@ -260,7 +276,7 @@ def robustness(
             return {"cell": ident, "summary": summary}
 
         cell = cache.get(f"{m.name}__{variant}__{_digest(ident)}", make, note=f"{head}: cached")
-        results[(m.name, variant, key)] = cell["summary"]
+        results[(m.name, variant, key if look == "studio" else f"{key}@{look}")] = cell["summary"]
     report = _report(
         names,
         grid,
@@ -274,6 +290,16 @@ def robustness(
         seed,
         quick,
     )
+    if looks:
+        report["appearances"] = {
+            "presets": looks,
+            "episodes": episodes,
+            "results": {
+                f"{m.name}/{v}": [_cell(results[(m.name, v, f"{base_key}@{a}")]) for a in looks]
+                for m in all_methods
+                for v in variants
+            },
+        }
     report["wall_seconds"] = time.perf_counter() - t0  # this invocation
     report["policy_config"] = pol  # None: each map drives with the config it records
     # Time the cells took when they ran (a resumed run's total, pool start-up included).
@@ -481,6 +507,20 @@ def markdown(report: dict) -> str:
             mark = " (base)" if s == sw["base_strength"] else ""
             row = " | ".join(_pct(sw["results"][ln][j]) for ln in lines)
             out.append(f"| {s:g}{mark} | {row} |")
+        out.append("")
+    if report.get("appearances"):
+        looks = report["appearances"]
+        out += [
+            "## appearance: the base level under appearance presets",
+            "",
+            "| appearance | " + " | ".join(lines) + " |",
+            "|---|" + "---:|" * len(lines),
+            "| studio (base) | " + " | ".join(_pct(base[ln]) for ln in lines) + " |",
+        ]
+        for j, name in enumerate(looks["presets"]):
+            out.append(
+                f"| {name} | " + " | ".join(_pct(looks["results"][ln][j]) for ln in lines) + " |"
+            )
         out.append("")
     return "\n".join(out)
 

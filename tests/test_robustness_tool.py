@@ -135,6 +135,7 @@ def test_small_sweep_end_to_end_and_resume(map_path, tmp_path):
     assert sub["base_level"]["proposed/kalman"] == report["base_level"]["proposed/kalman"]
 
 
+@pytest.mark.slow
 def test_the_base_level_under_appearance_presets(map_path, tmp_path):
     """--appearance runs the base level's cell again on each preset, from the same starts."""
     from lfe_vision.errors import ConfigError

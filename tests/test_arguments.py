@@ -184,7 +184,7 @@ HARNESS = {
     "robustness": ("lfe_tools.experiments.robustness", "robustness", {}),
     "reproduce": ("lfe_tools.experiments.reproduce", "reproduce", {}),
     "bench": ("lfe_tools.benchmarks.benchmarks", "run_benchmark", {}),
-    "tune": ("lfe_tools.training.tune", "tune", {}),
+    "tune": ("lfe_tools.experiments.tune", "tune", {}),
     "study": ("lfe_tools.experiments.memory_study", "memory_study", {}),
 }
 #: Options whose default only the command has (the harness function requires the value).

@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from lfe_tools.rollouts.protocol import PRESET_SEED
+
 
 def _rates(extract: Any, frames: np.ndarray, repeats: int, reset: Any = None) -> dict[str, float]:
     """Frames per second over ``repeats`` passes: wall-clock median and best, CPU-time median."""
@@ -108,9 +110,6 @@ def run(settings: Any) -> dict[str, Any]:
     }
 
 
-#: Seed of the per-preset frames: no threshold was chosen on them (the roundness check of
-#: ``lfe_vision.perception.ball`` was set on seed 777).
-PRESET_SEED = 12345
 
 
 def _render_rate(name: str, n: int, repeats: int) -> float:

@@ -14,6 +14,9 @@ HELD_OUT_SEED = 20_261_215
 #: Development placement seeds, where designs are compared. The first is the former held-out
 #: seed (the ``line_up`` rule was chosen on it, so it no longer measures anything unseen).
 DEVELOPMENT_SEEDS = (20_240_601, 1, 2)
+#: Seed of the held-out frames of every appearance preset (perception per condition, the
+#: tuned config's score): no threshold was chosen on them, and ``lfe tune`` refuses it.
+PRESET_SEED = 12345
 #: Seed of the fixed validation placements of the learning curves (Q-learning and the peers).
 VALIDATION_SEED = 777
 #: Held-out placements per kind in the full-scale measurements (Table 1, the Q-learning and

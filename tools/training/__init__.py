@@ -1,4 +1,4 @@
-"""Learning: the state builder's front end, Q-learning, the Stable-Baselines3 peers, tuning.
+"""Learning: the state builder's front end, Q-learning, the Stable-Baselines3 peers.
 
 Importing it registers the Gymnasium environment with vision in the loop
 (``lfe_vision/ShootPerceived-v0``), which this room owns.

@@ -140,7 +140,8 @@ def test_recipes_name_their_appearance_and_studio_keeps_the_stored_form(tmp_path
 
 
 def test_a_randomized_episode_rerenders_byte_identical(tmp_path) -> None:
-    from lfe_tools.data.dataset_writer import EpisodeRenderer, dataset_metadata
+    from lfe_tools.data.dataset_writer import dataset_metadata
+    from lfe_tools.data.episode_render import EpisodeRenderer
     from lfe_tools.data.recipe import Recipe
 
     recipe = Recipe.from_dict(

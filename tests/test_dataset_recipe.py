@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lfe_tools.data.dataset_writer import episode_seeds, make_policy
+from lfe_tools.data.episode_render import episode_seeds, make_policy
 from lfe_tools.data.recipe import PolicySpec, Recipe, load_recipe
 from lfe_vision.errors import ConfigError
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from lfe_tools.data.dataset_writer import EpisodeRenderer
+from lfe_tools.data.episode_render import EpisodeRenderer
 from lfe_tools.data.recipe import load_recipe
 from lfe_vision.dataset import Dataset, verify_dataset
 from lfe_vision.dataset.format import EPISODE_FILE, load_json

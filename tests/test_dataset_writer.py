@@ -15,12 +15,8 @@ import numpy as np
 import pytest
 from conftest import group_gone, tree_bytes
 
-from lfe_tools.data.dataset_writer import (
-    STORED_DECIMALS,
-    EpisodeRenderer,
-    episode_seeds,
-    make_dataset,
-)
+from lfe_tools.data.dataset_writer import make_dataset
+from lfe_tools.data.episode_render import STORED_DECIMALS, EpisodeRenderer, episode_seeds
 from lfe_tools.data.recipe import Recipe
 from lfe_vision.dataset import OUTCOME_NAMES, Dataset, verify_dataset
 from lfe_vision.dataset.format import EPISODE_FILE, TMP_DIR, load_json, sha256_file

@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from lfe_tools.benchmarks.bench_ray import measure
-from lfe_tools.data.dataset_writer import EpisodeRenderer, default_workers, make_dataset
+from lfe_tools.data.dataset_writer import default_workers, make_dataset
+from lfe_tools.data.episode_render import EpisodeRenderer
 from lfe_tools.running.execution import Backend, run_jobs
 
 

@@ -35,7 +35,7 @@ from lfe_vision.errors import DatasetError
 #: One renderer per worker process: (recipe as JSON, renderer).
 _RENDERER: dict[str, Any] = {}
 
-#: A job: (renderer class, e.g. ``dataset_writer.EpisodeRenderer``; recipe dict; episode index).
+#: A job: (renderer class, e.g. ``episode_render.EpisodeRenderer``; recipe dict; episode index).
 #: The class travels with the job (by reference) so that this module need not import the writer.
 EpisodeJob = tuple[type, dict[str, Any], int]
 

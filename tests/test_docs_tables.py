@@ -22,7 +22,7 @@ from lfe_tools.benchmarks import bench_ray as B
 from lfe_tools.benchmarks import cluster_estimate as C
 from lfe_tools.experiments import memory_study as M
 from lfe_tools.experiments import perception_conditions as P
-from lfe_tools.experiments import robustness as R
+from lfe_tools.experiments import robustness_report as R
 from lfe_tools.experiments import table1 as T
 from lfe_tools.experiments import table1_findings as F
 
@@ -51,8 +51,8 @@ GENERATORS = {
     "lfe_tools.experiments.table1.failures_markdown": lambda t: T.failures_markdown(t["failures"]),
     "lfe_tools.experiments.table1_findings.summary_markdown": F.summary_markdown,
     "lfe_tools.experiments.table1_findings.previous_work_markdown": F.previous_work_markdown,
-    "lfe_tools.experiments.robustness.base_markdown": R.base_markdown,
-    "lfe_tools.experiments.robustness.against_table1_markdown": R.against_table1_markdown,
+    "lfe_tools.experiments.robustness_report.base_markdown": R.base_markdown,
+    "lfe_tools.experiments.robustness_report.against_table1_markdown": R.against_table1_markdown,
     "lfe_tools.experiments.memory_study.memory_markdown": M.memory_markdown,
     "lfe_tools.experiments.memory_study.memory_findings_markdown": M.memory_findings_markdown,
     "lfe_tools.experiments.memory_study.memory_failures_markdown": M.memory_failures_markdown,
@@ -81,8 +81,8 @@ PAGES = {
         ("memory_study.memory_failures_markdown", MEMORY),
     ],
     "docs/robustness.md": [
-        ("robustness.base_markdown", ROBUSTNESS),
-        ("robustness.against_table1_markdown", f"{ROBUSTNESS}+{TABLE1}"),
+        ("robustness_report.base_markdown", ROBUSTNESS),
+        ("robustness_report.against_table1_markdown", f"{ROBUSTNESS}+{TABLE1}"),
     ],
     "docs/baselines.md": [("table1_findings.previous_work_markdown", TABLE1)],
     "docs/perception.md": [

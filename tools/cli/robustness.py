@@ -38,8 +38,8 @@ from lfe_tools.experiments.robustness import (
     VARIANTS,
     parse_method,
     robustness,
-    summary,
 )
+from lfe_tools.experiments.robustness_report import summary
 from lfe_tools.rollouts.disturbances import SWEEPS
 from lfe_tools.running.execution import BACKENDS, make_backend
 from lfe_vision.jsonfile import json_default

@@ -91,17 +91,22 @@ def tree_bytes(root: Path) -> dict[str, bytes]:
     }
 
 
-def group_members(pgid: int) -> set[int]:
-    """Pids of the live (not zombie) processes of the process group ``pgid`` (from /proc)."""
-    found = set()
+def live_processes() -> dict[int, tuple[int, int]]:
+    """Live (not zombie) processes from /proc: pid -> (parent pid, process group)."""
+    found = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if int(fields[2]) == pgid and fields[0] != "Z":
-            found.add(int(stat.parent.name))
+        if fields[0] != "Z":
+            found[int(stat.parent.name)] = (int(fields[1]), int(fields[2]))
     return found
+
+
+def group_members(pgid: int) -> set[int]:
+    """Pids of the live processes of the process group ``pgid``."""
+    return {pid for pid, (_, group) in live_processes().items() if group == pgid}
 
 
 def group_gone(pgid: int, seconds: float = 60.0) -> bool:

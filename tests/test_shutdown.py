@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import tree_bytes
+from conftest import live_processes, tree_bytes
 
 from lfe_tools.data.dataset_writer import make_dataset
 from lfe_tools.data.recipe import Recipe
@@ -49,16 +49,8 @@ RECIPE = {
 
 
 def _children(pid: int) -> set[int]:
-    """Pids whose parent is ``pid`` (from /proc)."""
-    found = set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            found.add(int(stat.parent.name))
-    return found
+    """Pids of the live processes whose parent is ``pid``."""
+    return {child for child, (parent, _) in live_processes().items() if parent == pid}
 
 
 def _alive(pids: set[int]) -> set[int]:

@@ -113,8 +113,70 @@ def reach_markdown(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def plot_report_curves(table: dict, path: str | Path) -> Path:
+    """Every row's report-set curve (``report_curve``), ``visible`` and ``anywhere`` panels.
+
+    One colour per row; a seeded row draws each further seed as a thin line of its colour.
+    Builder levels are points (hollow: not kept); the rule alone is a dashed line.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5), dpi=100, sharex=True)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.1, top=0.9, wspace=0.12)
+    drawn = [row for row in table["rows"] if row.get("report_curve")]
+    rule = next((r for r in table["rows"] if r["method"] == "rule"), None)
+    for ax, kind in zip(axes, ("visible", "anywhere"), strict=True):
+        for i, row in enumerate(drawn):
+            colour = f"C{i % 10}"
+            extra = [s["report_curve"] for s in row.get("seeds", [])[1:] if s.get("report_curve")]
+            for k, curve in enumerate([row["report_curve"], *extra]):
+                x = [max(p["search_steps"], 1) for p in curve]
+                y = [100 * p[kind] for p in curve]
+                label = None
+                if k == 0:
+                    label = row["label"] + (f" ({1 + len(extra)} seeds)" if extra else "")
+                ax.plot(x, y, "-", color=colour, lw=1.6 if k == 0 else 0.7,
+                        alpha=1.0 if k == 0 else 0.6, label=label)  # fmt: skip
+                if "level" in curve[0]:
+                    kept = [j for j, p in enumerate(curve) if p.get("kept", True)]
+                    dropped = [j for j, p in enumerate(curve) if not p.get("kept", True)]
+                    ax.plot([x[j] for j in kept], [y[j] for j in kept], "o", color=colour,
+                            ms=4 if k else 5)  # fmt: skip
+                    ax.plot([x[j] for j in dropped], [y[j] for j in dropped], "o", mfc="none",
+                            color=colour, ms=4 if k else 5)  # fmt: skip
+        if rule and rule.get(f"exact_{kind}"):
+            rate = 100 * rule[f"exact_{kind}"]["success_rate"]
+            ax.axhline(rate, color="k", ls="--", lw=0.8)
+            ax.text(0.01, rate + 1.2, "line_up rule alone (held-out placements)", fontsize=7,
+                    transform=ax.get_yaxis_transform())  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_ylim(0, 100)
+        ax.set_title(f"from `{kind}` placements", fontsize=9)
+        ax.set_xlabel("search steps (control periods acted while learning, log scale)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("success on the report set, exact features (%)")
+    axes[0].legend(fontsize=6.5, loc="lower right")
+    fig.suptitle(
+        f"Learning curves on the report set, scale {table['scale']['name']} (points: builder "
+        "levels, hollow: not kept; thin lines: further seeds)",
+        fontsize=9,
+    )
+    path = write_figure(fig, path)
+    plt.close(fig)
+    return path
+
+
 def plot_learning_curves(table: dict, path: str | Path) -> Path:
-    """Every row's curve on one log-x plot (PNG); builder levels as points, the rule as a line."""
+    """The learning-curve plot (PNG): from the report set when the table has it.
+
+    Tables without report-set curves (older runs) draw each row's own curve on one log-x plot;
+    builder levels as points, the rule as a line.
+    """
+    if any(row.get("report_curve") for row in table["rows"]):
+        return plot_report_curves(table, path)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -78,6 +78,8 @@ def easy_run(sb3, tmp_path_factory):
         "report": report,
         "model": run.model,
         "untrained": untrained.model,
+        "out": out / "trained",
+        "validation": val,
     }
 
 
@@ -216,6 +218,26 @@ def test_fast_evaluation_runs_the_loaded_rule_like_the_model(easy_run, tmp_path)
     b = run_policy_fast(policy.rule(), places, config=scene, seed=2)
     np.testing.assert_array_equal(a["outcome"], b["outcome"])
     np.testing.assert_array_equal(a["steps"], b["steps"])
+
+
+def test_every_curve_point_keeps_its_network(easy_run):
+    """The snapshot of each validation point is the network validated there (report set)."""
+    from lfe_tools.experiments.report_set import snapshots
+    from lfe_tools.training.peer_training import FeatureEvaluator
+    from lfe_vision.baselines.peers import PeerPolicy
+
+    cfg, scene, curve = easy_run["config"], easy_run["scene"], easy_run["report"]["curve"]
+    files = sorted((easy_run["out"] / "snapshots").glob("*.json"))
+    assert [int(f.stem) for f in files] == [s for s, _, _ in curve]
+    ev = FeatureEvaluator(easy_run["validation"], scene, action_repeat=cfg.action_repeat,
+                          threads=1, config=cfg)  # fmt: skip
+    try:
+        for path, (_steps, success, _periods) in zip(files, curve, strict=True):
+            assert ev.run(PeerPolicy.load(path).model())["success_rate"] == pytest.approx(success)
+    finally:
+        ev.close()
+    points = snapshots({"policy": str(easy_run["out"] / "policy.json")})
+    assert [p["search_steps"] for p in points] == [s + p for s, _, p in curve]
 
 
 def test_pixels_ppo_runs(sb3, tmp_path, capsys, renderer, sim):
@@ -429,6 +451,20 @@ def test_reproduce_has_the_peer_rows(sb3, tmp_path):
         assert f"| {r['label']} | no | none (a network) |" in table["markdown"]
     assert set(PEER_METHODS) <= set(table["reach"])
     assert table["peers"] == "included"
+    # Every peer's curve again on the report set, and vision on the randomized look.
+    for key in PEER_METHODS:
+        assert len(rows[key]["report_curve"]) == len(rows[key]["curve"])
+        assert rows[key]["vision_randomized"]["episodes"] == tiny.episodes
+    # The strongest peer from anywhere placements is run with three learner seeds.
+    best = max((rows[k] for k in PEER_METHODS), key=lambda r: (
+        r["vision_anywhere"]["success_rate"], r["vision_visible"]["success_rate"]))  # fmt: skip
+    assert [e["seed"] for e in best["seeds"]] == [0, 1, 2]
+    for seed in (1, 2):
+        report = json.loads(
+            (tmp_path / "policies" / f"{best['method']}_seed{seed}" / "report.json").read_text()
+        )
+        assert report["config"]["seed"] == seed
+    assert not any(rows[k].get("seeds") for k in PEER_METHODS if k != best["method"])
     want = {"ppo_memory": "memory", "ppo_stack": "stack", "recurrent_ppo": "features"}
     for key, observation in want.items():
         assert load_policy_dict(rows[key]["policy"])["observation"] == observation

@@ -1,6 +1,7 @@
 """``lfe reproduce`` at the tiny scale (every row, resumable) and the Figure 5 plots."""
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -10,6 +11,7 @@ from lfe_tools.experiments.reproduce import LABELS, METHODS, PEER_METHODS, SCALE
 from lfe_vision.actions import Action
 from lfe_vision.errors import ConfigError
 from lfe_vision.figures import ACTION_COLOURS, SliceGrid, division, log_figure5, write_figure5
+from lfe_vision.policies import load_policy_dict
 from lfe_vision.states.ellipsoid import ConcentrationEllipsoid
 from lfe_vision.states.statemap import State, StateMap
 from lfe_vision.states.transform import transform
@@ -85,7 +87,8 @@ def test_table_has_every_row(tiny_run):
         "success_rate": 0.774,
     }
     md = (out / "table1.md").read_text().splitlines()
-    body = [ln for ln in md if ln.startswith("| ") and not ln.startswith("| method")]
+    first = md[: md.index("")]  # Table 1 itself (the seeds and reach tables follow)
+    body = [ln for ln in first if ln.startswith("| ") and not ln.startswith("| method")]
     assert len(body) == len(CORE)
     assert all(ln.count("|") == md[0].count("|") for ln in body)
     for key, ln in zip(CORE, body, strict=True):
@@ -126,9 +129,11 @@ def test_run_is_resumable(tiny_run):
     lines: list[str] = []
     again = reproduce(out, scale="tiny", peers=False, say=lines.append)
     cached = [ln for ln in lines if "cached" in ln]
-    # Per method: build, vision, exact-feature steps, and the failure breakdown; all cached
-    # but the deleted one.
-    assert len(cached) == 3 * len(CORE) + 1 - 1
+    # Per method: build, vision, exact-feature steps; per learned row its report set; per
+    # further seed (2 of the headline, 2 of Q-learning) the same four; the headline on the
+    # randomized look and the failure breakdown; all cached but the deleted one.
+    learned = len(CORE) - 2  # all but the two rule ablations
+    assert len(cached) == 3 * len(CORE) + learned + 2 * 2 * 4 + 1 + 1 - 1
     assert not any("gaussian.vision: cached" in ln for ln in lines)
     assert again["rows"] == table["rows"]  # the same numbers: recomputed episodes are seeded
     with pytest.raises(ConfigError, match="another scale"):
@@ -251,6 +256,40 @@ def test_learning_curves_of_every_learned_row(tiny_run):
     assert img is not None and img.shape[0] > 300 and img.shape[1] > 500
     # Every other curve is compared with the headline's final success.
     assert set(table["reach"]) == {"previous", "paper", "split", "gaussian", "lean"}
+
+
+def test_seeded_rows_report_set_and_randomized_column(tiny_run):
+    """The headline and Q-learning over three seeds on the same placements; every learned row's
+    snapshots on the report set; the headline map with vision on the randomized look."""
+    from lfe_tools.experiments.report_set import REACH_TARGETS
+    from lfe_tools.rollouts.protocol import REPORT_EPISODES
+
+    out, table, _ = tiny_run
+    tiny = SCALES["tiny"]
+    rows = {r["method"]: r for r in table["rows"]}
+    for key in ("default", "previous"):
+        seeds = rows[key]["seeds"]
+        assert [e["seed"] for e in seeds] == [0, 1, 2]
+        assert all(e["vision_visible"]["episodes"] == tiny.episodes for e in seeds)
+        assert len({Path(e["policy"]).read_bytes() for e in seeds}) == 3  # three learned policies
+        sp = rows[key]["seed_spread"]["search_steps"]
+        assert sp["min"] <= rows[key]["search_steps"] <= sp["max"]
+    assert load_policy_dict(rows["default"]["seeds"][1]["policy"])["metadata"]["builder"][
+        "seed"] == 1  # fmt: skip
+    assert not any(rows[k].get("seeds") for k in rows if k not in ("default", "previous"))
+    # Report-set curves: one point per builder level / validation point, never for the rules.
+    for key in ("default", "lean", "previous"):
+        curve, own = rows[key]["report_curve"], rows[key]["curve"]
+        assert [p["search_steps"] for p in curve] == [p["search_steps"] for p in own]
+        assert all(p["episodes"] == REPORT_EPISODES for p in curve)
+    assert all(rows[k]["report_curve"] is None for k in ("rule", "default_rule"))
+    assert rows["default"]["vision_randomized"]["episodes"] == tiny.episodes
+    assert "vision_randomized" not in rows["previous"]
+    md = table["markdown"]
+    assert "| method | seeds | states | search steps |" in md
+    assert " | ".join(f"{k} {t:.0%}" for k, ts in REACH_TARGETS.items() for t in ts) in md
+    # The failure breakdown has the committed memory map beside the headline.
+    assert list(table["failures"]) == ["default", "memory map", "rule"]
 
 
 def test_missing_peers_extra_is_one_line_not_an_error(tiny_run, monkeypatch):

@@ -40,6 +40,13 @@ from lfe_tools.experiments.table1_policies import (
     train_previous_work,
 )
 from lfe_tools.experiments.table1_scales import SCALES, Scale, scale_scene
+from lfe_tools.experiments.table1_seeds import (
+    SEEDS,
+    seed_entry,
+    seed_name,
+    seed_spread,
+    seeded_methods,
+)
 from lfe_tools.rollouts.protocol import HELD_OUT_SEED
 from lfe_tools.running.provenance import provenance
 from lfe_vision.checkpoint import RunCache
@@ -103,13 +110,21 @@ LABELS = {
     "ppo_stack": "PPO, 4 stacked frames",
     "recurrent_ppo": "RecurrentPPO (LSTM)",
 }
+#: The look of Table 1's appearance column (the headline map and the peers, ``visible``).
+RANDOMIZED = "randomized"
 #: Rows whose controller a hand-written rule helps (PolicyConfig fields they run with).
 RULE_ROWS = {"rule": {"fallback": "line_up"}, "default_rule": {"fallback": "line_up"}}
 
 
 # -- evaluation ----------------------------------------------------------------------------------
 def _evaluate_rendered(
-    policy_path: str, scale: Scale, say, policy: dict | None = None, backend: Any = None
+    policy_path: str,
+    scale: Scale,
+    say,
+    policy: dict | None = None,
+    backend: Any = None,
+    appearance: str = "studio",
+    kinds: tuple[str, ...] = ("visible", "anywhere"),
 ) -> dict:
     """Rendered episodes from the held-out visible and anywhere placements (one worker pool).
 
@@ -117,15 +132,16 @@ def _evaluate_rendered(
     are seeded by their index in the joined list (visible first), as ``run_episodes`` does.
     ``policy``: PolicyConfig fields overriding the map's own (the rule ablations).
     ``backend``: where the episodes run (``execution.Backend``; None: local processes); the
-    results do not depend on it.
+    results do not depend on it. ``appearance``: the scene's look (``sim_render.presets``);
+    ``kinds``: which of the two placement sets run.
     """
     from lfe_tools.rollouts.episodes import run_episodes
 
-    spec, sets = rendered_plan(load_policy_dict(policy_path), scale, policy)
+    spec, sets = rendered_plan(load_policy_dict(policy_path), scale, policy, appearance, kinds)
     t0 = time.perf_counter()
     res = run_episodes(
         spec,
-        sets["visible"] + sets["anywhere"],
+        [p for ps in sets.values() for p in ps],
         seed=HELD_OUT_SEED,
         workers=scale.workers,
         progress=lambda line: say("    " + line),
@@ -134,7 +150,13 @@ def _evaluate_rendered(
     return rendered_summary(sets, res["episodes_detail"], time.perf_counter() - t0)
 
 
-def rendered_plan(policy_dict: dict, scale: Scale, policy: dict | None = None) -> tuple[Any, dict]:
+def rendered_plan(
+    policy_dict: dict,
+    scale: Scale,
+    policy: dict | None = None,
+    appearance: str = "studio",
+    kinds: tuple[str, ...] = ("visible", "anywhere"),
+) -> tuple[Any, dict]:
     """A row's rendered evaluation: its ``EpisodeSpec`` and held-out placements by kind.
 
     The episodes are the visible placements then the anywhere ones, seeded by ``HELD_OUT_SEED``
@@ -144,13 +166,11 @@ def rendered_plan(policy_dict: dict, scale: Scale, policy: dict | None = None) -
     from sim_render import PlacementSampler
 
     cfg = scale_scene(scale)
+    count = {"visible": scale.episodes, "anywhere": scale.episodes_anywhere}
     sets = {
-        "visible": PlacementSampler(cfg, "visible").sample(scale.episodes, seed=HELD_OUT_SEED),
-        "anywhere": PlacementSampler(cfg, "anywhere").sample(
-            scale.episodes_anywhere, seed=HELD_OUT_SEED
-        ),
+        kind: PlacementSampler(cfg, kind).sample(count[kind], seed=HELD_OUT_SEED) for kind in kinds
     }
-    return EpisodeSpec(cfg, policy_dict, policy=policy), sets
+    return EpisodeSpec(cfg, policy_dict, policy=policy, appearance=appearance), sets
 
 
 def rendered_summary(sets: dict, detail: list[dict], wall_seconds: float) -> dict:
@@ -301,32 +321,45 @@ def reproduce(
     finally:
         for r in runners:
             r.close()
+        runners.clear()
     rows = []
     for i, key in enumerate(methods, 1):
-        b = built[key]
         say(f"[{i}/{len(methods)}] {LABELS[key]}: evaluating")
-        pol = RULE_ROWS.get(key)
-        seen = cache.get(
-            f"{key}.vision",
-            lambda b=b, pol=pol: _evaluate_rendered(b["policy"], scale, say, pol, backend),
-        )
-        vis, anyw = seen["visible"], seen["anywhere"]
-        fast = None
-        if scale.fast_episodes:
-            fast = cache.get(
-                f"{key}.fast",
-                lambda b=b, pol=pol: _evaluate_fast(b["policy"], scale.fast_episodes, scale, pol),
+        rows.append(evaluate_row(cache, key, built[key], scale, say, backend))
+    by_key = {r["method"]: r for r in rows}
+    # Seeds: the headline, Q-learning and the strongest peer, each with every seed of SEEDS.
+    seeded = seeded_methods(rows, PEER_METHODS)
+    try:
+        for key in seeded:
+            entries = [seed_entry(0, by_key[key])]
+            for seed in SEEDS[1:]:
+                name = seed_name(key, seed)
+                say(f"{LABELS[key]}, seed {seed}: building")
+                b = cache.get(
+                    f"{name}.build",
+                    lambda key=key, seed=seed: make_row(
+                        key, scale, out, say, built, runner, q_table, peers_from, seed=seed
+                    ),
+                )
+                entries.append(seed_entry(seed, evaluate_row(cache, key, b, scale, say, backend,
+                                                             name=name)))  # fmt: skip
+            by_key[key]["seeds"] = entries
+            by_key[key]["seed_spread"] = seed_spread(entries)
+    finally:
+        for r in runners:
+            r.close()
+        runners.clear()
+    # The headline map and the peers with vision on the randomized look (visible placements).
+    for key in ("default", *PEER_METHODS):
+        if key in by_key:
+            say(f"{LABELS[key]}: vision on `{RANDOMIZED}`")
+            seen = cache.get(
+                f"{key}.{RANDOMIZED}",
+                lambda key=key: _evaluate_rendered(
+                    built[key]["policy"], scale, say, None, backend, RANDOMIZED, ("visible",)
+                ),
             )
-        say(
-            f"  {key}: vision, visible {vis['successes']}/{vis['episodes']}, anywhere "
-            f"{anyw['successes']}/{anyw['episodes']}"
-            + (
-                f"; exact features {fast['visible']['successes']}/{fast['visible']['episodes']}"
-                if fast
-                else ""
-            )
-        )
-        rows.append(_row(key, b, vis, anyw, fast))
+            by_key[key][f"vision_{RANDOMIZED}"] = _rate(seen["visible"])
     failures = cache.get("failures", lambda: _failures(built, scale))
     say("Figure 5 (paper-mode map, levels 1 and 2)")
     smap = StateMap.load(built["paper"]["policy"])
@@ -369,15 +402,18 @@ def make_row(
     runner: Callable[[], Any],
     q_table: Path | None = None,
     peers_from: Path | None = None,
+    seed: int = 0,
 ) -> dict:
     """Row ``key``'s learning step (its build or training) into ``out/policies``; its info.
+
+    ``seed``: the builder's or learner's seed (rows of ``table1_seeds.SEEDS``).
 
     ``built``: the rows made so far (kd needs paper's, default_rule default's); ``runner()``:
     the trial runner of the builds. Module level, so that a job on another node can run it
     (``lfe_tools.experiments.table1_jobs``).
     """
     if key == "previous":
-        return train_previous_work(scale, out, say, q_table)
+        return train_previous_work(scale, out, say, q_table, seed)
     if key == "paper":
         return build_paper(runner(), scale, out, say)
     if key == "kd":
@@ -387,25 +423,37 @@ def make_row(
     if key == "default_rule":
         return {**built["default"], "wall_seconds": built["default"]["wall_seconds"]}
     if key in PEER_METHODS:
-        return train_peer_row(key, scale, out, say, peers_from)
+        return train_peer_row(key, scale, out, say, peers_from, seed)
     if key in ("default", "lean"):
         sc = replace(scale, starts=scale.lean_starts) if key == "lean" else scale
-        path = out / "policies" / f"{key}.json"
-        return build_map(runner(), sc, "paper", "concentration", path, say, "closed_loop")[0]
+        path = out / "policies" / f"{seed_name(key, seed)}.json"
+        return build_map(
+            runner(), sc, "paper", "concentration", path, say, "closed_loop", seed=seed
+        )[0]
     mode, boundary = ("split", "concentration") if key == "split" else ("paper", "gaussian")
     return build_map(runner(), scale, mode, boundary, out / "policies" / f"{key}.json", say)[0]
 
 
 def _failures(built: dict, scale: Scale) -> dict:
-    """Where the headline map and the rule alone fail (exact features, held-out placements)."""
+    """Where the headline map, the committed memory map and the rule alone fail.
+
+    Exact features, held-out placements; the memory map is ``datasets/maps/memory.json``
+    (``lfe build-states --memory``, ``lfe_tools.experiments.demo.COMMITTED``).
+    """
+    from lfe_tools.experiments.demo import COMMITTED
     from lfe_tools.rollouts.failures import failure_breakdown
     from sim_render import PlacementSampler
 
     cfg = scale_scene(scale)
     n = max(scale.fast_episodes, 1)
+    sources = {
+        "default": built["default"]["policy"],
+        "memory map": str(COMMITTED["memory"]),
+        "rule": built["rule"]["policy"],
+    }
     out: dict[str, Any] = {}
-    for key in ("default", "rule"):
-        d = load_policy_dict(built[key]["policy"])
+    for key, path in sources.items():
+        d = load_policy_dict(path)
         out[key] = {
             kind: failure_breakdown(
                 rule_from_dict(d, RULE_ROWS.get(key)),
@@ -436,14 +484,64 @@ def _level2_trials(paper: dict) -> dict | None:
     }
 
 
-def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
-    def rate(r: dict | None) -> dict | None:
-        if r is None:
-            return None
-        keys = ("episodes", "successes", "success_rate", "ci95", "failure_causes")
-        shares = ("state_share", "hold_share", "fallback_share")
-        return {k: r[k] for k in keys} | {k: r.get(k) for k in shares}
+def evaluate_row(
+    cache: RunCache,
+    key: str,
+    b: dict,
+    scale: Scale,
+    say: Progress,
+    backend: Any = None,
+    name: str | None = None,
+) -> dict:
+    """Row ``key`` of build ``b``: vision, exact features and the report set (each cached).
 
+    ``name``: the cache name (a seed's ``KEY_seedS``; default ``key``).
+    """
+    from lfe_tools.experiments.report_set import report_curve
+
+    name = name or key
+    pol = RULE_ROWS.get(key)
+    seen = cache.get(
+        f"{name}.vision",
+        lambda: _evaluate_rendered(b["policy"], scale, say, pol, backend),
+    )
+    vis, anyw = seen["visible"], seen["anywhere"]
+    fast = None
+    if scale.fast_episodes:
+        fast = cache.get(
+            f"{name}.fast",
+            lambda: _evaluate_fast(b["policy"], scale.fast_episodes, scale, pol),
+        )
+    report = None
+    if key not in RULE_ROWS:
+        report = cache.get(
+            f"{name}.report", lambda: report_curve(b, scale_scene(scale), say)
+        ) or None
+    say(
+        f"  {name}: vision, visible {vis['successes']}/{vis['episodes']}, anywhere "
+        f"{anyw['successes']}/{anyw['episodes']}"
+        + (
+            f"; exact features {fast['visible']['successes']}/{fast['visible']['episodes']}"
+            if fast
+            else ""
+        )
+    )
+    row = _row(key, b, vis, anyw, fast)
+    row["report_curve"] = report
+    return row
+
+
+def _rate(r: dict | None) -> dict | None:
+    """The figures Table 1 keeps of an evaluation summary."""
+    if r is None:
+        return None
+    keys = ("episodes", "successes", "success_rate", "ci95", "failure_causes")
+    shares = ("state_share", "hold_share", "fallback_share")
+    return {k: r[k] for k in keys} | {k: r.get(k) for k in shares}
+
+
+def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
+    rate = _rate
     return {
         "method": key,
         "label": LABELS[key],
@@ -462,6 +560,7 @@ def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
         "exact_visible": rate(fast["visible"]) if fast else None,
         "exact_anywhere": rate(fast["anywhere"]) if fast else None,
         "policy": b["policy"],
+        "seed": b.get("seed", 0),
     }
 
 

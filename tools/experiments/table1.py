@@ -72,8 +72,9 @@ def table_rows_markdown(table: dict) -> str:
         "| method | rule | states | search steps | success, vision, visible (95 % CI) | "
         "success, vision, anywhere (95 % CI) | exact, visible / anywhere | "
         "periods state / hold / rule, visible | periods state / hold / rule, anywhere | "
-        "wall time | build stopped (coverage) | paper: states / search / success |",
-        "|---|---|---:|---:|---:|---:|---:|---|---|---:|---|---|",
+        "wall time | build stopped (coverage) | seeds | vision on `randomized`, visible | "
+        "paper: states / search / success |",
+        "|---|---|---:|---:|---:|---:|---:|---|---|---:|---|---|---:|---|",
     ]
     for r in table["rows"]:
         paper = PAPER.get(r["method"])
@@ -89,8 +90,59 @@ def table_rows_markdown(table: dict) -> str:
             f"{_steps(r['search_steps'])} | "
             f"{_pct(r['vision_visible'])} | {_pct(r['vision_anywhere'])} | {exact} | "
             f"{_shares(r['vision_visible'])} | {_shares(r['vision_anywhere'])} | "
-            f"{r['wall_seconds']:.0f} s | {_stop_text(r.get('stop'))} | {ref} |"
+            f"{r['wall_seconds']:.0f} s | {_stop_text(r.get('stop'))} | {_seeds_cell(r)} | "
+            f"{_pct(r.get('vision_randomized'))} | {ref} |"
         )
+    return "\n".join(lines) + "\n"
+
+
+def _seeds_cell(r: dict) -> str:
+    """How many seeds a row was run with: a learned row without ``seeds`` is one."""
+    if r.get("seeds"):
+        return f"{len(r['seeds'])} (seed 0 shown)"
+    learned = not r.get("uses_rule") and r["method"] != "rule"
+    return "1" if learned else "-"
+
+
+def _spread(sp: dict | None) -> str:
+    if not sp:
+        return "-"
+    return f"{sp['mean']:.1%} ({sp['min']:.1%}-{sp['max']:.1%})"
+
+
+def seeds_markdown(table: dict) -> str:
+    """The seeded rows over their seeds: mean (lowest-highest), and each seed's figures."""
+    rows = [r for r in table["rows"] if r.get("seeds")]
+    if not rows:
+        return ""
+    lines = [
+        "| method | seeds | states | search steps | vision, visible | vision, anywhere | "
+        "exact, visible | exact, anywhere | each seed: vision visible / anywhere |",
+        "|---|---:|---|---|---:|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        sp = r["seed_spread"]
+        st, steps = sp["n_states"], sp["search_steps"]
+        states = r.get("states_note") or f"{st['mean']:.0f} ({st['min']:.0f}-{st['max']:.0f})"
+        each = "; ".join(
+            f"{e['seed']}: {e['vision_visible']['success_rate']:.1%} / "
+            f"{e['vision_anywhere']['success_rate']:.1%}"
+            for e in r["seeds"]
+        )
+        lines.append(
+            f"| {r['label']} | {len(r['seeds'])} | "
+            f"{states} | "
+            f"{_steps(steps['mean'])} ({_steps(steps['min'])}-{_steps(steps['max'])}) | "
+            f"{_spread(sp.get('vision_visible'))} | {_spread(sp.get('vision_anywhere'))} | "
+            f"{_spread(sp.get('exact_visible'))} | {_spread(sp.get('exact_anywhere'))} | {each} |"
+        )  # fmt: skip
+    lines += [
+        "",
+        "Mean over the seeds (lowest-highest). Seeds: the builder's for the builds, the "
+        "learner's for Q-learning and the peers; every seed on the same held-out placements. "
+        "The strongest peer is the peer row with the highest success from `anywhere` "
+        "placements (vision) at seed 0.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -121,6 +173,7 @@ def headline_markdown(table: dict) -> str:
 
 def table_markdown(table: dict) -> str:
     """Table 1 as a markdown table with the paper's numbers beside it, its legend, reach."""
+    from lfe_tools.experiments.report_set import reach_markdown as report_reach_markdown
     from lfe_vision.curves import reach_markdown
 
     lines = [table_rows_markdown(table).rstrip("\n")]
@@ -141,7 +194,10 @@ def table_markdown(table: dict) -> str:
     peers = table.get("peers")
     if peers and peers != "included":
         lines += ["", f"The peers: {peers}"]
-    reach = reach_markdown(table)
+    seeds = seeds_markdown(table)
+    if seeds:
+        lines += ["", seeds.rstrip("\n")]
+    reach = report_reach_markdown(table) or reach_markdown(table)
     if reach:
         lines += ["", reach.rstrip("\n")]
     return "\n".join(lines) + "\n"

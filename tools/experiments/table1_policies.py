@@ -10,7 +10,7 @@ the step it was in.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +27,11 @@ def build_map(
     policy_path: Path,
     say,
     coverage: str = "states",
+    seed: int = 0,
 ) -> tuple[dict, Any]:
     """Run the ellipsoid builder on ``runner``, save its map; return (row info, builder).
+
+    ``seed``: the builder's seed (its starts, trials and coverage starts).
 
     The build checkpoints after every level (``POLICY.partial.json``), so an interrupted
     ``lfe reproduce`` resumes inside the build as well as between steps.
@@ -46,7 +49,7 @@ def build_map(
         max_trial_steps=scale.max_trial_steps,
         coverage=coverage,
         coverage_samples=scale.coverage_samples,
-        seed=0,
+        seed=seed,
         progress=lambda s: say("    " + s),
     ).fit(runner, checkpoint=policy_path.with_suffix(".partial.json"))
     # A build resumed from its checkpoint ran its first levels in an earlier process: its wall
@@ -72,6 +75,7 @@ def build_map(
             for k, st in zip(_key_names(smap), smap.to_dict()["states"], strict=True)
         ],
         "wall_seconds": wall,
+        "seed": seed,
     }
     return info, builder
 
@@ -133,11 +137,30 @@ def rule_alone(out: Path) -> dict:
     return {"policy": str(path), "n_states": 0, "search_steps": 0, "wall_seconds": 0.0}
 
 
-def train_previous_work(scale: Scale, out: Path, say, q_table: Path | None = None) -> dict:
-    """Q-learning on the 319 hand-made states (``lfe qlearn``), or a given trained table."""
-    from lfe_tools.training.qlearn import qlearn
+def seeded_path(path: Path, seed: int) -> Path:
+    """``DIR/NAME_seedS.EXT`` beside ``path`` (seed 0: ``path`` itself)."""
+    path = Path(path)
+    return path if seed == 0 else path.with_name(f"{path.stem}_seed{seed}{path.suffix}")
+
+
+def train_previous_work(
+    scale: Scale, out: Path, say, q_table: Path | None = None, seed: int = 0
+) -> dict:
+    """Q-learning on the 319 hand-made states (``lfe qlearn``), or a given trained table.
+
+    ``seed`` > 0 with ``q_table``: the table ``Q_seedS.json`` beside it when there is one, else
+    a run of ``q_table``'s own settings with that seed, trained into ``out/policies``.
+    """
+    from lfe_vision.baselines.qlearning import QLearningConfig
     from lfe_vision.baselines.qpolicy import QTablePolicy
 
+    if q_table is not None and seed:
+        if seeded_path(q_table, seed).is_file():
+            q_table = seeded_path(q_table, seed)
+        else:
+            cfg = replace(QLearningConfig.from_dict(QTablePolicy.load(q_table).config), seed=seed)
+            return _qlearn_row(cfg, out / "policies" / f"previous_seed{seed}.json", scale, say,
+                               grid=False)  # fmt: skip
     if q_table is not None:
         pol = QTablePolicy.load(q_table)
         rep = pol.report
@@ -154,21 +177,27 @@ def train_previous_work(scale: Scale, out: Path, say, q_table: Path | None = Non
             "reused": True,
             "report": {k: v for k, v in rep.items() if k != "curve"},
             "curve": learner_curve(rep.get("curve") or []),
+            "seed": seed,
         }
-    from lfe_vision.baselines.qlearning import QLearningConfig
-
     cfg = QLearningConfig(
         total_steps=scale.q_steps,
         batch_size=scale.q_batch,
         eval_interval=max(scale.q_batch, scale.q_steps // scale.q_evals),
-        seed=0,
+        seed=seed,
     )
-    path = out / "policies" / "previous.json"
+    name = "previous.json" if seed == 0 else f"previous_seed{seed}.json"
+    return _qlearn_row(cfg, out / "policies" / name, scale, say, grid=scale.q_grid)
+
+
+def _qlearn_row(cfg: Any, path: Path, scale: Scale, say, *, grid: bool) -> dict:
+    """Train one Q-learning row into ``path`` (resumable); its row info."""
+    from lfe_tools.training.qlearn import qlearn
+
     t0 = time.perf_counter()
     rep = qlearn(
         path,
         cfg,
-        grid=scale.q_grid,
+        grid=grid,
         resume=True,
         eval_episodes=scale.q_eval_episodes,
         test_episodes=max(1, scale.fast_episodes),
@@ -184,6 +213,7 @@ def train_previous_work(scale: Scale, out: Path, say, q_table: Path | None = Non
         "best": rep["best"],
         "grid": rep["grid"],
         "curve": learner_curve(rep["curve"]),
+        "seed": cfg.seed,
     }
 
 
@@ -229,31 +259,44 @@ def peers_in(peers_from: Path, keys: tuple[str, ...]) -> tuple[str, ...]:
     return found
 
 
-def train_peer_row(key: str, scale: Scale, out: Path, say, peers_from: Path | None = None) -> dict:
+def train_peer_row(
+    key: str, scale: Scale, out: Path, say, peers_from: Path | None = None, seed: int = 0
+) -> dict:
     """One peer row (``PEER_ROWS``) at the scale's budget, or a trained one (``peers_from``).
 
-    Trains into ``out/policies/KEY/`` and resumes from its checkpoint after an interrupt.
+    Trains into ``out/policies/KEY/`` (seed S > 0: ``KEY_seedS/``) and resumes from its
+    checkpoint after an interrupt. With ``peers_from``, seed S > 0 reuses ``DIR/KEY_seedS/``
+    when it is there, else trains the settings of ``DIR/KEY`` with that seed.
     """
     from lfe_vision.baselines.peers import PeerPolicy
 
+    name = key if seed == 0 else f"{key}_seed{seed}"
+    base_config = None
+    if peers_from is not None and seed and not (Path(peers_from) / name / "policy.json").is_file():
+        base_config = PeerPolicy.load(Path(peers_from) / key / "policy.json").report["config"]
+        peers_from = None
     if peers_from is not None:
-        path = Path(peers_from) / key / "policy.json"
+        path = Path(peers_from) / name / "policy.json"
         rep = PeerPolicy.load(path).report
         say(f"    reusing {path}: {rep['search_steps']:,} search steps to the plateau")
         reused = True
     else:
         from lfe_tools.training.peer_training import train_peer
-        from lfe_vision.baselines.peer_config import peer_config
+        from lfe_vision.baselines.peer_config import PeerConfig, peer_config
 
-        settings = dict(PEER_ROWS[key])
-        cfg = peer_config(
-            settings.pop("learner"),
-            **settings,
-            steps=scale.peer_steps,
-            eval_episodes=scale.peer_eval_episodes,
-            eval_interval=max(1, scale.peer_steps // 12),
-        )
-        folder = out / "policies" / key
+        if base_config is not None:
+            cfg = replace(PeerConfig.from_dict(base_config), seed=seed)
+        else:
+            settings = dict(PEER_ROWS[key])
+            cfg = peer_config(
+                settings.pop("learner"),
+                **settings,
+                steps=scale.peer_steps,
+                eval_episodes=scale.peer_eval_episodes,
+                eval_interval=max(1, scale.peer_steps // 12),
+                seed=seed,
+            )
+        folder = out / "policies" / name
         rep = train_peer(
             cfg,
             folder,
@@ -272,4 +315,5 @@ def train_peer_row(key: str, scale: Scale, out: Path, say, peers_from: Path | No
         "training_steps": int(rep["steps"]),
         "plateau": rep["plateau"],
         "curve": learner_curve(rep["curve"]),
+        "seed": seed,
     }

@@ -2,7 +2,8 @@
 
 Every measurement of a finished policy (``lfe replay``, ``lfe reproduce``, ``lfe robustness``,
 the peers' held-out test) uses ``HELD_OUT_SEED``; designs are compared on
-``DEVELOPMENT_SEEDS``; learning curves (Q-learning, the peers) validate on ``VALIDATION_SEED``.
+``DEVELOPMENT_SEEDS``; learning curves (Q-learning, the peers) validate on ``VALIDATION_SEED``;
+every method's snapshots are measured, for the learning-curve plot only, on ``REPORT_SEED``.
 """
 
 from __future__ import annotations
@@ -25,3 +26,10 @@ HELD_OUT_EPISODES = 300
 #: Validation placements of the Q-learning curve (the peers' ``PeerConfig.eval_episodes``, in
 #: the library, is the same number).
 VALIDATION_EPISODES = 100
+#: Seed of the report set (``lfe_tools.experiments.report_set``): the placements on which every
+#: method's snapshots (builder levels, validation points) are measured for the learning-curve
+#: plot and the steps-to-reach table. No method sees these results; distinct from every seed
+#: above and from the builders' coverage starts (builder seed + 99,991 and + 99,992).
+REPORT_SEED = 31_415
+#: Report-set placements per kind (``visible`` and ``anywhere``).
+REPORT_EPISODES = 100

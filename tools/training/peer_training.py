@@ -28,6 +28,9 @@ rows of Table 1 are measured as that baseline's are:
   (``lfe_vision.checkpoint.Checkpoint``, layout ``"dir"``). A resumed run loads them and continues
   the same curve and schedule; its worlds start new episodes (SB3 does not save the
   environment), from seeds derived from the run seed and the step count.
+- **Snapshots**: at every point, ``OUT/snapshots/STEPS.json`` (the network then, as a saved
+  policy, with the point in its report), so that every point can be evaluated again elsewhere
+  (Table 1's report set, ``lfe_tools.experiments.report_set``) without training again.
 - **Result**: ``OUT/policy.json`` (format ``lfe-sb3-policy``: the model, its settings and this
   report) and ``OUT/report.json``. The checkpoint stays, so a finished run can be resumed
   with a larger ``--steps`` while its curve still rises.
@@ -68,6 +71,7 @@ from sim_render.placement import Placement, PlacementSampler
 
 CHECKPOINT_FORMAT = "lfe-peer-checkpoint"
 CHECKPOINT_VERSION = 2
+SNAPSHOT_DIR = "snapshots"  # OUT/snapshots/STEPS.json: the network at each curve point
 MODEL_FILE, BUFFER_FILE = "model.zip", "replay_buffer.npz"  # in the checkpoint folder
 #: The replay buffer's arrays saved and restored (DQN), and SB3's counters kept in state.json.
 BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
@@ -295,6 +299,7 @@ class PeerRun:
         success, periods = evaluate(self.model)
         self.eval_periods += int(periods)
         self.curve.append((self.steps, float(success), self.eval_periods))
+        self.save_snapshot()
         while self.next_eval <= self.steps:
             self.next_eval += self.config.eval_interval
         self.wall = now - self._t0
@@ -310,6 +315,15 @@ class PeerRun:
         self.save_checkpoint()
         self._lap = time.perf_counter()
         self.wall = self._lap - self._t0
+
+    def save_snapshot(self) -> Path:
+        """Write the network of the curve's last point to ``OUT/snapshots/STEPS.json``."""
+        steps, success, periods = self.curve[-1]
+        point = {"training_steps": steps, "success": success, "validation_periods": periods}
+        path = self.out / SNAPSHOT_DIR / f"{steps:010d}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        PeerPolicy.from_model(self.model, self.config.to_dict(), report={"point": point}).save(path)
+        return path
 
     def _episodes(self) -> tuple[int, int]:
         """Training episodes ended and goals scored so far."""

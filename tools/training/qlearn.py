@@ -2,9 +2,12 @@
 
 Trains with batched worlds on exact features and the LEM schedule, validates on the protocol's
 validation placements (``protocol.VALIDATION_SEED``), keeps the best setting, tests it on the
-held-out ones and saves the greedy policy as an ``lfe-q-table`` file. ``run_qlearn`` takes
-``lfe qlearn``'s settings (options left out keep ``QLearningConfig``'s defaults; the evaluation
-interval defaults to a twelfth of the steps) and ``format_qlearn`` prints its report.
+held-out ones and saves the greedy policy as an ``lfe-q-table`` file. The greedy policy of
+every validation point is kept beside it (``OUT.snapshots/STEPS.json``, ``snapshot_dir``), so
+that the curve can be measured again on other placements (Table 1's report set).
+``run_qlearn`` takes ``lfe qlearn``'s settings (options left out keep ``QLearningConfig``'s
+defaults; the evaluation interval defaults to a twelfth of the steps) and ``format_qlearn``
+prints its report.
 
 Not a fan-out (``docs/cluster.md``): the grid's settings run one after another in this
 process, each on batched physics (many worlds stepped together by NumPy), so there are no
@@ -24,6 +27,42 @@ from lfe_tools.rollouts.protocol import (
     VALIDATION_SEED,
 )
 from lfe_vision.outputs import locks_outputs
+
+
+def snapshot_dir(out: Path, setting: int | None = None) -> Path:
+    """Where the greedy policies of a run's validation points go: ``OUT.snapshots[I]/``."""
+    out = Path(out)
+    return out.with_name(out.stem + ".snapshots" + ("" if setting is None else str(setting)))
+
+
+class KeepingEvaluator:
+    """A validation evaluator that also saves the greedy policy it was shown (a snapshot).
+
+    ``learner`` is read for the point's training steps and the validation periods before it.
+    """
+
+    def __init__(self, evaluate, folder: Path, thresholds, config) -> None:
+        self.evaluate, self.folder = evaluate, Path(folder)
+        self.thresholds, self.config = thresholds, config
+        self.learner = None
+
+    def __call__(self, q, persist: int) -> tuple[float, int]:
+        """Validate ``q`` (success, periods) and save it as the point's snapshot."""
+        from lfe_vision.baselines.qpolicy import QTablePolicy
+
+        success, periods = self.evaluate(q, persist)
+        steps = int(self.learner.steps)
+        point = {
+            "training_steps": steps,
+            "success": float(success),
+            "validation_periods": int(self.learner.eval_periods) + int(periods),
+        }
+        self.folder.mkdir(parents=True, exist_ok=True)
+        QTablePolicy(
+            q=q, thresholds=self.thresholds, persist=persist, config=self.config.to_dict(),
+            report={"point": point},
+        ).save(self.folder / f"{steps:010d}.json")  # fmt: skip
+        return success, periods
 
 
 @locks_outputs(out="file")
@@ -67,7 +106,11 @@ def qlearn(
             env = BatchQEnv(cfg.batch_size, scene, seed=cfg.seed, threads=threads)
             try:
                 learner = QLearner(cfg, thresholds=thresholds, progress=progress)
-                res = learner.fit(env, evaluator, checkpoint=ckpt, resume=resume).result_
+                keeping = KeepingEvaluator(
+                    evaluator, snapshot_dir(out, i if grid else None), thresholds, cfg
+                )
+                keeping.learner = learner
+                res = learner.fit(env, keeping, checkpoint=ckpt, resume=resume).result_
             finally:
                 env.close()
             results.append(res)
@@ -126,6 +169,15 @@ def qlearn(
         out.with_name(out.stem + (f".ckpt{i}" if grid else ".ckpt") + ".npz").unlink(
             missing_ok=True
         )
+    if grid:  # the best setting's snapshots are the policy's; the others go
+        import shutil
+
+        shutil.rmtree(snapshot_dir(out), ignore_errors=True)
+        for i in range(len(configs)):
+            if i == best:
+                snapshot_dir(out, i).rename(snapshot_dir(out))
+            else:
+                shutil.rmtree(snapshot_dir(out, i), ignore_errors=True)
     return report
 
 

@@ -288,6 +288,12 @@ def test_seeded_rows_report_set_and_randomized_column(tiny_run):
     md = table["markdown"]
     assert "| method | seeds | states | search steps |" in md
     assert " | ".join(f"{k} {t:.0%}" for k, ts in REACH_TARGETS.items() for t in ts) in md
+    # The builder rows' ledgers: their levels' steps are the row's search steps.
+    for key in ("default", "lean", "paper"):
+        ledger = rows[key]["ledger"]
+        assert [e["level"] for e in ledger] == list(range(1, rows[key]["stop"]["levels"] + 1))
+        assert sum(e["search_steps"] for e in ledger) == rows[key]["search_steps"]
+    assert "| level | starts | kept |" in md
     # The failure breakdown has the committed memory map beside the headline.
     assert list(table["failures"]) == ["default", "memory map", "rule"]
 

@@ -41,6 +41,7 @@ __all__ = [
     "reach_markdown",
     "report_curve",
     "report_placements",
+    "search_comparison",
     "snapshots",
 ]
 
@@ -210,3 +211,40 @@ def reach_markdown(table: dict) -> str:
         "seeds never do.",
     ]
     return "\n".join(lines) + "\n"
+
+
+#: Report-set points a learner's plateau is the mean of (its last ones).
+PLATEAU_POINTS = 3
+
+
+def search_comparison(table: dict, reference: str = "default") -> list[dict]:
+    """The headline's search against each learner's, at the learner's plateau success.
+
+    For each row with a report curve and no levels (Q-learning, the peers): its plateau on the
+    report set from ``visible`` placements (mean of its last ``PLATEAU_POINTS`` points), the
+    search steps at its first point reaching that, and the steps at the headline's first level
+    reaching it (None when none does); ``ratio`` is headline over learner.
+    """
+    rows = {r["method"]: r for r in table["rows"]}
+    ref = rows.get(reference)
+    if not ref or not ref.get("report_curve"):
+        return []
+    out = []
+    for key, row in rows.items():
+        curve = row.get("report_curve")
+        if key == reference or not curve or "level" in curve[0]:
+            continue
+        tail = curve[-PLATEAU_POINTS:]
+        plateau = sum(p["visible"] for p in tail) / len(tail)
+        mine = next(p for p in curve if p["visible"] >= plateau - 1e-12)
+        hit = next((p for p in ref["report_curve"] if p["visible"] >= plateau - 1e-12), None)
+        out.append(
+            {
+                "method": key,
+                "plateau": plateau,
+                "steps": int(mine["search_steps"]),
+                "headline_steps": None if hit is None else int(hit["search_steps"]),
+                "ratio": None if hit is None else hit["search_steps"] / mine["search_steps"],
+            }
+        )
+    return out

@@ -555,6 +555,7 @@ def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
         "states": b.get("states"),
         "states_note": b.get("states_note"),
         "curve": _curve(key, b, fast),
+        "ledger": _ledger(b),
         "vision_visible": rate(vis),
         "vision_anywhere": rate(anyw),
         "exact_visible": rate(fast["visible"]) if fast else None,
@@ -589,6 +590,15 @@ def _curve(key: str, b: dict, fast: dict | None = None) -> list[dict] | None:
             }
         ]
     return b.get("curve")
+
+
+def _ledger(b: dict) -> list[dict] | None:
+    """A builder row's per-level ledger (``LevelReport.ledger``); None for the other rows."""
+    from lfe_vision.states.levels import LevelReport
+
+    if not b.get("level_reports"):
+        return None
+    return [LevelReport(**rep).ledger() for rep in b["level_reports"]]
 
 
 def _stop(b: dict) -> dict | None:

@@ -110,6 +110,42 @@ def _spread(sp: dict | None) -> str:
     return f"{sp['mean']:.1%} ({sp['min']:.1%}-{sp['max']:.1%})"
 
 
+def ledger_markdown(table: dict, method: str = "default") -> str:
+    """Where a build's search steps went, level by level (its ``ledger``), and their sum."""
+    row = next((r for r in table["rows"] if r["method"] == method), None)
+    if not row or not row.get("ledger"):
+        return ""
+    parts = ("trial_steps", "verify_steps", "coverage_steps", "drive_steps")
+    lines = [
+        "| level | starts | kept | trials | trial steps | verification | coverage checks | "
+        "drives to starts | search steps | coverage, visible / anywhere |",
+        "|---:|---|---|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for e in row["ledger"]:
+        lines.append(
+            f"| {e['level']} | {e['kind']} | {'yes' if e['kept'] else '**no**'} | "
+            f"{e['trials']:,} | " + " | ".join(f"{e[k]:,}" for k in parts)
+            + f" | {e['search_steps']:,} | {e['coverage']:.0%} / {e['coverage_anywhere']:.0%} |"
+        )  # fmt: skip
+    total = {k: sum(e[k] for e in row["ledger"]) for k in (*parts, "search_steps", "trials")}
+    lines.append(
+        f"| all | | | {total['trials']:,} | " + " | ".join(f"{total[k]:,}" for k in parts)
+        + f" | **{total['search_steps']:,}** | |"
+    )  # fmt: skip
+    dropped = sum(e["search_steps"] for e in row["ledger"] if not e["kept"])
+    share = dropped / max(total["search_steps"], 1)
+    lines += [
+        "",
+        f"{row['label']}, seed 0: where its {total['search_steps']:,} search steps went "
+        "(trials, the closed-loop verification of trials that entered the map, the coverage "
+        "checks after each level, the drives to the starts); coverage is the closed-loop "
+        "success on the build's own coverage starts after the level. Levels not kept cost "
+        f"{dropped:,} steps, {share:.0%} of the build (target at most 10 %: "
+        + ("met" if share <= 0.10 else "**missed**") + ").",
+    ]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 def seeds_markdown(table: dict) -> str:
     """The seeded rows over their seeds: mean (lowest-highest), and each seed's figures."""
     rows = [r for r in table["rows"] if r.get("seeds")]
@@ -197,6 +233,9 @@ def table_markdown(table: dict) -> str:
     seeds = seeds_markdown(table)
     if seeds:
         lines += ["", seeds.rstrip("\n")]
+    ledger = ledger_markdown(table)
+    if ledger:
+        lines += ["", ledger.rstrip("\n")]
     reach = report_reach_markdown(table) or reach_markdown(table)
     if reach:
         lines += ["", reach.rstrip("\n")]

@@ -166,6 +166,54 @@ def _against_qlearning(rows: dict, d: dict, q: dict | None, factor: float | None
     return _wrap(text)
 
 
+def _search_on_the_report_set(table: dict, rows: dict, factor: float | None) -> str | None:
+    """The headline's search against each learner's at its plateau, on the report set."""
+    from lfe_tools.experiments.report_set import search_comparison
+
+    found = search_comparison(table)
+    if not found:
+        return None
+    n = rows["default"]["report_curve"][0]["episodes"]
+    parts = []
+    for c in found:
+        r = rows[c["method"]]
+        head = (
+            f"{r['label']}: its plateau there is {_p(c['plateau'])}, first reached after "
+            f"{c['steps']:,} search steps; "
+        )
+        if c["ratio"] is None:
+            best = max(p["visible"] for p in rows["default"]["report_curve"])
+            parts.append(head + f"the headline build never reaches it (best level {_p(best)})")
+        else:
+            parts.append(
+                head + f"the headline build after {c['headline_steps']:,}, "
+                f"**{c['ratio']:.2f}** of its steps"
+            )
+    text = (
+        f"**Search at equal success** (every method's snapshots measured on the same report "
+        f"set, {n} `visible` placements, exact features; no method sees it): "
+        + "; ".join(parts)
+        + "."
+    )
+    ppo = next((c for c in found if c["method"] == "ppo"), None)
+    if ppo is not None:
+        ok = ppo["ratio"] is not None and ppo["ratio"] <= TARGETS["steps_ratio"]
+        text += (
+            f" The target against PPO was at most 1/{round(1 / TARGETS['steps_ratio'])} "
+            f"({_met(ok)})."
+        )
+    q = next((c for c in found if c["method"] == "previous"), None)
+    if q is not None and factor:
+        if q["ratio"] is None:
+            text += f" Against Q-learning the paper's 1/{factor:.0f} is not reached at all."
+        else:
+            text += (
+                f" Against Q-learning the ratio is {q['ratio']:.2f}; the paper's 1/{factor:.0f} "
+                f"({1 / factor:.3f}) is {q['ratio'] * factor:.1f} times smaller."
+            )
+    return _wrap(text)
+
+
 def _against_the_rule(rows: dict, d: dict) -> str | None:
     """What the learned states add over the best hand-written rule."""
     rule = rows.get("rule")
@@ -341,6 +389,7 @@ def findings_markdown(table: dict) -> str:
     parts = [
         _headline(d),
         _against_qlearning(rows, d, q, factor),
+        _search_on_the_report_set(table, rows, factor),
         _against_the_rule(rows, d),
         _against_peers(table, rows, d, q, factor),
         _figure5(table),
@@ -383,11 +432,32 @@ def summary_markdown(table: dict) -> str:
     )
     if not_beaten and beaten:
         text += f" (not {_join(not_beaten)})"
+    from lfe_tools.experiments.report_set import search_comparison
+
+    found = {c["method"]: c for c in search_comparison(table)}
+    if not found:
+        text += (
+            f", but needs more search steps than {_join(more).replace('Stable-Baselines3 ', '')} "
+            "to reach their plateaus."
+            if more
+            else ", with fewer search steps than every learner needs to reach its plateau."
+        )
+        return _wrap(text, bullet=False) + "\n"
+    short = {"previous": "Q-learning's", "ppo": "PPO's", "dqn": "DQN's"}
+    said = []
+    for key, name in short.items():
+        c = found.get(key)
+        if c is None:
+            continue
+        said.append(
+            f"{name} ({_p(c['plateau'])}) "
+            + ("never" if c["ratio"] is None else f"in {c['ratio']:.2f} of its search steps")
+        )
+    factor = _paper_factor(table)
     text += (
-        f", but needs more search steps than {_join(more).replace('Stable-Baselines3 ', '')} "
-        "to reach their plateaus."
-        if more
-        else ", with fewer search steps than every learner needs to reach its plateau."
+        ". At equal success on the common report set (exact features, `visible` placements) "
+        f"it reaches the plateau of {_join(said)}"
+        + (f"; the paper reports 1/{factor:.0f} of Q-learning's." if factor else ".")
     )
     return _wrap(text, bullet=False) + "\n"
 

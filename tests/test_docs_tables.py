@@ -96,7 +96,7 @@ PAGES = {
 }
 
 #: Pages whose every table line must be generated (no hand-typed row beside the generated ones).
-ALL_TABLES_GENERATED = ("README.md", "docs/results.md", "docs/robustness.md")
+ALL_TABLES_GENERATED = ("README.md", "docs/results.md", "docs/robustness.md", "docs/perception.md")
 
 
 def _blocks(page: str) -> list[re.Match]:

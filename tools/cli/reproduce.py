@@ -25,6 +25,14 @@ held-out placements (``lfe_tools.rollouts.protocol.HELD_OUT_SEED``): ``visible``
   observations, ``recurrent_ppo`` (sb3-contrib's LSTM) on the features. They need the
   ``[peers]`` extra: without it the other rows run and one line says how to add these.
 
+The headline, Q-learning and the strongest peer (from ``anywhere`` placements) also run with
+seeds 1 and 2 (``lfe_tools.experiments.table1_seeds``: mean and range over the seeds; with
+``--q-table Q.json`` seed S reuses ``Q_seedS.json`` beside it, with ``--peers-from DIR``
+``DIR/KEY_seedS/``, else they are trained). Every learned row's snapshots (builder levels,
+validation points) are measured on one report set no method sees
+(``lfe_tools.experiments.report_set``): the learning-curve plot and the steps-to-reach table
+come from it. The headline map and the peers also run with vision on the ``randomized`` look.
+
 Only the two ablation rows use a rule (the ``rule`` column says so); every other row drives on
 what it learned. Each row reports which share of control periods a state, a map-derived hold
 or a rule chose the action (``state_share``, ``hold_share``, ``fallback_share``), per kind of

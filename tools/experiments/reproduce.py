@@ -541,7 +541,6 @@ def _rate(r: dict | None) -> dict | None:
 
 
 def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
-    rate = _rate
     return {
         "method": key,
         "label": LABELS[key],
@@ -556,10 +555,10 @@ def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
         "states_note": b.get("states_note"),
         "curve": _curve(key, b, fast),
         "ledger": _ledger(b),
-        "vision_visible": rate(vis),
-        "vision_anywhere": rate(anyw),
-        "exact_visible": rate(fast["visible"]) if fast else None,
-        "exact_anywhere": rate(fast["anywhere"]) if fast else None,
+        "vision_visible": _rate(vis),
+        "vision_anywhere": _rate(anyw),
+        "exact_visible": _rate(fast["visible"]) if fast else None,
+        "exact_anywhere": _rate(fast["anywhere"]) if fast else None,
         "policy": b["policy"],
         "seed": b.get("seed", 0),
     }

@@ -472,8 +472,15 @@ def test_reproduce_has_the_peer_rows(sb3, tmp_path):
     import shutil
 
     lines.clear()
-    shutil.rmtree(tmp_path / "policies" / "ppo_stack")
+    gone = next(k for k in ("ppo_stack", "dqn") if k != best["method"])
+    shutil.rmtree(tmp_path / "policies" / gone)
+    shutil.rmtree(tmp_path / "policies" / f"{best['method']}_seed2")
     third = reproduce(tmp_path / "third", scale="tiny", say=lines.append,
                       peers_from=tmp_path / "policies")  # fmt: skip
-    assert "ppo_stack" not in {r["method"] for r in third["rows"]}
-    assert "ppo_stack" in third["peers"] and any("left out" in ln for ln in lines)
+    assert gone not in {r["method"] for r in third["rows"]}
+    assert gone in third["peers"] and any("left out" in ln for ln in lines)
+    # It trains no peer: the strongest peer's seed it lacks is left out, and the table says so.
+    again = {r["method"]: r for r in third["rows"]}[best["method"]]
+    assert [e["seed"] for e in again["seeds"]] == [0, 1]
+    assert f"{best['method']}_seed2/policy.json" in third["seeds_note"]
+    assert not (tmp_path / "third" / "policies" / f"{best['method']}_seed2").exists()

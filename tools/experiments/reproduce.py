@@ -329,11 +329,21 @@ def reproduce(
     by_key = {r["method"]: r for r in rows}
     # Seeds: the headline, Q-learning and the strongest peer, each with every seed of SEEDS.
     seeded = seeded_methods(rows, PEER_METHODS)
+    seeds_note = None
     try:
         for key in seeded:
             entries = [seed_entry(0, by_key[key])]
             for seed in SEEDS[1:]:
                 name = seed_name(key, seed)
+                if key in PEER_METHODS and peers_from is not None and not (
+                    Path(peers_from) / name / "policy.json"
+                ).is_file():
+                    # --peers-from reuses trained peers and trains none, as for the rows.
+                    seeds_note = (seeds_note or f"the strongest peer ({key}): ") + (
+                        f"seed {seed} left out (no {name}/policy.json in {peers_from}); "
+                    )
+                    say(f"{LABELS[key]}, seed {seed}: left out (no {name}/policy.json)")
+                    continue
                 say(f"{LABELS[key]}, seed {seed}: building")
                 b = cache.get(
                     f"{name}.build",
@@ -343,8 +353,9 @@ def reproduce(
                 )
                 entries.append(seed_entry(seed, evaluate_row(cache, key, b, scale, say, backend,
                                                              name=name)))  # fmt: skip
-            by_key[key]["seeds"] = entries
-            by_key[key]["seed_spread"] = seed_spread(entries)
+            if len(entries) > 1:
+                by_key[key]["seeds"] = entries
+                by_key[key]["seed_spread"] = seed_spread(entries)
     finally:
         for r in runners:
             r.close()
@@ -380,6 +391,7 @@ def reproduce(
         "figure5": fig,
         "failures": failures,
         "peers": peers_note or ("left out (--no-peers)" if peers is False else "included"),
+        "seeds_note": seeds_note.rstrip("; ") if seeds_note else None,
         "wall_seconds": time.perf_counter() - t_run,
         "provenance": provenance(),
     }

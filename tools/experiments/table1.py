@@ -233,6 +233,8 @@ def table_markdown(table: dict) -> str:
     seeds = seeds_markdown(table)
     if seeds:
         lines += ["", seeds.rstrip("\n")]
+    if table.get("seeds_note"):
+        lines += ["", f"Seeds: {table['seeds_note']}."]
     ledger = ledger_markdown(table)
     if ledger:
         lines += ["", ledger.rstrip("\n")]

@@ -265,16 +265,11 @@ def train_peer_row(
     """One peer row (``PEER_ROWS``) at the scale's budget, or a trained one (``peers_from``).
 
     Trains into ``out/policies/KEY/`` (seed S > 0: ``KEY_seedS/``) and resumes from its
-    checkpoint after an interrupt. With ``peers_from``, seed S > 0 reuses ``DIR/KEY_seedS/``
-    when it is there, else trains the settings of ``DIR/KEY`` with that seed.
+    checkpoint after an interrupt. With ``peers_from``, seed S > 0 reuses ``DIR/KEY_seedS/``.
     """
     from lfe_vision.baselines.peers import PeerPolicy
 
     name = key if seed == 0 else f"{key}_seed{seed}"
-    base_config = None
-    if peers_from is not None and seed and not (Path(peers_from) / name / "policy.json").is_file():
-        base_config = PeerPolicy.load(Path(peers_from) / key / "policy.json").report["config"]
-        peers_from = None
     if peers_from is not None:
         path = Path(peers_from) / name / "policy.json"
         rep = PeerPolicy.load(path).report
@@ -282,20 +277,17 @@ def train_peer_row(
         reused = True
     else:
         from lfe_tools.training.peer_training import train_peer
-        from lfe_vision.baselines.peer_config import PeerConfig, peer_config
+        from lfe_vision.baselines.peer_config import peer_config
 
-        if base_config is not None:
-            cfg = replace(PeerConfig.from_dict(base_config), seed=seed)
-        else:
-            settings = dict(PEER_ROWS[key])
-            cfg = peer_config(
-                settings.pop("learner"),
-                **settings,
-                steps=scale.peer_steps,
-                eval_episodes=scale.peer_eval_episodes,
-                eval_interval=max(1, scale.peer_steps // 12),
-                seed=seed,
-            )
+        settings = dict(PEER_ROWS[key])
+        cfg = peer_config(
+            settings.pop("learner"),
+            **settings,
+            steps=scale.peer_steps,
+            eval_episodes=scale.peer_eval_episodes,
+            eval_interval=max(1, scale.peer_steps // 12),
+            seed=seed,
+        )
         folder = out / "policies" / name
         rep = train_peer(
             cfg,

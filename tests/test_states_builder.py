@@ -75,8 +75,20 @@ def test_the_committed_default_map_is_what_the_defaults_build(default_build):
 
     committed = StateMap.load(COMMITTED["memoryless"]).to_dict()
     built = default_build.state_map_.to_dict()
-    assert committed["states"] == built["states"]
-    assert committed["metadata"]["search_steps"] == default_build.search_steps_
+    # The same states, up to the rounding of the machine's BLAS (the map was built on another
+    # machine: means and boundaries differ in the last bits there, about 1e-14, and a trial's
+    # verification can end a period earlier or later, so the steps may differ by a few).
+    assert len(committed["states"]) == len(built["states"])
+    numeric = ("mean", "covariance", "boundary")
+    for c, b in zip(committed["states"], built["states"], strict=True):
+        assert {k: v for k, v in c.items() if k not in numeric} == (
+            {k: v for k, v in b.items() if k not in numeric}
+        )
+        for k in numeric:
+            np.testing.assert_allclose(c[k], b[k], rtol=1e-9, atol=1e-12)
+    assert committed["metadata"]["search_steps"] == pytest.approx(
+        default_build.search_steps_, rel=1e-4
+    )
 
 
 @pytest.mark.slow

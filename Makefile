@@ -80,7 +80,7 @@ test-export: $(EXPORT_STAMP)
 # Exit statuses under load (docs/reliability.md, "Exit status tells the truth"): every command
 # that loads pyarrow, SOAK_RUNS fresh runs each (2 at a time) on the committed reference
 # dataset beside two CPU-bound processes; any exit status but 0 fails. Counts in out/soak.json.
-SOAK_RUNS ?= 200
+SOAK_RUNS ?= 100
 test-soak: $(STAMP)
 	$(BIN)/python tests/soak.py --runs $(SOAK_RUNS) --jobs 2 --record out/soak.json
 

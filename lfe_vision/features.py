@@ -50,6 +50,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
+from typing import Protocol
 
 import numpy as np
 
@@ -157,6 +158,13 @@ def remember_sides(vectors: np.ndarray, ball_side: np.ndarray, goal_side: np.nda
         u = vectors[:, col]
         vis = np.isfinite(u)
         mem[vis] = np.where(u[vis] < 0, int(Side.LEFT), int(Side.RIGHT))
+
+
+class FeatureExtractor(Protocol):
+    """Anything with ``extract(frame) -> Features`` (e.g. ``lfe_vision.perception.Perception``)."""
+
+    def extract(self, frame: np.ndarray) -> Features:
+        """Features of one RGB frame."""
 
 
 class SideMemory:

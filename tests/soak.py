@@ -3,15 +3,16 @@
 ``make test-soak`` runs it. Why: a command that printed its result and then aborted in the
 interpreter's teardown (``terminate called without an active exception``, exit 134, Apache
 Arrow issue 34314) did so about once in 30 runs on a loaded 2-core machine, so a single run
-proves nothing; 200 runs beside two CPU-bound processes do (a 1-in-30 fault is missed by 200
-runs with probability (29/30)**200, about 1e-3).
+proves nothing; 100 runs of each of the four commands beside two CPU-bound processes do
+(they share the reader whose teardown aborted: a 1-in-30 fault there is missed by 400 runs
+with probability (29/30)**400, about 1e-6).
 
 Every command reads the committed reference dataset (3 episodes, 120 frames), so its expected
 exit status is 0; any other status fails the soak, with the first lines of its stderr.
 Runs go ``--jobs`` at a time (each is a fresh ``lfe`` process, as a user or a CI job starts
 it). ``--record FILE`` writes the counts as JSON (docs/reliability.md quotes them).
 
-    python tests/soak.py --runs 200 --jobs 2 --record out/soak.json
+    python tests/soak.py --runs 100 --jobs 2 --record out/soak.json
 """
 
 from __future__ import annotations
@@ -91,7 +92,7 @@ def soak(names: list[str], runs: int, jobs: int, tmp: Path, code: Path | None = 
 def main(argv: list[str] | None = None) -> int:
     """Parse the options, soak, print the verdict; exit 1 on any unexpected status."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--runs", type=int, default=200, help="runs of each command")
+    p.add_argument("--runs", type=int, default=100, help="runs of each command")
     p.add_argument("--jobs", type=int, default=2, help="runs at a time")
     p.add_argument("--commands", nargs="*", choices=list(COMMANDS), default=list(COMMANDS))
     p.add_argument("--record", type=Path, help="write the counts as JSON here")

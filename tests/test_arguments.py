@@ -83,8 +83,8 @@ def nothing_runs(monkeypatch):
     """Every subcommand's ``func`` fails the test if called."""
     build = cli.build_parser
 
-    def guarded() -> argparse.ArgumentParser:
-        parser = build()
+    def guarded(command: str | None = None) -> argparse.ArgumentParser:
+        parser = build(command)
         stack = [parser]
         while stack:
             p = stack.pop()

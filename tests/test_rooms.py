@@ -211,6 +211,40 @@ def test_commands_that_do_not_render_do_not_import_mujoco(argv):
     assert res.stdout.strip().splitlines()[-1] == "False False", res.stdout[-500:]
 
 
+#: What a command that registers every subcommand imports: the builder (and scipy.stats with
+#: it), Table 1, the peers' training.
+OTHER_COMMANDS_MODULES = (
+    "lfe_vision.states.builder",
+    "lfe_tools.experiments.reproduce",
+    "lfe_tools.training.peer_run",
+)
+
+
+@pytest.mark.parametrize("command", ["verify", "info", "replay"])
+def test_a_dataset_command_imports_only_its_own_subcommand(command):
+    """``lfe dataset ...`` is started hundreds of times (the soak, scripts): it registers only
+    its own subcommand, so it does not pay seconds importing the others' modules."""
+    argv = ["dataset", command, str(ROOT / "datasets" / "reference" / "reference_clean")]
+    code = (
+        "import sys\n"
+        "from lfe_tools.cli.lfe import main\n"
+        f"main({argv!r})\n"
+        f"print([m for m in {OTHER_COMMANDS_MODULES!r} if m in sys.modules], flush=True)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout[-500:]
+
+
+def test_lfe_help_still_lists_every_subcommand(capsys):
+    from lfe_tools.cli import lfe
+
+    with pytest.raises(SystemExit):
+        lfe.main(["--help"])
+    listing = capsys.readouterr().out
+    assert all(name in listing for name in lfe.SUBCOMMANDS), listing
+
+
 @pytest.mark.parametrize("room", [r for r in ROOMS if r != "lfe_vision"])
 def test_the_architecture_page_names_every_module_of_a_room(room):
     """A newcomer finds each module in docs/architecture.md's row of its room."""

@@ -18,8 +18,7 @@ from typing import Any
 import numpy as np
 
 from lfe_vision.dataset.reader import Dataset
-from lfe_vision.dataset.view import FeatureExtractor
-from lfe_vision.features import BALL_SLICE, GOAL_SLICE, N_FEATURES
+from lfe_vision.features import BALL_SLICE, GOAL_SLICE, N_FEATURES, FeatureExtractor
 
 
 def detection_counts(perceived: np.ndarray, truth: np.ndarray) -> dict[str, dict[str, int]]:

@@ -16,14 +16,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 import rerun as rr
 
 from lfe_vision.dataset.format import SEGMENTATION_LABELS
 from lfe_vision.dataset.reader import Dataset
-from lfe_vision.features import FEATURE_NAMES, Features
+from lfe_vision.features import FEATURE_NAMES, FeatureExtractor
 from lfe_vision.outputs import output_lock
 from lfe_vision.rrd import rrd_file
 from lfe_vision.viz import field_lines
@@ -36,13 +35,6 @@ LABEL_COLOURS = {
     3: (90, 40, 230),
     4: (40, 200, 230),
 }
-
-
-class FeatureExtractor(Protocol):
-    """Anything with ``extract(frame) -> Features`` (e.g. ``lfe_vision.perception.Perception``)."""
-
-    def extract(self, frame: np.ndarray) -> Features:
-        """Features of one RGB frame."""
 
 
 def export_rerun(

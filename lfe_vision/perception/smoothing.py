@@ -24,8 +24,6 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
 
 from lfe_vision.features import BALL_SLICE, GOAL_SLICE, N_FEATURES, Features
 from lfe_vision.perception.config import SmoothingConfig
@@ -35,6 +33,11 @@ class _Track:
     """A constant-velocity Kalman track of ``nz`` values with coasting and re-initialisation."""
 
     def __init__(self, nz: int, config: SmoothingConfig, dt: float = 1.0) -> None:
+        # imported here: filterpy loads scipy.stats (most of a second), and a pipeline runs
+        # without smoothing unless its config asks for it
+        from filterpy.common import Q_discrete_white_noise
+        from filterpy.kalman import KalmanFilter
+
         self.nz = nz
         self.config = config
         kf = KalmanFilter(dim_x=2 * nz, dim_z=nz)

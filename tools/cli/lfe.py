@@ -57,15 +57,16 @@ def resume_command(command: str, argv: list[str]) -> str | None:
     return shlex.join(["lfe", *argv, *extra])
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``lfe`` argument parser with every subcommand registered."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``lfe`` parser: every subcommand, or only ``command`` (all a run needs)."""
     parser = argparse.ArgumentParser(
         prog="lfe",
         description="lfe-vision: a camera-driven robot learns to shoot a ball into a goal from "
         "pixels (simulator, perception, datasets, state-space construction, benchmarks).",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in SUBCOMMANDS:
+    # each module imports what its defaults come from (the builder, trainers): seconds for all
+    for name in (command,) if command in SUBCOMMANDS else SUBCOMMANDS:
         importlib.import_module(f"lfe_tools.cli.{name.replace('-', '_')}").register(sub)
     return parser
 
@@ -114,7 +115,8 @@ def main(argv: list[str] | None = None, *, status: list[int | None] | None = Non
     during = sigterm_as_interrupt() if status is None else contextlib.nullcontext()
     status = [None] if status is None else status
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
+    command = next((arg for arg in argv if not arg.startswith("-")), None)  # the subcommand
+    args = build_parser(command).parse_args(argv)
     try:
         with during:
             status[0] = int(args.func(args) or 0)

@@ -28,8 +28,9 @@ held-out placements (``lfe_tools.rollouts.protocol.HELD_OUT_SEED``): ``visible``
 The headline, Q-learning and the strongest peer (from ``anywhere`` placements) also run with
 seeds 1 and 2 (``lfe_tools.experiments.table1_seeds``: mean and range over the seeds; with
 ``--q-table Q.json`` seed S reuses ``Q_seedS.json`` beside it, else trains it; with
-``--peers-from DIR`` it reuses ``DIR/KEY_seedS/`` and leaves out a seed DIR lacks). Every learned row's snapshots (builder levels,
-validation points) are measured on one report set no method sees
+``--peers-from DIR`` it reuses ``DIR/KEY_seedS/`` and leaves out a seed DIR lacks). Every
+learned row's snapshots (builder levels, validation points) are measured on one report set no
+method sees
 (``lfe_tools.experiments.report_set``): the learning-curve plot and the steps-to-reach table
 come from it. The headline map and the peers also run with vision on the ``randomized`` look.
 

@@ -1,6 +1,7 @@
 """``lfe reproduce`` at the tiny scale (every row, resumable) and the Figure 5 plots."""
 
 import json
+import shutil
 from pathlib import Path
 
 import cv2
@@ -154,9 +155,14 @@ def test_an_interrupted_build_resumes_inside_the_build(tiny_run, tmp_path):
     partial = sorted(p.name for p in (out / "policies").glob("*.partial.json"))
     assert len(partial) == 1  # the build in progress left its checkpoint after level 1
     key = partial[0].split(".")[0]
+    # Every other row is the uninterrupted run's (cached): only the interrupted build is redone.
+    for f in (tiny_run[0] / "rows").iterdir():
+        if f.name.split(".")[0] != key:
+            shutil.copy2(f, out / "rows" / f.name)
     lines: list[str] = []
     again = reproduce(out, scale="tiny", peers=False, say=lines.append)
     assert any(f"resumed from {out / 'policies' / partial[0]} after level 1" in ln for ln in lines)
+    assert any(": cached (" in ln for ln in lines)  # the other rows came from the copy
     assert not list((out / "policies").glob("*.partial.*"))  # removed once the build is whole
     # The resumed build is the uninterrupted one: same map, same search, same success.
     ours = {r["method"]: r for r in again["rows"]}[key]

@@ -1,3 +1,6 @@
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -109,3 +112,22 @@ def test_lead_frames_reports_the_track_that_many_frames_ahead(lead):
 def test_lead_frames_is_validated():
     with pytest.raises(ConfigError, match="lead_frames"):
         SmoothingConfig(lead_frames=-1)
+
+
+def test_filterpy_is_imported_only_when_smoothing_is_asked_for():
+    """filterpy loads SciPy's statistics (most of a second at every start of a command that
+    measures frames); the default pipeline, smoothing off, never needs it."""
+    code = (
+        "import sys, numpy as np\n"
+        "from lfe_vision.perception import Perception, PerceptionConfig\n"
+        "from lfe_vision.perception.config import SmoothingConfig\n"
+        "frame = np.zeros((480, 512, 3), np.uint8)\n"
+        "Perception().extract(frame)\n"
+        "print('filterpy' in sys.modules)\n"
+        "on = PerceptionConfig(smoothing=SmoothingConfig(enabled=True))\n"
+        "Perception(on).extract(frame)\n"
+        "print('filterpy' in sys.modules)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["False", "True"], res.stdout

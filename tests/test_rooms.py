@@ -185,30 +185,34 @@ def test_no_import_cycles():
     assert cycles == []
 
 
-@pytest.mark.parametrize(
-    "argv",
-    [
-        ["--help"],
-        ["dataset", "verify", str(ROOT / "datasets" / "reference" / "reference_clean")],
-        ["dataset", "info", str(ROOT / "datasets" / "reference" / "reference_clean")],
-    ],
-)
-def test_commands_that_do_not_render_do_not_import_mujoco(argv):
+REFERENCE = str(ROOT / "datasets" / "reference" / "reference_clean")
+
+
+def _after_lfe(argv: list[str], expression: str) -> str:
+    """``expression`` printed by a fresh interpreter after ``lfe ARGV`` (MUJOCO_GL unset)."""
     code = (
-        "import sys\n"
+        "import os, sys\n"
         "from lfe_tools.cli.lfe import main\n"
         "try:\n"
         f"    main({argv!r})\n"
         "except SystemExit:\n"
         "    pass\n"
-        "print('mujoco' in sys.modules, 'MUJOCO_GL' in __import__('os').environ, flush=True)\n"
+        f"print({expression}, flush=True)\n"
     )
     env = {k: v for k, v in __import__("os").environ.items() if k != "MUJOCO_GL"}
     res = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT
     )
     assert res.returncode == 0, res.stderr
-    assert res.stdout.strip().splitlines()[-1] == "False False", res.stdout[-500:]
+    return res.stdout.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize(
+    "argv", [["--help"], ["dataset", "verify", REFERENCE], ["dataset", "info", REFERENCE]]
+)
+def test_commands_that_do_not_render_do_not_import_mujoco(argv):
+    seen = _after_lfe(argv, "'mujoco' in sys.modules, 'MUJOCO_GL' in os.environ")
+    assert seen == "False False", seen
 
 
 #: What a command that registers every subcommand imports: the builder (and scipy.stats with
@@ -224,16 +228,11 @@ OTHER_COMMANDS_MODULES = (
 def test_a_dataset_command_imports_only_its_own_subcommand(command):
     """``lfe dataset ...`` is started hundreds of times (the soak, scripts): it registers only
     its own subcommand, so it does not pay seconds importing the others' modules."""
-    argv = ["dataset", command, str(ROOT / "datasets" / "reference" / "reference_clean")]
-    code = (
-        "import sys\n"
-        "from lfe_tools.cli.lfe import main\n"
-        f"main({argv!r})\n"
-        f"print([m for m in {OTHER_COMMANDS_MODULES!r} if m in sys.modules], flush=True)\n"
+    loaded = _after_lfe(
+        ["dataset", command, REFERENCE],
+        f"[m for m in {OTHER_COMMANDS_MODULES!r} if m in sys.modules]",
     )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert res.returncode == 0, res.stderr
-    assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout[-500:]
+    assert loaded == "[]", loaded
 
 
 def test_lfe_help_still_lists_every_subcommand(capsys):

@@ -30,9 +30,9 @@ seeds 1 and 2 (``lfe_tools.experiments.table1_seeds``: mean and range over the s
 ``--q-table Q.json`` seed S reuses ``Q_seedS.json`` beside it, else trains it; with
 ``--peers-from DIR`` it reuses ``DIR/KEY_seedS/`` and leaves out a seed DIR lacks). Every
 learned row's snapshots (builder levels, validation points) are measured on one report set no
-method sees
-(``lfe_tools.experiments.report_set``): the learning-curve plot and the steps-to-reach table
-come from it. The headline map and the peers also run with vision on the ``randomized`` look.
+method sees (``lfe_tools.experiments.report_set``): the learning-curve plot and the
+steps-to-reach table come from it. The headline map and the peers also run with vision on the
+``randomized`` look.
 
 Only the two ablation rows use a rule (the ``rule`` column says so); every other row drives on
 what it learned. Each row reports which share of control periods a state, a map-derived hold

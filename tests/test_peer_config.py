@@ -171,3 +171,91 @@ def test_without_the_extra_the_error_says_how_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails
     with pytest.raises(PeerPolicyError, match=r"pip install -e '\.\[peers\]'"):
         require_sb3()
+
+
+def test_named_settings_are_the_zoo_entries_on_the_protocol():
+    """``--settings``: rl-baselines3-zoo's values where it sets them, the protocol's elsewhere."""
+    from lfe_vision.baselines.peer_config import SETTINGS, peer_config
+
+    base = peer_config("ppo", steps=1000)
+    assert peer_config("ppo", steps=1000, settings="default") == base == PeerConfig(total_steps=1000)
+    lunar = peer_config("ppo", steps=1000, settings="zoo_lunarlander").learner_kwargs()
+    assert (lunar["n_steps"], lunar["batch_size"], lunar["gae_lambda"]) == (1024, 64, 0.98)
+    assert lunar["gamma"] == base.learner_kwargs()["gamma"]  # the task's horizon stays
+    assert base.learner_kwargs()["gae_lambda"] == 0.95  # SB3's default, as before
+    dqn = peer_config("dqn", steps=1000, settings="zoo_lunarlander")
+    kwargs = dqn.learner_kwargs()
+    # The zoo's one world steps 16 transitions per update round, one gradient step each.
+    assert kwargs["train_freq"] * dqn.n_envs == 16 and kwargs["gradient_steps"] == 16
+    assert kwargs["policy_kwargs"] == {"net_arch": [256, 256]}
+    assert (dqn.total_steps, dqn.action_repeat, dqn.n_envs) == (1000, 4, 16)
+    mountain = peer_config("dqn", steps=1000, settings="zoo_mountaincar").learner_kwargs()
+    assert (mountain["learning_rate"], mountain["gradient_steps"]) == (4e-3, 8)
+    assert set(SETTINGS) == {"ppo", "dqn"}
+    with pytest.raises(ConfigError, match="unknown settings 'zoo_cartpole' for ppo; expected"):
+        peer_config("ppo", steps=1000, settings="zoo_cartpole")
+    with pytest.raises(ConfigError, match="unknown settings 'zoo_lunarlander' for recurrent_ppo"):
+        peer_config("recurrent-ppo", steps=1000, settings="zoo_lunarlander")
+
+
+def test_a_checkpoint_from_before_gae_lambda_still_resumes():
+    """``resumable_dict`` leaves a later field out at its default, so old settings compare equal."""
+    from lfe_vision.checkpoint import differences
+
+    old = PeerConfig().resumable_dict()
+    assert "gae_lambda" not in old
+    assert differences(old, PeerConfig(total_steps=9).resumable_dict()) == []
+    changed = PeerConfig(gae_lambda=0.98).resumable_dict()
+    assert differences(old, changed) == ["gae_lambda: saved None, now 0.98"]
+
+
+def test_tuning_chooses_the_best_plateau_then_the_fastest():
+    from lfe_tools.training.peer_tuning import choose
+
+    runs = {
+        "default": {"plateau": 0.867, "search_steps": 954_845},
+        "zoo_a": {"plateau": 0.860, "search_steps": 400_000},  # within 0.01: equal, faster
+        "zoo_b": {"plateau": 0.80, "search_steps": 100_000},  # fastest, but lower
+    }
+    assert choose(runs, tolerance=0.01) == "zoo_a"
+    assert choose(runs, tolerance=0.0) == "default"
+    runs["zoo_c"] = {"plateau": 0.90, "search_steps": 1_400_000}
+    assert choose(runs, tolerance=0.01) == "zoo_c"
+
+
+def test_the_tuning_and_the_rows_settings_are_stated():
+    """The tuning table marks the choice and sums the cost; Table 1 names untuned peers."""
+    from lfe_tools.experiments.table1 import settings_markdown
+    from lfe_tools.training.peer_tuning import tuning_markdown
+
+    tuning = {
+        "learner": "ppo",
+        "steps": 1000,
+        "seed": 0,
+        "validation_seed": 7,
+        "rule": "highest plateau",
+        "best": "zoo_lunarlander",
+        "cost_steps": 2500,
+        "candidates": {
+            "default": {"settings": {}, "plateau": 0.5, "search_steps": 900, "cost_steps": 1200},
+            "zoo_lunarlander": {
+                "settings": {"n_steps": 1024},
+                "plateau": 0.6,
+                "search_steps": 800,
+                "cost_steps": 1300,
+            },
+        },
+    }
+    md = tuning_markdown(tuning)
+    assert "| `zoo_lunarlander` (chosen) | n_steps 1024 | 60.0% | 800 | 1,300 |" in md
+    assert "| `default` | today's settings |" in md and "2,500 steps" in md
+    rows = [
+        {"label": "PPO", "settings": "zoo_lunarlander", "search_steps": 800,
+         "tuning": {"candidates": ["default", "zoo_lunarlander"], "rule": "r", "cost_steps": 2500}},
+        {"label": "PPO, memory", "settings": "default", "tuning": None, "search_steps": 5},
+        {"label": "builder", "search_steps": 9},
+    ]  # fmt: skip
+    text = settings_markdown({"rows": rows})
+    assert "PPO uses the settings `zoo_lunarlander`" in text and "ran 2,500 steps" in text
+    assert "not tuned in this run: PPO, memory (`default`)" in text and "builder" not in text
+    assert settings_markdown({"rows": rows[2:]}) == ""

@@ -8,6 +8,7 @@ Stable-Baselines3 and torch and fails with how to install them.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -484,3 +485,67 @@ def test_reproduce_has_the_peer_rows(sb3, tmp_path):
     assert [e["seed"] for e in again["seeds"]] == [0, 1]
     assert f"{best['method']}_seed2/policy.json" in third["seeds_note"]
     assert not (tmp_path / "third" / "policies" / f"{best['method']}_seed2").exists()
+
+
+def test_tune_peers_trains_each_candidate_reuses_a_finished_one_and_chooses(
+    sb3, tmp_path, capsys, monkeypatch
+):
+    """``lfe tune-peers``: a reused run is checked and not retrained; the choice follows the rule."""
+    from lfe_tools.training.peer_tuning import choose
+
+    small = ["--steps", "3000", "--eval-interval", "1500", "--eval-episodes", "5", "--threads", "1"]
+    code, _, err = run_lfe(["peers", "dqn", "--out", str(tmp_path / "dqn"), "--test-episodes",
+                            "0", *small], capsys)  # fmt: skip
+    assert code == 0, err
+    finished = json.loads((tmp_path / "dqn" / "report.json").read_text())
+    out = tmp_path / "tune"
+    args = ["tune-peers", "dqn", "--out", str(out), "--candidates", "default,zoo_mountaincar"]
+    code, stdout, err = run_lfe(
+        [*args, *small, "--reuse", f"default={tmp_path / 'dqn' / 'policy.json'}"], capsys
+    )
+    assert code == 0, err
+    tuning = json.loads((out / "tuning.json").read_text())
+    assert tuning["format"] == "lfe-peer-tuning" and list(tuning["candidates"]) == [
+        "default",
+        "zoo_mountaincar",
+    ]
+    reused, zoo = tuning["candidates"]["default"], tuning["candidates"]["zoo_mountaincar"]
+    assert not (out / "default").exists()  # reused, not trained again
+    assert reused["search_steps"] == finished["search_steps"]
+    assert reused["curve"] == finished["curve"]
+    trained = json.loads((out / "zoo_mountaincar" / "report.json").read_text())
+    assert trained["config"]["gradient_steps"] == 8 and trained["config"]["net_arch"] == [256, 256]
+    assert zoo["cost_steps"] == trained["steps"] + trained["validation_periods"]
+    assert tuning["cost_steps"] == reused["cost_steps"] + zoo["cost_steps"]
+    assert tuning["best"] == choose(tuning["candidates"], 0.01)
+    assert f"best: {tuning['best']}" in stdout
+    # A reused run of other settings than the candidate's: one line naming them, exit 2.
+    code, _, err = run_lfe(
+        [*args, *small, "--reuse", f"zoo_mountaincar={tmp_path / 'dqn' / 'policy.json'}"], capsys
+    )
+    errors = [line for line in err.splitlines() if line.startswith("lfe tune-peers: error: ")]
+    assert code == 2 and len(errors) == 1, err
+    assert "trained with other settings than the candidate's" in errors[0]
+    assert "gradient_steps: 1, candidate 8" in errors[0]
+    # OUT is a peer folder holding the chosen run: Table 1's row shows it and the tuning's cost,
+    # and refuses it under other settings than the chosen ones.
+    from lfe_tools.experiments import table1_policies
+    from lfe_tools.experiments.table1_scales import SCALES
+    from lfe_vision.errors import ConfigError
+
+    assert (out / "policy.json").read_bytes() == Path(tuning["candidates"][tuning["best"]][
+        "policy"]).read_bytes()  # fmt: skip
+    peers = tmp_path / "peers"
+    peers.mkdir()
+    (peers / "dqn").symlink_to(out)
+    other = next(n for n in tuning["candidates"] if n != tuning["best"])
+    for name in (tuning["best"], other):
+        monkeypatch.setitem(table1_policies.PEER_ROWS, "dqn", {"learner": "dqn", "settings": name})
+        if name == other:
+            with pytest.raises(ConfigError, match="trained with other settings than its row's"):
+                table1_policies.train_peer_row("dqn", SCALES["tiny"], tmp_path, print, peers)
+            continue
+        row = table1_policies.train_peer_row("dqn", SCALES["tiny"], tmp_path, print, peers)
+        assert row["settings"] == tuning["best"] and row["tuning"]["best"] == tuning["best"]
+        assert row["tuning"]["cost_steps"] == tuning["cost_steps"]
+        assert row["search_steps"] == tuning["candidates"][tuning["best"]]["search_steps"]

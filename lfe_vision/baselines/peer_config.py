@@ -47,6 +47,64 @@ OBSERVATIONS = ("features", "memory", "stack", "pixels")
 _Q = QLearningConfig()
 
 
+#: Fields added after peer checkpoints were written, with their defaults (``resumable_dict``).
+LATER_FIELDS = {"gae_lambda": 0.95}
+
+#: Named network settings per learner, ``PeerConfig`` fields over its defaults: the candidates
+#: of ``lfe tune-peers`` (docs/peers.md, "Tuning"). ``default``: today's settings (SB3's defaults
+#: adapted to 16 worlds); ``zoo_*``: rl-baselines3-zoo's entries for small discrete tasks
+#: (hyperparams/ppo.yml and dqn.yml, LunarLander-v2 and MountainCar-v0), adapted the same way:
+#: the budget, discount, worlds and action repeat stay the protocol's; DQN's zoo runs step one
+#: world, so its ``train_freq`` of 16 transitions is one step of the 16 worlds here, with the
+#: zoo's gradient steps per transition (LunarLander's ``-1``: one per transition, 16); the zoo's
+#: observation normalisation is left out (the observation is already scaled, ``obs_scale``).
+SETTINGS: dict[str, dict[str, dict[str, Any]]] = {
+    "ppo": {
+        "default": {},
+        "zoo_lunarlander": {
+            "n_steps": 1024,
+            "batch_size": 64,
+            "gae_lambda": 0.98,
+            "n_epochs": 4,
+            "ent_coef": 0.01,
+        },
+        "zoo_mountaincar": {
+            "n_steps": 16,
+            "batch_size": 64,
+            "gae_lambda": 0.98,
+            "n_epochs": 4,
+            "ent_coef": 0.0,
+        },
+    },
+    "dqn": {
+        "default": {},
+        "zoo_lunarlander": {
+            "learning_rate": 8.8e-4,
+            "batch_size": 32,
+            "buffer_size": 1_000_000,
+            "learning_starts": 0,
+            "target_update_interval": 10_000,
+            "train_freq": 1,
+            "gradient_steps": 16,
+            "exploration_fraction": 0.2,
+            "exploration_final_eps": 0.1,
+            "net_arch": (256, 256),
+        },
+        "zoo_mountaincar": {
+            "learning_rate": 4e-3,
+            "batch_size": 128,
+            "buffer_size": 10_000,
+            "learning_starts": 1_000,
+            "target_update_interval": 5_000,
+            "train_freq": 1,
+            "gradient_steps": 8,
+            "exploration_fraction": 0.2,
+            "exploration_final_eps": 0.07,
+            "net_arch": (256, 256),
+        },
+    },
+}
+
 #: Worlds stepped together when ``n_envs`` is 0: many cheap feature worlds, few rendering ones.
 DEFAULT_ENVS = {"features": 16, "memory": 16, "stack": 16, "pixels": 4}
 
@@ -79,6 +137,7 @@ class PeerConfig:
     batch_size: int = 0  # 0 = 256 (PPO), 64 (DQN)
     n_epochs: int = 4
     ent_coef: float = 0.01
+    gae_lambda: float = 0.95  # Stable-Baselines3's default
     # DQN (buffer, learning_starts and target_update_interval count decisions, SB3's timesteps)
     buffer_size: int = 100_000
     learning_starts: int = 5_000
@@ -132,7 +191,13 @@ class PeerConfig:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise bad(name, f"an int >= {lo}")
             object.__setattr__(self, name, int(v))
-        unit = ("gamma", "exploration_fraction", "exploration_final_eps", "anywhere_share")
+        unit = (
+            "gamma",
+            "gae_lambda",
+            "exploration_fraction",
+            "exploration_final_eps",
+            "anywhere_share",
+        )
         for name in unit:
             if not 0.0 <= float(getattr(self, name)) <= 1.0:
                 raise bad(name, "in [0, 1]")
@@ -218,6 +283,7 @@ class PeerConfig:
                 "n_epochs": self.n_epochs,
                 "gamma": self.decision_gamma,
                 "ent_coef": self.ent_coef,
+                "gae_lambda": self.gae_lambda,
                 "policy_kwargs": {} if self.observation == "pixels" else policy_kwargs,
             }
         return {
@@ -272,11 +338,15 @@ class PeerConfig:
 
         A resumed run may be given more steps (the LEM schedule, a fraction of ``total_steps``,
         then stretches from the resume point on, as in Q-learning) and, with them, another
-        validation interval (by default ``total_steps // 12``).
+        validation interval (by default ``total_steps // 12``). Fields of ``LATER_FIELDS`` are
+        left out while at their default, so checkpoints written before they existed resume.
         """
         d = self.to_dict()
         d.pop("total_steps")
         d.pop("eval_interval")
+        for name, default in LATER_FIELDS.items():
+            if d[name] == default:
+                d.pop(name)
         return d
 
 
@@ -292,14 +362,17 @@ def peer_config(
     eval_episodes: int = 100,
     anywhere_share: float | None = None,
     frame_stack: int | None = None,
+    settings: str = "default",
 ):
     """The run's ``PeerConfig`` from the command's values (ConfigError naming a bad one).
 
-    ``learner`` may be spelt with a hyphen (``recurrent-ppo``); ``None`` keeps a field's default.
+    ``learner`` may be spelt with a hyphen (``recurrent-ppo``); ``None`` keeps a field's default;
+    ``settings`` names the learner's network settings (``SETTINGS``).
     """
     learner = learner.replace("-", "_")
     if learner not in LEARNERS:
         raise ConfigError(f"unknown learner {learner!r}; expected one of {LEARNERS}")
+    named = settings_of(learner, settings)
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ConfigError(f"--steps must be a positive number of training steps, got {steps!r}")
     given = {
@@ -316,5 +389,17 @@ def peer_config(
         seed=seed,
         eval_interval=eval_interval,
         eval_episodes=eval_episodes,
+        **named,
         **extra,
     )
+
+
+def settings_of(learner: str, name: str) -> dict[str, Any]:
+    """The ``PeerConfig`` fields of the named settings ``name`` of ``learner`` (``SETTINGS``)."""
+    learner = learner.replace("-", "_")
+    known = SETTINGS.get(learner, {"default": {}})
+    if name not in known:
+        raise ConfigError(
+            f"unknown settings {name!r} for {learner}; expected one of {', '.join(known)}"
+        )
+    return dict(known[name])

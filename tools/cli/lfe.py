@@ -22,17 +22,8 @@ import sys
 
 #: Subcommand modules, in the order ``lfe --help`` lists them.
 SUBCOMMANDS = (
-    "demo",
-    "build-states",
-    "replay",
-    "qlearn",
-    "peers",
-    "robustness",
-    "reproduce",
-    "study",
-    "bench",
-    "dataset",
-    "tune",
+    *("demo", "build-states", "replay", "qlearn", "peers", "tune-peers", "robustness"),
+    *("reproduce", "study", "bench", "dataset", "tune"),
 )
 
 
@@ -42,6 +33,7 @@ RESUME_FLAGS = {
     "build-states": "--resume",
     "qlearn": "--resume",
     "peers": "--resume",
+    "tune-peers": "",
     "reproduce": "",
     "robustness": "",
     "study": "",

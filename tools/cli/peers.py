@@ -21,6 +21,7 @@ Examples::
     lfe peers ppo --observation memory --steps 1500000 --out out/peers/ppo_memory
     lfe peers ppo --observation stack --frame-stack 4 --steps 1500000 --out out/peers/ppo_stack
     lfe peers recurrent-ppo --steps 1500000 --out out/peers/recurrent_ppo
+    lfe peers dqn --settings zoo_lunarlander --steps 1500000 --out out/peers/dqn_zoo
     lfe peers ppo --observation pixels --steps 20000 --out out/peers/ppo-pixels
     lfe replay --state-map out/peers/ppo/policy.json --episodes 300 --json
 """
@@ -69,6 +70,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"share of anywhere starts from the last LEM stage on "
         f"({default_of(PeerConfig, 'anywhere_share')})",
     )
+    p.add_argument(
+        "--settings",
+        default=default_of(run_peer, "settings"),
+        help="the learner's named network settings: %(default)s (default) or one of "
+        "rl-baselines3-zoo's (zoo_lunarlander, zoo_mountaincar; docs/peers.md)",
+    )
     p.add_argument("--seed", type=nonnegative_int, default=default_of(run_peer, "seed"))
     p.add_argument(
         "--envs",
@@ -110,6 +117,7 @@ def main(args: argparse.Namespace) -> int:
         action_repeat=args.action_repeat,
         frame_stack=args.frame_stack,
         anywhere_share=args.anywhere_share,
+        settings=args.settings,
         eval_interval=args.eval_interval,
         eval_episodes=args.eval_episodes,
         resume=args.resume,

@@ -573,6 +573,8 @@ def _row(key: str, b: dict, vis: dict, anyw: dict, fast: dict | None) -> dict:
         "exact_anywhere": _rate(fast["anywhere"]) if fast else None,
         "policy": b["policy"],
         "seed": b.get("seed", 0),
+        "settings": b.get("settings"),  # a peer's named network settings
+        "tuning": b.get("tuning"),  # how they were chosen (lfe tune-peers), if they were
     }
 
 

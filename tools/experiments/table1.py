@@ -146,6 +146,28 @@ def ledger_markdown(table: dict, method: str = "default") -> str:
     return "\n".join(lines) + "\n"
 
 
+def settings_markdown(table: dict) -> str:
+    """One sentence on the peers' network settings: which were tuned, at what cost in steps."""
+    peers = [r for r in table["rows"] if r.get("settings")]
+    if not peers:
+        return ""
+    tuned = [r for r in peers if r.get("tuning")]
+    parts = [
+        f"{r['label']} uses the settings `{r['settings']}`, chosen by `lfe tune-peers` from "
+        f"{', '.join(f'`{c}`' for c in r['tuning']['candidates'])} on its validation curve "
+        f"({r['tuning']['rule']}); the tuning ran {r['tuning']['cost_steps']:,} steps, beside "
+        f"the row's {r['search_steps']:,} search steps"
+        for r in tuned
+    ]
+    rest = [r for r in peers if not r.get("tuning")]
+    if rest:
+        parts.append(
+            "not tuned in this run: "
+            + ", ".join(f"{r['label']} (`{r['settings']}`)" for r in rest)
+        )
+    return "Peers' network settings (docs/peers.md, \"Tuning\"): " + "; ".join(parts) + "."
+
+
 def seeds_markdown(table: dict) -> str:
     """The seeded rows over their seeds: mean (lowest-highest), and each seed's figures."""
     rows = [r for r in table["rows"] if r.get("seeds")]
@@ -230,6 +252,9 @@ def table_markdown(table: dict) -> str:
     peers = table.get("peers")
     if peers and peers != "included":
         lines += ["", f"The peers: {peers}"]
+    settings = settings_markdown(table)
+    if settings:
+        lines += ["", settings]
     seeds = seeds_markdown(table)
     if seeds:
         lines += ["", seeds.rstrip("\n")]

@@ -16,6 +16,7 @@ from typing import Any
 
 from lfe_tools.experiments.table1_scales import Scale
 from lfe_vision.curves import learner_curve
+from lfe_vision.errors import ConfigError
 from lfe_vision.jsonfile import atomic_path
 
 
@@ -165,8 +166,6 @@ def train_previous_work(
         pol = QTablePolicy.load(q_table)
         rep = pol.report
         if "search_steps" not in rep:
-            from lfe_vision.errors import ConfigError
-
             raise ConfigError(f"{q_table} has no training report (search_steps); train it again")
         say(f"    reusing {q_table}: {rep['search_steps']:,} search steps to the plateau")
         return {
@@ -221,9 +220,11 @@ def _qlearn_row(cfg: Any, path: Path, scale: Scale, say, *, grid: bool) -> dict:
 #: row trains into ``out/policies/KEY/``; ``--peers-from DIR`` reuses ``DIR/KEY/policy.json``.
 #: ``anywhere_share``: each peer's share of ``anywhere`` starts, chosen on development
 #: placements (docs/peers.md, "The share of anywhere starts"); absent = the protocol's 10 %.
+#: ``settings``: the learner's named network settings (``peer_config.SETTINGS``), the ones
+#: ``lfe tune-peers`` chose at full scale (docs/peers.md, "Tuning"); absent = ``default``.
 PEER_ROWS: dict[str, dict[str, Any]] = {
-    "ppo": {"learner": "ppo"},
-    "dqn": {"learner": "dqn"},
+    "ppo": {"learner": "ppo", "settings": "default"},
+    "dqn": {"learner": "dqn", "settings": "default"},
     "ppo_memory": {"learner": "ppo", "observation": "memory"},
     "dqn_memory": {"learner": "dqn", "observation": "memory"},
     "ppo_stack": {"learner": "ppo", "observation": "stack"},
@@ -265,24 +266,40 @@ def train_peer_row(
     """One peer row (``PEER_ROWS``) at the scale's budget, or a trained one (``peers_from``).
 
     Trains into ``out/policies/KEY/`` (seed S > 0: ``KEY_seedS/``) and resumes from its
-    checkpoint after an interrupt. With ``peers_from``, seed S > 0 reuses ``DIR/KEY_seedS/``.
+    checkpoint after an interrupt. With ``peers_from``, seed S > 0 reuses ``DIR/KEY_seedS/``,
+    checked to have the row's settings; a ``tuning.json`` beside it (``lfe tune-peers``) puts
+    the tuning's choice and cost into the row.
     """
     from lfe_vision.baselines.peers import PeerPolicy
+    from lfe_vision.jsonfile import read_json
 
     name = key if seed == 0 else f"{key}_seed{seed}"
+    row = dict(PEER_ROWS[key])
+    settings = row.pop("settings", "default")
+    tuning = None
     if peers_from is not None:
         path = Path(peers_from) / name / "policy.json"
-        rep = PeerPolicy.load(path).report
+        policy = PeerPolicy.load(path)
+        rep = policy.report
+        check_settings(path, policy.config, row["learner"], settings)
         say(f"    reusing {path}: {rep['search_steps']:,} search steps to the plateau")
         reused = True
+        if (path.parent / "tuning.json").is_file():
+            found = read_json(path.parent / "tuning.json", what="peer tuning", error=ConfigError)
+            tuning = {
+                "best": found["best"],
+                "candidates": list(found["candidates"]),
+                "cost_steps": int(found["cost_steps"]),
+                "rule": found["rule"],
+            }
     else:
         from lfe_tools.training.peer_training import train_peer
         from lfe_vision.baselines.peer_config import peer_config
 
-        settings = dict(PEER_ROWS[key])
         cfg = peer_config(
-            settings.pop("learner"),
-            **settings,
+            row.pop("learner"),
+            **row,
+            settings=settings,
             steps=scale.peer_steps,
             eval_episodes=scale.peer_eval_episodes,
             eval_interval=max(1, scale.peer_steps // 12),
@@ -308,4 +325,26 @@ def train_peer_row(
         "plateau": rep["plateau"],
         "curve": learner_curve(rep["curve"]),
         "seed": seed,
+        "settings": settings,
+        "tuning": tuning,
     }
+
+
+def check_settings(path: Path, config: dict, learner: str, name: str) -> None:
+    """ConfigError unless the trained ``config`` has the row's named settings ``name``.
+
+    Every field some named settings of ``learner`` set must have this one's value (its own or
+    ``PeerConfig``'s default), so a run of other settings is never shown under this name.
+    """
+    from lfe_vision.baselines.peer_config import SETTINGS, PeerConfig, settings_of
+
+    have = PeerConfig.from_dict(config)
+    want = PeerConfig(learner=learner, **settings_of(learner, name))
+    touched = sorted({k for named in SETTINGS.get(learner, {}).values() for k in named})
+    differ = [k for k in touched if getattr(have, k) != getattr(want, k)]
+    if differ:
+        raise ConfigError(
+            f"{path} was trained with other settings than its row's ({name}: "
+            + ", ".join(f"{k} {getattr(have, k)!r}, row {getattr(want, k)!r}" for k in differ)
+            + ")"
+        )

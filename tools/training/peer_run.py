@@ -22,6 +22,7 @@ def run_peer(
     action_repeat: int | None = None,
     frame_stack: int | None = None,
     anywhere_share: float | None = None,
+    settings: str = "default",
     eval_interval: int | None = None,
     eval_episodes: int = PeerConfig.eval_episodes,
     resume: bool = False,
@@ -45,6 +46,7 @@ def run_peer(
         action_repeat=action_repeat,
         frame_stack=frame_stack,
         anywhere_share=anywhere_share,
+        settings=settings,
         eval_interval=eval_interval if eval_interval is not None else 0,  # 0: steps / 12
         eval_episodes=eval_episodes,
     )

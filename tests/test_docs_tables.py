@@ -25,6 +25,7 @@ from lfe_tools.experiments import perception_conditions as P
 from lfe_tools.experiments import robustness_report as R
 from lfe_tools.experiments import table1 as T
 from lfe_tools.experiments import table1_findings as F
+from lfe_tools.training import peer_tuning as PT
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
@@ -62,6 +63,7 @@ GENERATORS = {
     "lfe_tools.benchmarks.bench_ray.speed_markdown": B.speed_markdown,
     "lfe_tools.benchmarks.cluster_estimate.estimate_markdown": C.estimate_markdown,
     "lfe_tools.experiments.perception_conditions.presets_summary_markdown": P.presets_summary_markdown,
+    "lfe_tools.training.peer_tuning.tuning_markdown": PT.tuning_markdown,
 }
 
 #: Every page with generated blocks: (generator, JSON) of each block, in page order.
@@ -85,6 +87,7 @@ PAGES = {
         ("robustness_report.against_table1_markdown", f"{ROBUSTNESS}+{TABLE1}"),
     ],
     "docs/baselines.md": [("table1_findings.previous_work_markdown", TABLE1)],
+    "docs/peers.md": [("peer_tuning.tuning_markdown", "docs/results/tuning_ppo.json")],
     "docs/perception.md": [
         ("perception_conditions.presets_markdown", PERCEPTION_PRESETS),
         ("perception_conditions.tuned_markdown", PERCEPTION_TUNED),

@@ -5,7 +5,9 @@ A coverage check after a level reruns only the episodes whose course the new sta
 outcomes, periods and logs, fewer episodes run, every period run recounted in the simulator)
 and, in a build, against a build without reuse (the same map, the same coverage figures,
 fewer periods). A level's pilot abandons a level that can add nothing after a quarter of its
-trials, and a level whose pilot succeeds goes on to all of its trials.
+trials, and a level whose pilot succeeds goes on to all of its trials. A stored trial whose
+vectors enter a state found later becomes a positive without being run again, also after a
+resume.
 """
 
 import numpy as np
@@ -173,3 +175,120 @@ def test_a_pilot_abandons_only_a_level_that_adds_nothing(later):
     parts = ("trial_steps", "verify_steps", "coverage_steps", "drive_steps")
     assert sum(ledger[k] for k in parts) == ledger["search_steps"]
     assert b.search_steps_ == sum(r.search_steps for r in b.report_)
+
+
+# -- stored trials that now reach the grown target zone (reuse_trials) -----------------------------
+class _StoredRunner:
+    """Made-up trials over three levels, clusters A-D in the feature space.
+
+    Level 1: FF scores from starts 0-29 (vectors in A); from starts 30-39 every action fails,
+    BB's trials passing B (6 rows) then C (6 rows). Level 2: SF reaches the target from every
+    start, through C. Level 3: every trial fails, in D. So BB over B is learned at level 3 only
+    from level 1's stored trials, which now enter level 2's state in C.
+    """
+
+    policy_config = PolicyConfig()
+    A, B = np.array([30.0, 0.0, 100.0, 0.0, 0.0]), np.array([12.0, 60.0, 40.0, 90.0, 0.2])
+    C, D = np.array([15.0, -60.0, 50.0, -90.0, -0.2]), np.array([5.0, 150.0, 20.0, 150.0, 0.5])
+
+    def __init__(self) -> None:
+        self.trials_asked: list[int] = []
+        self.stored_paths: list[np.ndarray] = []  # level 1's BB trials from starts 30-39
+
+    def starts(self, n, *, seed, difficulty, kind):
+        return list(range(n))
+
+    def start_vectors(self, starts):
+        return np.full((len(starts), 5), NAN)
+
+    def start_sides(self, starts):
+        return np.zeros(len(starts), int), np.zeros(len(starts), int)
+
+    def closed_loop(self, starts, target, *, seed):
+        n = len(starts)  # more states, more scored: a level is kept when it adds states
+        return np.arange(n) < min(n, 2 * len(target)), np.full(n, 10)
+
+    def run(self, starts, actions, *, target, verify, max_steps, seed, partial):
+        self.trials_asked.append(len(starts))
+        level = 1 if target is None else len(target) + 1
+        rng = np.random.default_rng(seed)
+        ok, paths = [], []
+        for start, action in zip(starts, actions, strict=True):
+            if level == 1 and start < 30:
+                good = action == Action.FF
+                path = [self.A] * 6 if good else [self.D] * 6
+            elif level == 1:
+                good, path = False, [self.B] * 6 + [self.C] * 6 if action == Action.BB else [self.D] * 6
+            elif level == 2:
+                good = action == Action.SF
+                path = [self.C] * 6 if good else [self.D] * 6
+            else:
+                good, path = False, [self.D] * 6
+            ok.append(good)
+            paths.append(np.array(path) * (1 + 0.05 * rng.standard_normal((len(path), 5))))
+            if level == 1 and start >= 30 and action == Action.BB:
+                self.stored_paths.append(paths[-1])
+        lengths = np.array([len(p) for p in paths])
+        return proto.TrialResults(
+            actions=np.asarray(actions),
+            outcome=np.where(ok, proto.OK, proto.FAILED),
+            steps=lengths,
+            verify_steps=np.zeros(len(paths), dtype=np.int64),
+            offsets=np.concatenate([[0], np.cumsum(lengths)]),
+            vectors=np.concatenate(paths),
+        )
+
+
+@pytest.mark.parametrize("reuse", [False, True])
+def test_a_stored_trial_that_now_ends_in_a_new_state_becomes_a_positive(reuse):
+    runner = _StoredRunner()
+    b = StateSpaceBuilder(
+        starts_per_level=40, max_levels=3, min_points=10, min_trials=3, coverage_samples=5,
+        difficulty_schedule=(("visible", 0, 1),), reuse_trials=reuse,
+    ).fit(runner)  # fmt: skip
+    assert runner.trials_asked == [40 * N_ACTIONS] * 3  # no trial run again for the reuse
+    levels = [[(s["action"], s["key"]) for s in r.states] for r in b.report_]
+    assert levels[:2] == [[("FF", "both")], [("SF", "both")]]
+    third = b.report_[2]
+    assert third.trial_steps == 40 * N_ACTIONS * 6 and third.verify_steps == 0
+    if not reuse:
+        assert levels[2] == [] and third.reused_trials == 0
+        return
+    # Starts 30-39 had no success at level 1: their 90 trials are fitted again at level 3, and
+    # the 10 BB trials, cut before their first vector in a state of levels 1-2 (SF's, in C:
+    # the 7th of 12, or later where noise puts the 7th outside), are its positives.
+    assert third.reused_trials == 10 * N_ACTIONS and third.reused_successes == 10
+    assert levels[2] == [("BB", "both")]
+    zone = StateMap(b.state_map_.states[:2])
+    cut = [int(np.argmax(zone.classify(p) >= 0)) for p in runner.stored_paths]
+    assert len(cut) == 10 and all(6 <= c < 12 for c in cut)
+    assert third.states[0]["points"] == sum(cut) and third.states[0]["trials"] == 10
+    inside = b.state_map_.classify(np.array([_StoredRunner.B, _StoredRunner.C]))
+    assert [Action(b.state_map_.states[i].action).name for i in inside] == ["BB", "SF"]
+    # Nothing moved for them: the level's steps are its own trials' and its check's.
+    assert third.search_steps == third.trial_steps + third.coverage_steps + third.drive_steps
+    assert b.params()["reuse_trials"] is True and "reuse_trials" not in StateSpaceBuilder().params()
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_stored_trials_survive_an_interrupt(tmp_path):
+    """Stopped after level 2 and resumed, the build reuses level 1's stored trials as before."""
+    settings = dict(
+        starts_per_level=40, max_levels=3, min_points=10, min_trials=3, coverage_samples=5,
+        difficulty_schedule=(("visible", 0, 1),), reuse_trials=True,
+    )  # fmt: skip
+    whole = StateSpaceBuilder(**settings).fit(_StoredRunner())
+    ckpt = tmp_path / "map.partial.json"
+
+    def stop_at_level_3(line):
+        if line.startswith("level 3:"):  # level 2 is finished and saved by now
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        StateSpaceBuilder(**settings, progress=stop_at_level_3).fit(_StoredRunner(), checkpoint=ckpt)
+    resumed = StateSpaceBuilder(**settings).fit(_StoredRunner(), checkpoint=ckpt)
+    assert resumed.report_[2].reused_successes == whole.report_[2].reused_successes == 10
+    assert resumed.state_map_.to_dict()["states"] == whole.state_map_.to_dict()["states"]

@@ -47,8 +47,13 @@ def save_build(
     done: bool,
     kept: list[KeptPart],
     check_log: proto.EpisodeLog | None,
+    stored: proto.TrialResults | None = None,
 ) -> None:
-    """Progress after a level: JSON (map, reports, counters) + NPZ (kept positives, check log)."""
+    """Progress after a level: JSON (map, reports, counters) + NPZ (the rest).
+
+    The NPZ holds the kept positives, the last check's episodes and the stored trials of
+    unsolved starts (``reuse_trials``).
+    """
     positives = Positives.concat(kept)
     arrays = {
         "vectors": positives.vectors,
@@ -58,6 +63,8 @@ def save_build(
     }
     if check_log is not None:
         arrays.update(check_log.arrays("check_"))
+    if stored is not None:
+        arrays.update(stored.arrays("stored_"))
     state = {
         "state_map": smap.to_dict(),
         "levels": [asdict(r) for r in reports],
@@ -71,7 +78,8 @@ def save_build(
 def load_build(ckpt: Checkpoint):
     """Read a build's checkpoint (None when there is none); errors name the damaged file.
 
-    Returns ``(state map, reports, search steps, coverage, finished, kept parts, check log)``.
+    Returns ``(state map, reports, search steps, coverage, finished, kept parts, check log,
+    stored trials)``.
     """
     loaded = ckpt.load()
     if loaded is None:
@@ -83,7 +91,8 @@ def load_build(ckpt: Checkpoint):
         vec, act, lev, key = (arrays[k] for k in ("vectors", "actions", "levels", "keys"))
         steps, cov, finished = int(doc["search_steps"]), float(doc["coverage"]), doc["finished"]
         check_log = proto.EpisodeLog.from_arrays(arrays, "check_")
+        stored = proto.TrialResults.from_arrays(arrays, "stored_")
     except READ_ERRORS as exc:
         raise ckpt.unreadable(exc) from None
     kept = [(vec[lev == lv], act[lev == lv], int(lv), key[lev == lv]) for lv in np.unique(lev)]
-    return smap, reports, steps, cov, finished, kept, check_log
+    return smap, reports, steps, cov, finished, kept, check_log, stored

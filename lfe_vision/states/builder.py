@@ -168,6 +168,10 @@ class StateSpaceBuilder:
 
     ``coverage`` (module docstring): ``"closed_loop"`` (default) or ``"states"``.
 
+    ``reuse_trials``: a stored trial of a start where every action failed becomes a success
+    once its vectors enter a state found later, and is fitted again without running it
+    (``_stored_now_solved``; off by default, docs/states.md has the measurement).
+
     ``boundary`` (``states/boundary.py``): ``"concentration"`` bounds each state by the paper's
     ``m + 2``; ``"gaussian"`` by the ``gaussian_quantile`` of ``chi2(m)`` (the discussion's
     Gaussian variant); either is then lowered to the precision target.
@@ -196,6 +200,7 @@ class StateSpaceBuilder:
         memory: bool = False,
         reuse_checks: bool = True,
         pilot_share: float = 1.0,
+        reuse_trials: bool = False,
         seed: int = 0,
         progress: Progress | None = None,
     ) -> None:
@@ -219,6 +224,7 @@ class StateSpaceBuilder:
         self.memory = memory
         self.reuse_checks = reuse_checks
         self.pilot_share = pilot_share
+        self.reuse_trials = reuse_trials
         self.seed = seed
         self.progress = progress
 
@@ -244,8 +250,9 @@ class StateSpaceBuilder:
                 raise ConfigError(f"{name} must be a positive int, got {v!r}")
         if not isinstance(self.memory, bool):
             raise ConfigError(f"memory must be true or false, got {self.memory!r}")
-        if not isinstance(self.reuse_checks, bool):
-            raise ConfigError(f"reuse_checks must be true or false, got {self.reuse_checks!r}")
+        for name in ("reuse_checks", "reuse_trials"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name in ("coverage_target", "precision_target", "partial_precision", "pilot_share"):
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
@@ -267,6 +274,8 @@ class StateSpaceBuilder:
         d = {n: getattr(self, n) for n in names}
         if self.memory:  # recorded only when set, so maps without memory keep their metadata
             d["memory"] = True
+        if self.reuse_trials:  # likewise
+            d["reuse_trials"] = True
         d["difficulty_schedule"] = [list(schedule_entry(e)) for e in self._schedule()]
         return as_json(d)
 
@@ -315,6 +324,7 @@ class StateSpaceBuilder:
         reports: list[LevelReport] = []
         self._kept: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []
         self._check_log: proto.EpisodeLog | None = None  # the last kept map's coverage check
+        self._stored: proto.TrialResults | None = None  # trials of unsolved starts (reuse_trials)
         total_steps = 0
         coverage = 0.0
         score = -1.0  # pooled closed-loop success of the map so far (visible + anywhere)
@@ -349,7 +359,10 @@ class StateSpaceBuilder:
             redrive_steps = (N_ACTIONS - 1) * sum(_preroll(p) for p in used)
             drive_steps = getattr(runner, "driven_steps", 0) - driven + redrive_steps
             total_steps += drive_steps + res.search_steps
-            states, counts, rejected = self._fit_level(res, smap, level, len(used))
+            reused, solved = self._stored_now_solved(smap) if level > 1 else (None, None)
+            fitted = res if reused is None else proto.TrialResults.concat(res, reused)
+            n_reused = 0 if reused is None else len(reused) // N_ACTIONS
+            states, counts, rejected = self._fit_level(fitted, smap, level, len(used) + n_reused)
             if pilot.abandoned:
                 rejected = rejected + [
                     {"key": KEY_NAMES[st.key], "action": Action(st.action).name, "why": pilot.why}
@@ -385,6 +398,10 @@ class StateSpaceBuilder:
                         )
                         score = level_score
                         self._check_log = log
+            if kept and solved is not None:
+                self._stored = self._stored.take(np.repeat(~solved, N_ACTIONS))
+            if self.reuse_trials:
+                self._store_unsolved(res)
             if not kept:
                 rejected = rejected + [
                     {
@@ -430,6 +447,8 @@ class StateSpaceBuilder:
                 kept=kept,
                 pilot_trials=pilot.trials,
                 abandoned=pilot.abandoned,
+                reused_trials=0 if reused is None else len(reused),
+                reused_successes=0 if reused is None else int(reused.success.sum()),
                 successes_by_action={
                     Action(a).name: int(res.success[res.actions == a].sum())
                     for a in range(N_ACTIONS)
@@ -567,6 +586,55 @@ class StateSpaceBuilder:
         rest = run(starts[k:], seed + PILOT_SEED_OFFSET)
         return proto.TrialResults.concat(res, rest), pilot
 
+    # -- stored trials (reuse_trials): the paper's step 2 applied to what is already stored ------
+    def _stored_now_solved(
+        self, smap: StateMap
+    ) -> tuple[proto.TrialResults | None, np.ndarray | None]:
+        """Stored trials of unsolved starts that now reach the grown target zone.
+
+        A stored trial (an earlier level's, all of whose start's trials failed) whose vectors
+        enter a state of ``smap`` would have ended there as a success: it becomes one, cut
+        before that vector, without a robot moving (its verification is the level's
+        closed-loop check). Returns the starts' whole trial groups (the others stay failures)
+        and the mask of the stored starts they are, or ``(None, None)``.
+        """
+        st = self._stored
+        if st is None or not len(st) or not len(smap):
+            return None, None
+        ball_side, goal_side = st.sides
+        memory = st.memory if self.memory else None
+        inside = (
+            smap.classify(st.vectors, ball_side=ball_side, goal_side=goal_side, memory=memory)
+            != UNKNOWN
+        )
+        rows = np.flatnonzero(inside)
+        trial = st.trial_index()[rows]
+        first = np.full(len(st), -1)
+        hit, at = np.unique(trial, return_index=True)
+        first[hit] = rows[at] - st.offsets[hit]
+        now_ok = first >= 0
+        solved = now_ok.reshape(-1, N_ACTIONS).any(axis=1)
+        if not solved.any():
+            return None, None
+        take = np.repeat(solved, N_ACTIONS)
+        cut = replace(
+            st,
+            outcome=np.where(now_ok, proto.OK, st.outcome),
+            steps=np.where(now_ok, first, st.steps),
+            verify_steps=np.zeros_like(st.verify_steps),
+        )
+        lengths = np.where(now_ok, first, np.diff(st.offsets))
+        return cut.take(take, lengths), solved
+
+    def _store_unsolved(self, res: proto.TrialResults) -> None:
+        """Keep the trials of the level's starts where no action succeeded."""
+        unsolved = ~res.success.reshape(-1, N_ACTIONS).any(axis=1)
+        if unsolved.any():
+            part = res.take(np.repeat(unsolved, N_ACTIONS))
+            self._stored = part if self._stored is None else proto.TrialResults.concat(
+                self._stored, part
+            )
+
     def _stop_reason(self, reports: list[LevelReport]) -> str:
         """Why the build ended: coverage reached, a level added nothing, or max_levels."""
         last = reports[-1] if reports else None
@@ -596,14 +664,15 @@ class StateSpaceBuilder:
     ) -> None:
         """Progress after a level (``build_checkpoint.save_build``)."""
         kept, log = getattr(self, "_kept", []), getattr(self, "_check_log", None)
-        save_build(self._checkpoint(path), smap, reports, steps, cov, done, kept, log)
+        stored = getattr(self, "_stored", None)
+        save_build(self._checkpoint(path), smap, reports, steps, cov, done, kept, log, stored)
 
     def _resume(self, path: Path):
         """Read a checkpoint written with the same hyperparameters (None when there is none)."""
         loaded = load_build(self._checkpoint(path))
         if loaded is None:
             return None
-        smap, reports, steps, cov, finished, self._kept, self._check_log = loaded
+        smap, reports, steps, cov, finished, self._kept, self._check_log, self._stored = loaded
         return smap, reports, steps, cov, finished
 
     def _starts(

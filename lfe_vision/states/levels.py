@@ -67,6 +67,8 @@ class LevelReport:
     verify_steps: int = 0
     pilot_trials: int = 0
     abandoned: bool = False
+    reused_trials: int = 0  # stored trials fitted again (reuse_trials): no robot moved for them
+    reused_successes: int = 0  # of those, the ones that now reach the target zone
 
     def ledger(self) -> dict[str, Any]:
         """Where the level's search steps went; the four parts sum to ``search_steps``."""
@@ -81,6 +83,7 @@ class LevelReport:
             "coverage_steps": self.coverage_steps,
             "drive_steps": self.drive_steps,
             "search_steps": self.search_steps,
+            "reused_trials": self.reused_trials,  # fitted again from storage: no steps
             "coverage": self.coverage,
             "coverage_anywhere": self.coverage_anywhere,
         }

@@ -100,6 +100,51 @@ class TrialResults:
         """Trial number of every row of ``vectors``."""
         return np.repeat(np.arange(len(self.actions)), np.diff(self.offsets))
 
+    def take(self, mask: np.ndarray, lengths: np.ndarray | None = None) -> TrialResults:
+        """The trials where ``mask``, in order, each cut to its first ``lengths`` rows."""
+        mask = np.asarray(mask, dtype=bool)
+        full = np.diff(self.offsets)
+        lengths = full if lengths is None else np.minimum(np.asarray(lengths), full)
+        trial = self.trial_index()
+        row_in_trial = np.arange(len(self.vectors)) - self.offsets[trial]
+        rows = mask[trial] & (row_in_trial < lengths[trial])
+
+        def pick(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[rows]
+
+        return TrialResults(
+            self.actions[mask],
+            self.outcome[mask],
+            self.steps[mask],
+            self.verify_steps[mask],
+            np.concatenate([[0], np.cumsum(lengths[mask])]).astype(self.offsets.dtype),
+            self.vectors[rows],
+            pick(self.ball_side),
+            pick(self.goal_side),
+            pick(self.memory),
+        )
+
+    def arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """The batch as named arrays (a checkpoint's NPZ), every name starting ``prefix``."""
+        names = ("actions", "outcome", "steps", "verify_steps", "offsets", "vectors")
+        out = {prefix + n: getattr(self, n) for n in names}
+        for n in ("ball_side", "goal_side", "memory"):
+            if getattr(self, n) is not None:
+                out[prefix + n] = getattr(self, n)
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: Any, prefix: str) -> TrialResults | None:
+        """Inverse of ``arrays`` (None when ``arrays`` holds no batch under ``prefix``)."""
+        if prefix + "actions" not in arrays:
+            return None
+
+        def get(n: str) -> np.ndarray | None:
+            return np.asarray(arrays[prefix + n]) if prefix + n in arrays else None
+
+        names = ("actions", "outcome", "steps", "verify_steps", "offsets", "vectors")
+        return cls(*(get(n) for n in names), get("ball_side"), get("goal_side"), get("memory"))
+
     def __len__(self) -> int:
         return len(self.actions)
 

@@ -106,6 +106,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="coverage checks rerun only the episodes the new states change (default: on; "
         "the map and its figures are the same either way, docs/states.md)",
     )
+    p.add_argument(
+        "--reuse-trials",
+        action=argparse.BooleanOptionalAction,
+        help="a stored trial of a start where every action failed becomes a success once it "
+        "enters a state found later, fitted without running it again (default: off; "
+        "docs/states.md)",
+    )
     p.add_argument("--policy", type=Path, help="JSON of PolicyConfig fields the trials verify with")
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")
     p.add_argument(

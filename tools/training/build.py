@@ -31,6 +31,7 @@ PARAMS = {
     "memory": "memory",
     "pilot": "pilot_share",
     "reuse_checks": "reuse_checks",
+    "reuse_trials": "reuse_trials",
 }
 
 

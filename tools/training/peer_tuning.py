@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from lfe_tools.rollouts.protocol import VALIDATION_SEED
+from lfe_tools.running.provenance import provenance
 from lfe_vision.baselines.peer_config import SETTINGS, PeerConfig, peer_config
 from lfe_vision.baselines.peers import PeerPolicy
 from lfe_vision.errors import ConfigError
@@ -159,6 +160,7 @@ def tune_peer(
         "candidates": results,
         "best": best,
         "cost_steps": sum(r["cost_steps"] for r in results.values()),
+        "provenance": provenance(),
     }
     out.mkdir(parents=True, exist_ok=True)
     # OUT is itself a peer folder holding the chosen run (what ``--peers-from`` reads).

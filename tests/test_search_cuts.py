@@ -101,17 +101,14 @@ def test_a_build_reusing_its_checks_gives_the_same_map_for_fewer_periods(runner,
 
 
 # -- the pilot, on constructed trials ------------------------------------------------------------
-class _LevelRunner:
-    """Made-up trials: FF scores from every start of level 1; later levels as ``later`` says.
-
-    ``later="nothing"``: every trial fails (a level that can add nothing); ``"works"``: the
-    trials of BF succeed from every start, with vectors in a cluster of their own.
+class _MadeUpRunner:
+    """What the builder asks a runner besides its trials: numbered starts with nothing in view,
+    and coverage checks where more states score from more starts (a level with states is kept).
     """
 
     policy_config = PolicyConfig()
 
-    def __init__(self, later: str) -> None:
-        self.later = later
+    def __init__(self) -> None:
         self.trials_asked: list[int] = []
         self.checks = 0
 
@@ -126,8 +123,20 @@ class _LevelRunner:
 
     def closed_loop(self, starts, target, *, seed):
         self.checks += 1
-        n = len(starts)  # more states, more scored: a level is kept when it adds states
+        n = len(starts)
         return np.arange(n) < min(n, 2 * len(target)), np.full(n, 10)
+
+
+class _LevelRunner(_MadeUpRunner):
+    """Made-up trials: FF scores from every start of level 1; later levels as ``later`` says.
+
+    ``later="nothing"``: every trial fails (a level that can add nothing); ``"works"``: the
+    trials of BF succeed from every start, with vectors in a cluster of their own.
+    """
+
+    def __init__(self, later: str) -> None:
+        super().__init__()
+        self.later = later
 
     def run(self, starts, actions, *, target, verify, max_steps, seed, partial):
         self.trials_asked.append(len(starts))
@@ -178,7 +187,7 @@ def test_a_pilot_abandons_only_a_level_that_adds_nothing(later):
 
 
 # -- stored trials that now reach the grown target zone (reuse_trials) -----------------------------
-class _StoredRunner:
+class _StoredRunner(_MadeUpRunner):
     """Made-up trials over three levels, clusters A-D in the feature space.
 
     Level 1: FF scores from starts 0-29 (vectors in A); from starts 30-39 every action fails,
@@ -187,26 +196,12 @@ class _StoredRunner:
     from level 1's stored trials, which now enter level 2's state in C.
     """
 
-    policy_config = PolicyConfig()
     A, B = np.array([30.0, 0.0, 100.0, 0.0, 0.0]), np.array([12.0, 60.0, 40.0, 90.0, 0.2])
     C, D = np.array([15.0, -60.0, 50.0, -90.0, -0.2]), np.array([5.0, 150.0, 20.0, 150.0, 0.5])
 
     def __init__(self) -> None:
-        self.trials_asked: list[int] = []
+        super().__init__()
         self.stored_paths: list[np.ndarray] = []  # level 1's BB trials from starts 30-39
-
-    def starts(self, n, *, seed, difficulty, kind):
-        return list(range(n))
-
-    def start_vectors(self, starts):
-        return np.full((len(starts), 5), NAN)
-
-    def start_sides(self, starts):
-        return np.zeros(len(starts), int), np.zeros(len(starts), int)
-
-    def closed_loop(self, starts, target, *, seed):
-        n = len(starts)  # more states, more scored: a level is kept when it adds states
-        return np.arange(n) < min(n, 2 * len(target)), np.full(n, 10)
 
     def run(self, starts, actions, *, target, verify, max_steps, seed, partial):
         self.trials_asked.append(len(starts))

@@ -89,3 +89,25 @@ def index_list(text: str) -> list[int]:
     if not values or min(values) < 0:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
     return values
+
+
+def add_learning_run(p: argparse.ArgumentParser, harness: Callable[..., Any]) -> None:
+    """Add a learner's budget and learning-curve options, with ``harness``'s defaults.
+
+    ``--steps``, ``--seed``, ``--eval-interval``, ``--eval-episodes`` (``lfe peers``,
+    ``lfe tune-peers``).
+    """
+    p.add_argument(
+        "--steps",
+        type=positive_int,
+        default=default_of(harness, "steps"),
+        help="training steps (periods)",
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=default_of(harness, "seed"))
+    p.add_argument("--eval-interval", type=positive_int, help="default: steps / 12")
+    p.add_argument(
+        "--eval-episodes",
+        type=positive_int,
+        default=default_of(harness, "eval_episodes"),
+        help="validation placements",
+    )

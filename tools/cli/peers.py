@@ -32,7 +32,13 @@ import argparse
 import json
 from pathlib import Path
 
-from lfe_tools.cli.arguments import default_of, nonnegative_int, positive_int, probability
+from lfe_tools.cli.arguments import (
+    add_learning_run,
+    default_of,
+    nonnegative_int,
+    positive_int,
+    probability,
+)
 from lfe_tools.training.peer_run import format_peer, run_peer
 from lfe_vision.baselines.peer_config import DEFAULT_ENVS, PeerConfig
 from lfe_vision.progress import cli_progress
@@ -46,12 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     p.add_argument("learner", help="ppo, dqn or recurrent-ppo")
-    p.add_argument(
-        "--steps",
-        type=positive_int,
-        default=default_of(run_peer, "steps"),
-        help="training steps (periods)",
-    )
+    add_learning_run(p, run_peer)
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint/")
     p.add_argument(
@@ -76,7 +77,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the learner's named network settings: %(default)s (default) or one of "
         "rl-baselines3-zoo's (zoo_lunarlander, zoo_mountaincar; docs/peers.md)",
     )
-    p.add_argument("--seed", type=nonnegative_int, default=default_of(run_peer, "seed"))
     p.add_argument(
         "--envs",
         type=positive_int,
@@ -86,13 +86,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--action-repeat",
         type=positive_int,
         help=f"periods per decision ({default_of(PeerConfig, 'action_repeat')})",
-    )
-    p.add_argument("--eval-interval", type=positive_int, help="default: steps / 12")
-    p.add_argument(
-        "--eval-episodes",
-        type=positive_int,
-        default=default_of(run_peer, "eval_episodes"),
-        help="validation placements",
     )
     p.add_argument(
         "--test-episodes",

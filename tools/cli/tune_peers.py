@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lfe_tools.cli.arguments import default_of, nonnegative_int, positive_int
+from lfe_tools.cli.arguments import add_learning_run, positive_int
 from lfe_tools.training.peer_tuning import format_tuning, tune_peer
 from lfe_vision.errors import ConfigError
 from lfe_vision.progress import cli_progress
@@ -34,20 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("learner", help="ppo or dqn")
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument(
-        "--steps",
-        type=positive_int,
-        default=default_of(tune_peer, "steps"),
-        help="training steps (periods) of every candidate",
-    )
-    p.add_argument("--seed", type=nonnegative_int, default=default_of(tune_peer, "seed"))
-    p.add_argument("--eval-interval", type=positive_int, help="default: steps / 12")
-    p.add_argument(
-        "--eval-episodes",
-        type=positive_int,
-        default=default_of(tune_peer, "eval_episodes"),
-        help="validation placements",
-    )
+    add_learning_run(p, tune_peer)  # of every candidate
     p.add_argument(
         "--candidates", help="comma-separated settings names (default: all of the learner's)"
     )

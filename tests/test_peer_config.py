@@ -6,7 +6,9 @@ These run in ``make test``: nothing here imports Stable-Baselines3 or torch.
 from __future__ import annotations
 
 import base64
+import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -259,3 +261,23 @@ def test_the_tuning_and_the_rows_settings_are_stated():
     assert "PPO uses the settings `zoo_lunarlander`" in text and "ran 2,500 steps" in text
     assert "not tuned in this run: PPO, memory (`default`)" in text and "builder" not in text
     assert settings_markdown({"rows": rows[2:]}) == ""
+
+
+def test_a_damaged_tuning_file_is_a_clear_error(tmp_path):
+    from lfe_tools.training.peer_tuning import read_tuning
+
+    path = tmp_path / "tuning.json"
+    path.write_text('{"best": "default"}')
+    with pytest.raises(ConfigError, match="peer tuning"):
+        read_tuning(path)
+    path.write_text('{"format": "lfe-peer-tuning", "version": 1, "best": "default"}')
+    with pytest.raises(ConfigError, match=r"peer tuning .*tuning.json is incomplete"):
+        read_tuning(path)
+    good = json.loads((Path(__file__).parents[1] / "docs/results/tuning_ppo.json").read_text())
+    path.write_text(json.dumps(good))
+    assert read_tuning(path) == {
+        "best": "default",
+        "candidates": ["default", "zoo_lunarlander", "zoo_mountaincar"],
+        "cost_steps": 4_942_045,
+        "rule": good["rule"],
+    }

@@ -271,7 +271,6 @@ def train_peer_row(
     the tuning's choice and cost into the row.
     """
     from lfe_vision.baselines.peers import PeerPolicy
-    from lfe_vision.jsonfile import read_json
 
     name = key if seed == 0 else f"{key}_seed{seed}"
     row = dict(PEER_ROWS[key])
@@ -285,13 +284,9 @@ def train_peer_row(
         say(f"    reusing {path}: {rep['search_steps']:,} search steps to the plateau")
         reused = True
         if (path.parent / "tuning.json").is_file():
-            found = read_json(path.parent / "tuning.json", what="peer tuning", error=ConfigError)
-            tuning = {
-                "best": found["best"],
-                "candidates": list(found["candidates"]),
-                "cost_steps": int(found["cost_steps"]),
-                "rule": found["rule"],
-            }
+            from lfe_tools.training.peer_tuning import read_tuning
+
+            tuning = read_tuning(path.parent / "tuning.json")
     else:
         from lfe_tools.training.peer_training import train_peer
         from lfe_vision.baselines.peer_config import peer_config

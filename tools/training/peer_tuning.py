@@ -26,7 +26,8 @@ from lfe_tools.running.provenance import provenance
 from lfe_vision.baselines.peer_config import SETTINGS, PeerConfig, peer_config
 from lfe_vision.baselines.peers import PeerPolicy
 from lfe_vision.errors import ConfigError
-from lfe_vision.jsonfile import write_bytes_atomic, write_json
+from lfe_vision.fileformat import check_header
+from lfe_vision.jsonfile import read_json, write_bytes_atomic, write_json
 from lfe_vision.outputs import locks_outputs
 from lfe_vision.progress import Progress
 
@@ -41,6 +42,25 @@ def candidates_of(learner: str) -> tuple[str, ...]:
             f"no settings to tune for {learner!r}; tunable learners: {', '.join(SETTINGS)}"
         )
     return names
+
+
+def read_tuning(path: Path) -> dict:
+    """The summary Table 1 keeps of a ``tuning.json``: choice, candidates, cost and rule.
+
+    ConfigError naming the file when it is not a readable ``lfe-peer-tuning`` file.
+    """
+    doc = read_json(path, what="peer tuning", error=ConfigError)
+    check_header(doc, TUNING_FORMAT, TUNING_VERSION, what="peer tuning", error=ConfigError,
+                 source=path)  # fmt: skip
+    try:
+        return {
+            "best": str(doc["best"]),
+            "candidates": list(doc["candidates"]),
+            "cost_steps": int(doc["cost_steps"]),
+            "rule": str(doc["rule"]),
+        }
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"peer tuning {path} is incomplete or damaged ({exc!r})") from None
 
 
 def choose(results: dict[str, dict], tolerance: float) -> str:

@@ -141,6 +141,21 @@ def test_run_is_resumable(tiny_run):
         reproduce(out, scale="small", say=lines.append)
 
 
+def test_a_row_whose_policy_was_replaced_is_measured_again(tiny_run):
+    """A policy file changed after its row was measured: that row's steps run again."""
+    out, table, _ = tiny_run
+    rule = out / "policies" / "rule.json"
+    original = rule.read_bytes()
+    rule.write_text(json.dumps({**json.loads(original), "note": "replaced"}))
+    lines: list[str] = []
+    again = reproduce(out, scale="tiny", peers=False, say=lines.append)
+    assert f"  rule: {rule} changed since the row was measured: measuring it again" in lines
+    assert not any(ln.startswith("  rule.") and "cached" in ln for ln in lines)
+    assert any("gaussian.build: cached" in ln for ln in lines)  # the other rows stay cached
+    assert rule.read_bytes() == original  # made again, as the first run made it
+    assert again["rows"] == table["rows"]
+
+
 def test_an_interrupted_build_resumes_inside_the_build(tiny_run, tmp_path):
     """Ctrl-C during a build's second level: the next run goes on from its level-1 checkpoint."""
     _, table, _ = tiny_run

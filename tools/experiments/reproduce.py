@@ -28,6 +28,8 @@ from lfe_tools.experiments.table1 import (
     markdown_from_json,
     table_markdown,
 )
+from lfe_tools.experiments.table1_freshness import drop_stale_rows, with_policy_digest
+from lfe_tools.experiments.table1_jobs import DERIVED
 from lfe_tools.experiments.table1_policies import (
     PEER_ROWS,
     build_kd,
@@ -263,6 +265,7 @@ def reproduce(
     t_run = time.perf_counter()
     settings = {"scale": asdict(replace(scale, workers=None)), "held_out_seed": HELD_OUT_SEED}
     cache = RunCache(out, settings, say, restart, owned=("policies",))
+    drop_stale_rows(cache, DERIVED, say)
     built: dict[str, dict] = {}
     peers_note = None
     if peers is None or peers:
@@ -422,8 +425,25 @@ def make_row(
 
     ``built``: the rows made so far (kd needs paper's, default_rule default's); ``runner()``:
     the trial runner of the builds. Module level, so that a job on another node can run it
-    (``lfe_tools.experiments.table1_jobs``).
+    (``lfe_tools.experiments.table1_jobs``). The row records its policy file's SHA-256
+    (``table1_freshness``), so a later run notices a policy replaced since.
     """
+    row = _learn_row(key, scale, out, say, built, runner, q_table, peers_from, seed)
+    return with_policy_digest(row)
+
+
+def _learn_row(
+    key: str,
+    scale: Scale,
+    out: Path,
+    say: Progress,
+    built: dict[str, dict],
+    runner: Callable[[], Any],
+    q_table: Path | None,
+    peers_from: Path | None,
+    seed: int,
+) -> dict:
+    """``make_row``'s step without the digest."""
     if key == "previous":
         return train_previous_work(scale, out, say, q_table, seed)
     if key == "paper":

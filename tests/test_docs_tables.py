@@ -34,6 +34,10 @@ ROBUSTNESS = "docs/results/robustness_base.json"
 MEMORY = "docs/results/memory_study.json"
 PERCEPTION_PRESETS = "docs/results/perception_presets.json"
 PERCEPTION_TUNED = "docs/results/perception_tuned.json"
+PERCEPTION_FLOOR = "+".join(
+    f"docs/results/perception_floor_{p}.json"
+    for p in ("studio", "field", "dim", "sun", "clutter", "randomized")
+)
 BENCH_RAY = "docs/results/bench_dataset_ray.json+docs/results/bench_reproduce_ray.json"
 
 MARKER = re.compile(
@@ -54,6 +58,7 @@ GENERATORS = {
     "lfe_tools.experiments.table1_findings.previous_work_markdown": F.previous_work_markdown,
     "lfe_tools.experiments.robustness_report.base_markdown": R.base_markdown,
     "lfe_tools.experiments.robustness_report.against_table1_markdown": R.against_table1_markdown,
+    "lfe_tools.experiments.perception_conditions.floor_markdown": P.floor_markdown,
     "lfe_tools.experiments.memory_study.memory_markdown": M.memory_markdown,
     "lfe_tools.experiments.memory_study.memory_findings_markdown": M.memory_findings_markdown,
     "lfe_tools.experiments.memory_study.memory_failures_markdown": M.memory_failures_markdown,
@@ -87,10 +92,14 @@ PAGES = {
         ("robustness_report.against_table1_markdown", f"{ROBUSTNESS}+{TABLE1}"),
     ],
     "docs/baselines.md": [("table1_findings.previous_work_markdown", TABLE1)],
-    "docs/peers.md": [("peer_tuning.tuning_markdown", "docs/results/tuning_ppo.json")],
+    "docs/peers.md": [
+        ("peer_tuning.tuning_markdown", "docs/results/tuning_ppo.json"),
+        ("peer_tuning.tuning_markdown", "docs/results/tuning_dqn.json"),
+    ],
     "docs/perception.md": [
         ("perception_conditions.presets_markdown", PERCEPTION_PRESETS),
         ("perception_conditions.tuned_markdown", PERCEPTION_TUNED),
+        ("perception_conditions.floor_markdown", PERCEPTION_FLOOR),
     ],
     "docs/cluster.md": [
         ("bench_ray.speed_markdown", BENCH_RAY),

@@ -170,3 +170,22 @@ def test_tune_refuses_to_tune_on_the_held_out_seed(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "held-out" in err[0]
     assert not (tmp_path / "p.json").exists()
+
+
+def test_tune_floor_only_calibrates_the_prior_and_keeps_the_rest(tmp_path, capsys):
+    start = PerceptionConfig(ball_hsv=HsvRange(172, 8, 110, 255, 40, 255)).save(tmp_path / "s.json")
+    out = tmp_path / "floor.json"
+    code = lfe(["tune", "--floor-only", "--frames", "80", "--seed", "6", "--config", str(start),
+                "--out", str(out), "--json"])  # fmt: skip
+    assert code == 0
+    result = json.loads(capsys.readouterr().out)
+    tuned = PerceptionConfig.load(out)
+    assert result["floor_only"] and result["candidates"] == []  # no colour or check was fitted
+    assert tuned.replace(ball_floor=None, ball_floor_spread=0.001) == PerceptionConfig.load(start)
+    assert list(tuned.ball_floor) == result["ball_floor"] and tuned.ball_floor_spread < 0.01
+    # Too few frames to hold 20 whole balls: one line, and no config written.
+    few = tmp_path / "few.json"
+    code = lfe(["tune", "--floor-only", "--frames", "4", "--seed", "6", "--out", str(few)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and "whole balls" in err[0]
+    assert not few.exists()

@@ -38,6 +38,7 @@ import numpy as np
 from lfe_vision.perception.config import PerceptionConfig
 from lfe_vision.perception.edges import outline_points
 from lfe_vision.perception.masks import CoarseGrid, classify
+from lfe_vision.perception.sphere import BallFit, cone_ellipse, fit_on_floor
 
 #: Fewest edge points a fit accepts.
 MIN_FIT_POINTS = 5
@@ -67,30 +68,6 @@ MIN_ARC_SHARE = 0.45
 MIN_ARC_DEG = 180.0
 #: Blobs of the ball's colour examined, largest first, until one is round and filled.
 MAX_BALL_CANDIDATES = 5
-
-
-@dataclass(frozen=True)
-class BallFit:
-    """A fitted ball outline in centred image coordinates.
-
-    ``u, v``: centre of the silhouette ellipse; ``semi_major``, ``semi_minor``: its semi-axes
-    (equal for the circle fit); ``angle``: direction of the major axis (rad, from +u towards +v);
-    ``rms``: rms distance (px, approximately) of the used edge points from the fit.
-    """
-
-    u: float
-    v: float
-    semi_major: float
-    semi_minor: float
-    angle: float
-    n_points: int
-    rms: float
-    model: str
-
-    @property
-    def size(self) -> float:
-        """``ball_size``: ``semi_major + semi_minor``."""
-        return self.semi_major + self.semi_minor
 
 
 def _to_centred(points_xy: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -154,20 +131,12 @@ def fit_sphere(points_uv: np.ndarray, focal_px: float) -> BallFit | None:
     cos_a = 1.0 / norm
     sin_a = math.sqrt(1.0 - cos_a * cos_a)
     cos_t = nz / norm
-    sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
-    k = cos_t * cos_t - sin_a * sin_a  # > 0: the whole cone is in front of the camera
-    if k <= 1e-9:
-        return None
-    rho = f * sin_t * cos_t / k
-    a = f * sin_a * cos_a / k
-    b = f * sin_a / math.sqrt(k)
-    phi = math.atan2(ny, nx) if sin_t > 1e-12 else 0.0
     # rms residual: sum (d . n - 1)^2 = n^T A n - 2 n^T b + N (no pass over the points). A ray
     # delta rad off the cone has d . n - 1 ~ -delta tan(alpha); a radian near the cone's axis is
     # about f / cos^2(theta) px in the image.
     ss = max(float(nv @ a_mat @ nv) - 2.0 * float(nv @ b_vec) + n, 0.0)
     rms = math.sqrt(ss / n) * (cos_a / sin_a) * f / (cos_t * cos_t)
-    return BallFit(rho * math.cos(phi), rho * math.sin(phi), a, b, phi, n, rms, "sphere")
+    return cone_ellipse(nx, ny, cos_t, cos_a, sin_a, f, n, rms, "sphere")
 
 
 def fit_ball(points_uv: np.ndarray, config: PerceptionConfig) -> tuple[BallFit | None, np.ndarray]:
@@ -409,6 +378,13 @@ def _measure_blob(
     # A blob of noise also gets an outline; a ball fills it (``MIN_BALL_FILL``).
     fill = ball_fill(frame, fit, config)
     visible = bool(np.isfinite(fill) and fill >= MIN_BALL_FILL)
+    at_border = x0 <= 0 or y0 <= 0 or x1 >= width or y1 >= height
+    if visible and at_border and config.ball_floor is not None and fit.model == "sphere":
+        # Cut by the border: the floor prior fixes the size a short arc cannot.
+        on_floor = fit_on_floor(
+            uv[used], fit, config.focal_px, config.ball_floor, config.ball_floor_spread
+        )
+        fit = on_floor or fit
     return BallMeasurement(visible, fit, points, used, area, bbox, fill)
 
 

@@ -202,6 +202,11 @@ class PerceptionConfig:
             robot is 1-3); 0 turns the check off.
         min_crossbar_aspect: the crossbar is visible only when its visible length is at least
             this many times its thickness (a blue box is about 2); 0 turns the check off.
+        ball_floor: the floor prior of balls cut by the image border (``floor_prior``): the
+            vector ``m`` with ``sin(alpha) = m . c`` for a ball on the floor (angular radius
+            ``alpha``, unit ray ``c`` to its centre), learned from whole balls by ``lfe tune``;
+            ``None`` (the default) fits cut balls from their arc alone. Needs ``focal_px``.
+        ball_floor_spread: the prior's relative spread (its weight against the edge points).
         max_components: at most this many colour blobs (largest first) are examined per frame.
         smoothing: optional Kalman smoothing (off by default).
     """
@@ -220,6 +225,8 @@ class PerceptionConfig:
     fit_trim_px: float = 3.0
     min_pole_aspect: float = 0.0
     min_crossbar_aspect: float = 0.0
+    ball_floor: tuple[float, float, float] | None = None
+    ball_floor_spread: float = 0.001
     max_components: int = 8
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
 
@@ -253,6 +260,21 @@ class PerceptionConfig:
         if not _is_int(self.max_components) or not 1 <= self.max_components <= 256:
             raise ConfigError(
                 f"max_components must be an int in [1, 256], got {self.max_components!r}"
+            )
+        if self.ball_floor is not None:
+            floor = self.ball_floor
+            if (
+                not isinstance(floor, (list, tuple))
+                or len(floor) != 3
+                or not all(_is_number(x) for x in floor)
+            ):
+                raise ConfigError(f"ball_floor must be 3 finite numbers or None, got {floor!r}")
+            if self.focal_px is None:
+                raise ConfigError("ball_floor needs focal_px (the sphere fit), got focal_px None")
+            object.__setattr__(self, "ball_floor", tuple(float(x) for x in floor))
+        if not _is_number(self.ball_floor_spread) or self.ball_floor_spread <= 0:
+            raise ConfigError(
+                f"ball_floor_spread must be a number > 0, got {self.ball_floor_spread!r}"
             )
         if not isinstance(self.smoothing, SmoothingConfig):
             raise ConfigError(f"smoothing must be a SmoothingConfig, got {self.smoothing!r}")

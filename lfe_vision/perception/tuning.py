@@ -18,7 +18,9 @@ The goal's shape checks (``min_pole_aspect``, ``min_crossbar_aspect``: blue bags
 not poles or a crossbar) and the choice between the starting and the fitted colour boxes are
 then picked by ``fit_config``: every candidate of a small grid is run on the labelled frames and
 the one with the fewest detection mistakes (``detection_loss``) wins, the earlier candidate
-(fitted colours, less strict checks) on ties.
+(fitted colours, less strict checks) on ties. The floor prior of balls cut by the border
+(``ball_floor``) is learned last, from the chosen config's own fits of whole balls
+(``lfe_vision.perception.floor_prior``).
 """
 
 from __future__ import annotations
@@ -163,13 +165,17 @@ def fit_config(
     *,
     pole_aspects: Sequence[float] = POLE_ASPECTS,
     crossbar_aspects: Sequence[float] = CROSSBAR_ASPECTS,
+    floor: bool = True,
 ) -> tuple[PerceptionConfig, list[dict[str, float | bool]]]:
     """The config with the fewest detection mistakes on labelled frames, and every score.
 
     Candidates: the fitted colour boxes (``fit_colours``) or ``config``'s own, times every pair
     of ``pole_aspects`` and ``crossbar_aspects``; each is run on ``frames`` and scored by
     ``detection_loss`` against ``truth`` (N, 5); the first best wins (fitted colours and the
-    checks off first). Returns the best and one row per candidate.
+    checks off first). With ``floor`` (and a focal length), the best then gets the floor prior
+    of balls cut by the border, learned from the whole balls it finds in ``frames`` (no
+    labels; left out with fewer than ``floor_prior.MIN_CALIBRATION_FITS``). Returns the best
+    and one row per candidate.
     """
     from lfe_vision.perception.pipeline import Perception
 
@@ -191,6 +197,17 @@ def fit_config(
         )
         if loss < best_loss:
             best, best_loss = cand, loss
+    if floor and best.focal_px is not None:
+        from lfe_vision.perception.floor_prior import (
+            MIN_CALIBRATION_FITS,
+            calibrate_floor,
+            whole_ball_fits,
+        )
+
+        fits = whole_ball_fits(frames, best)
+        if len(fits) >= MIN_CALIBRATION_FITS:  # else too few whole balls: no prior
+            ball_floor, spread = calibrate_floor(fits, best.focal_px)
+            best = replace(best, ball_floor=ball_floor, ball_floor_spread=spread)
     return best, scores
 
 

@@ -72,6 +72,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=default_of(tune, "held_out_frames"),
         help="held-out frames per preset (default %(default)s)",
     )
+    p.add_argument(
+        "--floor-only",
+        action="store_true",
+        help="learn only the floor prior of cut balls from the frames' whole balls (no labels); "
+        "keep every other value of the starting config",
+    )
     p.add_argument("--report", type=Path, help="also write the result as JSON to this file")
     p.add_argument(
         "--json", action="store_true", help="print the result as JSON instead of a table"
@@ -91,6 +97,7 @@ def main(args: argparse.Namespace) -> int:
         appearance=args.appearance,
         held_out=args.held_out,
         held_out_frames=args.held_out_frames,
+        floor_only=args.floor_only,
         report=args.report,
     )
     print(json.dumps(result, indent=2, sort_keys=True) if args.json else format_result(result))

@@ -163,7 +163,8 @@ def tuned_markdown(record: dict[str, Any]) -> str:
         f"Tuned on {record['frames']} `{record.get('appearance', 'dataset')}` frames (seed "
         f"{record['seed']}): min_pole_aspect {record['min_pole_aspect']:g}, "
         f"min_crossbar_aspect {record['min_crossbar_aspect']:g}, ball_hsv "
-        f"{_hsv(record['ball_hsv'])}, goal_hsv {_hsv(record['goal_hsv'])}. Scored on "
+        f"{_hsv(record['ball_hsv'])}, goal_hsv {_hsv(record['goal_hsv'])}{_floor(record)}. "
+        "Scored on "
         f"{record['held_out_frames']} held-out frames per preset (seed "
         f"{record['held_out_seed']}); rates with the number of frames they count in brackets.",
         "",
@@ -181,6 +182,42 @@ def tuned_markdown(record: dict[str, Any]) -> str:
                 f"{_px(r['ball_centre_p95_cut'])} | {_px(r['goal_pos_p95'])} |"
             )
     return "\n".join(lines) + "\n"
+
+
+def floor_markdown(*records: dict[str, Any]) -> str:
+    """The floor prior learned on each preset's own frames (``lfe tune --floor-only`` JSONs)."""
+    first = records[0]
+    lines = [
+        f"The prior learned on {first['frames']} frames of each preset (seed {first['seed']}, "
+        "no labels: the whole balls the default config finds), then the default config without "
+        f"and with it on {first['held_out_frames']} held-out frames of the same preset (seed "
+        f"{first['held_out_seed']}); px, frames counted in brackets.",
+        "",
+        "| preset | spread of the prior | centre p95, < half: without | with | ball centre p95: "
+        "without | with | ball size p95: without | with | ball recall, < half: without | with |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for rec in records:
+        name = rec["appearance"]
+        a, b = rec["held_out"][name]["default"], rec["held_out"][name]["tuned"]
+        cut = a["ball_recall_cut"]["n"]
+        lines.append(
+            f"| {name} | {rec['ball_floor_spread']:.3f} | {_px(a['ball_centre_p95_cut'])} "
+            f"({cut}) | {_px(b['ball_centre_p95_cut'])} | {_px(a['ball_centre_p95'])} | "
+            f"{_px(b['ball_centre_p95'])} | {_px(a['ball_size_p95'])} | "
+            f"{_px(b['ball_size_p95'])} | {_pct(a['ball_recall_cut'])} | "
+            f"{_pct(b['ball_recall_cut'])} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _floor(record: dict[str, Any]) -> str:
+    """The tuned floor prior of cut balls, as a clause of the caption (none before it existed)."""
+    floor = record.get("ball_floor")
+    if floor is None:
+        return ", no floor prior"
+    m = ", ".join(f"{x:.4f}" for x in floor)
+    return f", floor prior m = ({m}), spread {record['ball_floor_spread']:.3f}"
 
 
 def _hsv(box: dict[str, int]) -> str:

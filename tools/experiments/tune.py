@@ -67,6 +67,7 @@ def tune(
     appearance: str | None = None,
     held_out: str | None = None,
     held_out_frames: int = 300,
+    floor_only: bool = False,
     report: Path | None = None,
 ) -> dict[str, Any]:
     """Render, fit, evaluate, write; returns what it wrote and the before/after errors.
@@ -74,7 +75,9 @@ def tune(
     ``appearance``: the preset of the rendered tuning frames (default: the frame set's mild
     randomisation on ``studio``); ``held_out``: a preset name or ``all``, whose held-out frames
     (``held_out_frames`` each) score the starting and the tuned config; ``report``: also write
-    the result, with provenance, as JSON there.
+    the result, with provenance, as JSON there. ``floor_only``: learn only the floor prior of
+    balls cut by the border (``floor_prior.with_floor_prior``: from the whole balls the starting
+    config finds, no labels), as a robot calibrates its own fixed camera.
     """
     from lfe_tools.rollouts.protocol import PRESET_SEED
     from lfe_vision.errors import ConfigError
@@ -103,7 +106,12 @@ def tune(
         fs = load_arrays(Dataset.open(dataset), frames=frames, segmentation=True)
     else:
         fs = render_frameset(frames, seed=seed, preset=look)
-    tuned, scores = fit_config(fs.frames, fs.segmentation, fs.truth, start)
+    if floor_only:
+        from lfe_vision.perception.floor_prior import with_floor_prior
+
+        tuned, scores = with_floor_prior(start, fs.frames), []
+    else:
+        tuned, scores = fit_config(fs.frames, fs.segmentation, fs.truth, start)
     before = _evaluate(Perception(start), fs.frames, fs.truth)
     after = _evaluate(Perception(tuned), fs.frames, fs.truth)
     written = tuned.save(out)
@@ -116,6 +124,9 @@ def tune(
         "goal_hsv": tuned.to_dict()["goal_hsv"],
         "min_pole_aspect": tuned.min_pole_aspect,
         "min_crossbar_aspect": tuned.min_crossbar_aspect,
+        "floor_only": floor_only,
+        "ball_floor": tuned.ball_floor,
+        "ball_floor_spread": tuned.ball_floor_spread,
         "candidates": scores,
         "before": before,
         "after": after,

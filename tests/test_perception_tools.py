@@ -183,9 +183,21 @@ def test_tune_floor_only_calibrates_the_prior_and_keeps_the_rest(tmp_path, capsy
     assert result["floor_only"] and result["candidates"] == []  # no colour or check was fitted
     assert tuned.replace(ball_floor=None, ball_floor_spread=0.001) == PerceptionConfig.load(start)
     assert list(tuned.ball_floor) == result["ball_floor"] and tuned.ball_floor_spread < 0.01
-    # Too few frames to hold 20 whole balls: one line, and no config written.
+    # Too few frames to hold 20 whole balls: one error line after the progress, no config.
     few = tmp_path / "few.json"
     code = lfe(["tune", "--floor-only", "--frames", "4", "--seed", "6", "--out", str(few)])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code != 0 and len(err) == 1 and "whole balls" in err[0]
+    assert code != 0 and "at least 20 whole balls, got" in err[-1]
+    assert err[:-1] == ["rendering 4 tuning frames (seed 6, studio)",
+                        "learning the floor prior from the whole balls in view"]  # fmt: skip
     assert not few.exists()
+
+
+def test_tune_shows_its_progress_on_stderr(tmp_path, capsys):
+    code = lfe(["tune", "--frames", "6", "--seed", "4", "--held-out", "studio",
+                "--held-out-frames", "4", "--out", str(tmp_path / "p.json")])  # fmt: skip
+    assert code == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "rendering 6 tuning frames (seed 4, studio)"
+    assert any(ln.startswith("candidates: 50/50 configs, best loss ") for ln in err)
+    assert err[-1].startswith("held-out presets: 1/1 presets, studio, ETA")

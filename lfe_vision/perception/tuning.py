@@ -35,6 +35,7 @@ import numpy as np
 
 from lfe_vision.errors import ConfigError
 from lfe_vision.perception.config import HsvRange, PerceptionConfig
+from lfe_vision.progress import Progress, Steps
 
 
 def _hue_offsets(h: np.ndarray, centre: float) -> np.ndarray:
@@ -166,6 +167,7 @@ def fit_config(
     pole_aspects: Sequence[float] = POLE_ASPECTS,
     crossbar_aspects: Sequence[float] = CROSSBAR_ASPECTS,
     floor: bool = True,
+    progress: Progress | None = None,
 ) -> tuple[PerceptionConfig, list[dict[str, float | bool]]]:
     """The config with the fewest detection mistakes on labelled frames, and every score.
 
@@ -175,14 +177,16 @@ def fit_config(
     checks off first). With ``floor`` (and a focal length), the best then gets the floor prior
     of balls cut by the border, learned from the whole balls it finds in ``frames`` (no
     labels; left out with fewer than ``floor_prior.MIN_CALIBRATION_FITS``). Returns the best
-    and one row per candidate.
+    and one row per candidate. ``progress``: one line per candidate scored, with an ETA.
     """
     from lfe_vision.perception.pipeline import Perception
 
     config = config or PerceptionConfig()
     fitted = fit_colours(frames, labels, config)
     best, best_loss, scores = config, math.inf, []
-    for colours, pole, bar in itertools.product((True, False), pole_aspects, crossbar_aspects):
+    grid = list(itertools.product((True, False), pole_aspects, crossbar_aspects))
+    steps = Steps(progress, len(grid), label="candidates", unit="configs", every=5.0)
+    for colours, pole, bar in grid:
         base = fitted if colours else config
         cand = replace(base, min_pole_aspect=float(pole), min_crossbar_aspect=float(bar))
         perception = Perception(cand)
@@ -197,6 +201,7 @@ def fit_config(
         )
         if loss < best_loss:
             best, best_loss = cand, loss
+        steps.advance(note=f"best loss {best_loss:.4f}")
     if floor and best.focal_px is not None:
         from lfe_vision.perception.floor_prior import (
             MIN_CALIBRATION_FITS,

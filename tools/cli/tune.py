@@ -25,6 +25,7 @@ from pathlib import Path
 
 from lfe_tools.cli.arguments import default_of, nonnegative_int, positive_int
 from lfe_tools.experiments.tune import format_result, tune
+from lfe_vision.progress import cli_progress
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -99,6 +100,7 @@ def main(args: argparse.Namespace) -> int:
         held_out_frames=args.held_out_frames,
         floor_only=args.floor_only,
         report=args.report,
+        progress=cli_progress(),
     )
     print(json.dumps(result, indent=2, sort_keys=True) if args.json else format_result(result))
     return 0

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from lfe_vision.outputs import locks_outputs
+from lfe_vision.progress import Progress
 from lfe_vision.rrd import rrd_file
 
 
@@ -69,6 +70,7 @@ def tune(
     held_out_frames: int = 300,
     floor_only: bool = False,
     report: Path | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Render, fit, evaluate, write; returns what it wrote and the before/after errors.
 
@@ -77,8 +79,10 @@ def tune(
     (``held_out_frames`` each) score the starting and the tuned config; ``report``: also write
     the result, with provenance, as JSON there. ``floor_only``: learn only the floor prior of
     balls cut by the border (``floor_prior.with_floor_prior``: from the whole balls the starting
-    config finds, no labels), as a robot calibrates its own fixed camera.
+    config finds, no labels), as a robot calibrates its own fixed camera. ``progress``: a line
+    per stage (rendering, each few candidates, each held-out preset).
     """
+    say = progress or (lambda line: None)
     from lfe_tools.rollouts.protocol import PRESET_SEED
     from lfe_vision.errors import ConfigError
     from lfe_vision.perception import Perception, PerceptionConfig
@@ -105,13 +109,15 @@ def tune(
 
         fs = load_arrays(Dataset.open(dataset), frames=frames, segmentation=True)
     else:
+        say(f"rendering {frames} tuning frames (seed {seed}, {look or 'studio'})")
         fs = render_frameset(frames, seed=seed, preset=look)
     if floor_only:
         from lfe_vision.perception.floor_prior import with_floor_prior
 
+        say("learning the floor prior from the whole balls in view")
         tuned, scores = with_floor_prior(start, fs.frames), []
     else:
-        tuned, scores = fit_config(fs.frames, fs.segmentation, fs.truth, start)
+        tuned, scores = fit_config(fs.frames, fs.segmentation, fs.truth, start, progress=say)
     before = _evaluate(Perception(start), fs.frames, fs.truth)
     after = _evaluate(Perception(tuned), fs.frames, fs.truth)
     written = tuned.save(out)
@@ -135,7 +141,9 @@ def tune(
         result["dataset"] = str(dataset)
         del result["appearance"]
     if presets is not None:
-        result["held_out"] = held_out_report(start, tuned, presets, held_out_frames, PRESET_SEED)
+        result["held_out"] = held_out_report(
+            start, tuned, presets, held_out_frames, PRESET_SEED, progress=say
+        )
         result["held_out_seed"] = PRESET_SEED
         result["held_out_frames"] = held_out_frames
     if rrd is not None:
@@ -151,14 +159,21 @@ def tune(
 
 
 def held_out_report(
-    start: Any, tuned: Any, presets: list[str], n: int, seed: int
+    start: Any,
+    tuned: Any,
+    presets: list[str],
+    n: int,
+    seed: int,
+    progress: Progress | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Per preset, the condition tables of the starting and the tuned config on ``n`` frames."""
     from lfe_tools.experiments.perception_conditions import condition_report
     from lfe_vision.perception import Perception
+    from lfe_vision.progress import Steps
     from sim_render.frameset import render_frameset
 
     out = {}
+    steps = Steps(progress, len(presets), label="held-out presets", unit="presets")
     for name in presets:
         fs = render_frameset(n, seed=seed, segmentation=False, preset=name)
         out[name] = {
@@ -167,6 +182,7 @@ def held_out_report(
             )
             for who, cfg in (("default", start), ("tuned", tuned))
         }
+        steps.advance(note=name)
     return out
 
 

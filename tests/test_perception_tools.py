@@ -100,6 +100,36 @@ def test_bench_perception_json():
         assert result["errors"][name]["median"] < result["baseline_errors"][name]["median"]
 
 
+def test_interleaved_passes_run_round_after_round():
+    from lfe_tools.benchmarks.benchmarks import interleaved
+
+    calls: list[str] = []
+    times = interleaved({"a": lambda: calls.append("a") or 3, "b": lambda: calls.append("b")}, 3)
+    assert calls == ["a", "b"] * 3  # each round runs every pass once, in order
+    assert set(times) == {"a", "b"} and all(t["cpu"] >= 0 and t["wall"] > 0 for t in times.values())
+    # A pass's rate is its work (None: 1) over its time: the median of 3 rounds of 3 / wall.
+    assert times["a"]["rate"] == pytest.approx(3 / times["a"]["wall"])
+    assert times["b"]["rate"] == pytest.approx(1 / times["b"]["wall"])
+
+
+def test_bench_perception_presets_ratios_are_of_cpu_time_in_one_run():
+    from lfe_tools.benchmarks.bench_perception import run
+
+    result = run(argparse.Namespace(quick=True, repeats=1, appearance="dim"))
+    json.dumps(result)
+    studio, dim = result["presets"]["studio"], result["presets"]["dim"]
+    assert studio["fps_vs_studio"] == 1.0 and studio["render_vs_studio"] == 1.0
+    cpu = dim["cpu_ms_per_frame"]
+    assert dim["fps_vs_studio"] == pytest.approx(studio["cpu_ms_per_frame"] / cpu, rel=0.01)
+    assert dim["fps_vs_baseline"] == pytest.approx(dim["baseline_cpu_ms_per_frame"] / cpu, rel=0.01)
+    assert dim["render_vs_studio"] == pytest.approx(
+        studio["render_cpu_ms_per_frame"] / dim["render_cpu_ms_per_frame"], rel=0.01
+    )
+    for rec in (studio, dim):  # the accuracy tables of both perceptions, on the same frames
+        assert rec["ours"]["ball_recall"]["n"] == rec["baseline"]["ball_recall"]["n"] > 0
+        assert rec["fps"] > 0 and rec["baseline_fps"] > 0 and rec["render_fps"] > 0
+
+
 @pytest.mark.slow
 def test_the_tuned_config_beats_the_default_on_held_out_randomized_frames(tmp_path):
     """Tuned on randomized frames of one seed, scored on frames of another seed."""

@@ -20,6 +20,7 @@ Example::
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 import statistics
@@ -28,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from lfe_tools.benchmarks.benchmarks import interleaved
 from lfe_tools.rollouts.protocol import PRESET_SEED
 
 
@@ -110,10 +112,20 @@ def run(settings: Any) -> dict[str, Any]:
     }
 
 
+def _extract_pass(extract: Any, frames: np.ndarray, reset: Any = None) -> Any:
+    """One pass of ``extract`` over ``frames`` (from a reset sequence when ``reset``)."""
+
+    def run_pass() -> None:
+        if reset is not None:
+            reset()
+        for f in frames:
+            extract(f)
+
+    return run_pass
 
 
-def _render_rate(name: str, n: int, repeats: int) -> float:
-    """Frames per second of rendering the onboard camera of preset ``name`` (median of passes)."""
+def _render_pass(name: str, n: int, stack: Any) -> Any:
+    """One pass rendering ``n`` onboard-camera frames of preset ``name`` (``visible`` starts)."""
     from sim_render import PlacementSampler
     from sim_render.render import Renderer
     from sim_render.rig import rig_for
@@ -123,21 +135,20 @@ def _render_rate(name: str, n: int, repeats: int) -> float:
     places = PlacementSampler(sim.config, "visible").sample(n, seed=0)
     rig = rig_for(sim)
     rng = np.random.default_rng(0)
-    with Renderer(sim.model, sim.config) as renderer:
-        buf = np.empty((sim.config.image_height, sim.config.image_width, 3), dtype=np.uint8)
-        walls = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            for p in places:
-                rig.draw(rng)
-                sim.reset(p)
-                renderer.render(sim.data, out=buf)
-            walls.append(time.perf_counter() - t0)
-    return n / statistics.median(walls)
+    renderer = stack.enter_context(Renderer(sim.model, sim.config))
+    buf = np.empty((sim.config.image_height, sim.config.image_width, 3), dtype=np.uint8)
+
+    def run_pass() -> None:
+        for p in places:
+            rig.draw(rng)
+            sim.reset(p)
+            renderer.render(sim.data, out=buf)
+
+    return run_pass
 
 
-def _preset_record(name: str, n: int, repeats: int) -> dict[str, Any]:
-    """Accuracy by condition and speed of the pipeline and the baseline on one preset's frames."""
+def _preset_record(name: str, n: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One preset's accuracy by condition (pipeline and baseline) and its timed passes."""
     from lfe_tools.experiments.perception_conditions import condition_report
     from lfe_vision.perception import Perception
     from lfe_vision.perception.baseline import HoughBaseline
@@ -149,17 +160,18 @@ def _preset_record(name: str, n: int, repeats: int) -> dict[str, Any]:
     for f in fs.frames[:5]:
         ours.extract(f)
         base.extract(f)
-    ours_rate = _rates(ours.extract, fs.frames, repeats, ours.reset)
-    base_rate = _rates(base.extract, fs.frames, repeats)
     ours_vec = np.array([ours.measure(f).vector() for f in fs.frames])
     base_vec = np.array([base.extract(f).vector() for f in fs.frames])
-    return {
+    record = {
         "frames": n,
-        "fps": round(ours_rate["fps"], 1),
-        "baseline_fps": round(base_rate["fps"], 1),
         "ours": condition_report(ours_vec, fs),
         "baseline": condition_report(base_vec, fs),
     }
+    passes = {
+        "ours": _extract_pass(ours.extract, fs.frames, ours.reset),
+        "baseline": _extract_pass(base.extract, fs.frames),
+    }
+    return record, passes
 
 
 def run_presets(settings: Any) -> dict[str, Any]:
@@ -169,7 +181,10 @@ def run_presets(settings: Any) -> dict[str, Any]:
     the speed ratios) or ``all``. Per preset: ``fps`` / ``baseline_fps`` of perception,
     ``render_fps`` (onboard camera, ``visible`` placements) and the condition tables of
     ``lfe_tools.experiments.perception_conditions`` for the pipeline (``ours``) and the Hough
-    baseline; ratios to studio in ``fps_vs_studio`` and ``render_vs_studio``.
+    baseline; ratios to studio in ``fps_vs_studio`` and ``render_vs_studio``, and to the
+    baseline in ``fps_vs_baseline``. Every preset's passes (pipeline, baseline, rendering) run
+    interleaved, round after round (``benchmarks.interleaved``); the rates are wall-clock
+    medians, the ratios CPU-time ones (``*_cpu_ms_per_frame``).
     """
     import cv2
 
@@ -182,16 +197,31 @@ def run_presets(settings: Any) -> dict[str, Any]:
     names = list(PRESET_NAMES) if choice == "all" else ["studio", preset(choice).name]
     names = list(dict.fromkeys(names))
     n = 40 if quick else 300
-    records = {}
-    for name in names:
-        rec = _preset_record(name, n, repeats)
-        rec["render_fps"] = round(_render_rate(name, 20 if quick else 100, repeats), 1)
-        records[name] = rec
+    n_render = 20 if quick else 100
+    records, passes = {}, {}
+    with contextlib.ExitStack() as stack:
+        for name in names:
+            records[name], own = _preset_record(name, n)
+            passes.update({(name, who): run for who, run in own.items()})
+            passes[(name, "render")] = _render_pass(name, n_render, stack)
+        times = interleaved(passes, repeats)
+    for name, rec in records.items():
+        ours, base, render = (times[(name, who)] for who in ("ours", "baseline", "render"))
+        rec["fps"] = round(n / ours["wall"], 1)
+        rec["baseline_fps"] = round(n / base["wall"], 1)
+        rec["render_fps"] = round(n_render / render["wall"], 1)
+        rec["cpu_ms_per_frame"] = round(1e3 * ours["cpu"] / n, 3)
+        rec["baseline_cpu_ms_per_frame"] = round(1e3 * base["cpu"] / n, 3)
+        rec["render_cpu_ms_per_frame"] = round(1e3 * render["cpu"] / n_render, 3)
     studio = records["studio"]
     for rec in records.values():
-        rec["fps_vs_studio"] = round(rec["fps"] / studio["fps"], 3)
-        rec["fps_vs_baseline"] = round(rec["fps"] / rec["baseline_fps"], 3)
-        rec["render_vs_studio"] = round(rec["render_fps"] / studio["render_fps"], 3)
+        rec["fps_vs_studio"] = round(studio["cpu_ms_per_frame"] / rec["cpu_ms_per_frame"], 3)
+        rec["fps_vs_baseline"] = round(
+            rec["baseline_cpu_ms_per_frame"] / rec["cpu_ms_per_frame"], 3
+        )
+        rec["render_vs_studio"] = round(
+            studio["render_cpu_ms_per_frame"] / rec["render_cpu_ms_per_frame"], 3
+        )
     return {
         "target": "perception",
         "appearance": choice,

@@ -39,13 +39,10 @@ def _median_rate(fn, repeats: int) -> float:
 
 def _median_rates(fns: list, repeats: int) -> list[float]:
     """Median rate of each of ``fns``, run in turn within every repeat (a load drift hits all)."""
-    rates: list[list[float]] = [[] for _ in fns]
-    for _ in range(repeats):
-        for fn, out in zip(fns, rates, strict=True):
-            t0 = time.perf_counter()
-            work = fn()
-            out.append(work / (time.perf_counter() - t0))
-    return [statistics.median(r) for r in rates]
+    from lfe_tools.benchmarks.benchmarks import interleaved
+
+    times = interleaved(dict(enumerate(fns)), repeats)
+    return [times[i]["rate"] for i in range(len(fns))]
 
 
 def run(settings: Any) -> dict:

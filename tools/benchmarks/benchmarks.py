@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import importlib
 import json
+import statistics
+import time
+from collections.abc import Callable, Hashable
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 from lfe_vision.jsonfile import write_text_atomic
 from lfe_vision.outputs import locks_outputs
@@ -26,6 +30,36 @@ TARGETS = {
 }
 #: Targets that compare the ray backend with the local one (``--backend ray``).
 RAY_TARGETS = ("dataset", "reproduce")
+
+
+def interleaved(
+    passes: dict[Hashable, Callable[[], Any]], repeats: int
+) -> dict[Hashable, dict[str, float]]:
+    """Each pass's median wall and CPU seconds and work rate over ``repeats`` rounds.
+
+    Every round runs each pass once, in order, so a change of the machine's load during the run
+    hits every pass alike. A pass returns the work it did (a number; None counts as 1):
+    ``rate`` is the median of work / wall seconds. CPU time (``time.process_time``, all of the
+    process's threads) is what other jobs on a shared machine change least.
+    """
+    wall: dict[Hashable, list[float]] = {k: [] for k in passes}
+    cpu: dict[Hashable, list[float]] = {k: [] for k in passes}
+    rate: dict[Hashable, list[float]] = {k: [] for k in passes}
+    for _ in range(repeats):
+        for name, run_pass in passes.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            work = run_pass()
+            wall[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.process_time() - c0)
+            rate[name].append((1 if work is None else work) / wall[name][-1])
+    return {
+        k: {
+            "wall": statistics.median(wall[k]),
+            "cpu": statistics.median(cpu[k]),
+            "rate": statistics.median(rate[k]),
+        }
+        for k in passes
+    }
 
 
 @locks_outputs(out="file")

@@ -28,7 +28,7 @@ from lfe_tools.experiments.table1 import (
     markdown_from_json,
     table_markdown,
 )
-from lfe_tools.experiments.table1_freshness import drop_stale_rows, with_policy_digest
+from lfe_tools.experiments.table1_freshness import drop_stale_rows, records_policy_digest
 from lfe_tools.experiments.table1_jobs import DERIVED
 from lfe_tools.experiments.table1_policies import (
     PEER_ROWS,
@@ -408,6 +408,7 @@ def reproduce(
     return table
 
 
+@records_policy_digest
 def make_row(
     key: str,
     scale: Scale,
@@ -428,22 +429,6 @@ def make_row(
     (``lfe_tools.experiments.table1_jobs``). The row records its policy file's SHA-256
     (``table1_freshness``), so a later run notices a policy replaced since.
     """
-    row = _learn_row(key, scale, out, say, built, runner, q_table, peers_from, seed)
-    return with_policy_digest(row)
-
-
-def _learn_row(
-    key: str,
-    scale: Scale,
-    out: Path,
-    say: Progress,
-    built: dict[str, dict],
-    runner: Callable[[], Any],
-    q_table: Path | None,
-    peers_from: Path | None,
-    seed: int,
-) -> dict:
-    """``make_row``'s step without the digest."""
     if key == "previous":
         return train_previous_work(scale, out, say, q_table, seed)
     if key == "paper":

@@ -12,7 +12,10 @@ lose its whole cache); deleting the row's files makes it again.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from lfe_vision.checkpoint import RunCache
 from lfe_vision.dataset.format import sha256_file
@@ -20,7 +23,7 @@ from lfe_vision.errors import ConfigError
 from lfe_vision.jsonfile import json_default, read_json, write_json
 from lfe_vision.progress import Progress
 
-__all__ = ["DIGEST", "drop_stale_rows", "with_policy_digest"]
+__all__ = ["DIGEST", "drop_stale_rows", "records_policy_digest", "with_policy_digest"]
 
 #: The build step's field holding its policy file's SHA-256.
 DIGEST = "policy_sha256"
@@ -31,6 +34,16 @@ DEPENDENT_STEPS = {"failures": "default"}
 def with_policy_digest(row: dict) -> dict:
     """``row`` (a build step's value) with the SHA-256 of the policy file it names."""
     return {**row, DIGEST: sha256_file(Path(row["policy"]))}
+
+
+def records_policy_digest(make: Callable[..., dict]) -> Callable[..., dict]:
+    """``make`` (a row's learning step), its value carrying its policy file's SHA-256."""
+
+    @functools.wraps(make)  # the same name and module: a job on another node pickles it
+    def made(*args: Any, **kwargs: Any) -> dict:
+        return with_policy_digest(make(*args, **kwargs))
+
+    return made
 
 
 def drop_stale_rows(cache: RunCache, derived: dict[str, str], say: Progress) -> list[str]:

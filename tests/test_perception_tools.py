@@ -115,8 +115,11 @@ def test_interleaved_passes_run_round_after_round():
 def test_bench_perception_presets_ratios_are_of_cpu_time_in_one_run():
     from lfe_tools.benchmarks.bench_perception import run
 
-    result = run(argparse.Namespace(quick=True, repeats=1, appearance="dim"))
+    lines: list[str] = []
+    result = run(argparse.Namespace(quick=True, repeats=2, appearance="dim", progress=lines.append))
     json.dumps(result)
+    assert lines[0].startswith("presets rendered and scored: 1/2 presets, studio, ETA")
+    assert lines[-1].startswith("timed rounds: 2/2 rounds, ETA")
     studio, dim = result["presets"]["studio"], result["presets"]["dim"]
     assert studio["fps_vs_studio"] == 1.0 and studio["render_vs_studio"] == 1.0
     cpu = dim["cpu_ms_per_frame"]

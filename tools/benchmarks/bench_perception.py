@@ -31,6 +31,7 @@ import numpy as np
 
 from lfe_tools.benchmarks.benchmarks import interleaved
 from lfe_tools.rollouts.protocol import PRESET_SEED
+from lfe_vision.progress import Steps
 
 
 def _rates(extract: Any, frames: np.ndarray, repeats: int, reset: Any = None) -> dict[str, float]:
@@ -198,13 +199,16 @@ def run_presets(settings: Any) -> dict[str, Any]:
     names = list(dict.fromkeys(names))
     n = 40 if quick else 300
     n_render = 20 if quick else 100
+    say = getattr(settings, "progress", None)
     records, passes = {}, {}
+    prepared = Steps(say, len(names), label="presets rendered and scored", unit="presets")
     with contextlib.ExitStack() as stack:
         for name in names:
             records[name], own = _preset_record(name, n)
             passes.update({(name, who): run for who, run in own.items()})
             passes[(name, "render")] = _render_pass(name, n_render, stack)
-        times = interleaved(passes, repeats)
+            prepared.advance(note=name)
+        times = interleaved(passes, repeats, progress=say)
     for name, rec in records.items():
         ours, base, render = (times[(name, who)] for who in ("ours", "baseline", "render"))
         rec["fps"] = round(n / ours["wall"], 1)

@@ -18,6 +18,7 @@ from typing import Any
 
 from lfe_vision.jsonfile import write_text_atomic
 from lfe_vision.outputs import locks_outputs
+from lfe_vision.progress import Progress, Steps
 
 #: Benchmark targets: name -> module in ``lfe_tools`` providing ``run(settings)``.
 TARGETS = {
@@ -33,18 +34,20 @@ RAY_TARGETS = ("dataset", "reproduce")
 
 
 def interleaved(
-    passes: dict[Hashable, Callable[[], Any]], repeats: int
+    passes: dict[Hashable, Callable[[], Any]], repeats: int, progress: Progress | None = None
 ) -> dict[Hashable, dict[str, float]]:
     """Each pass's median wall and CPU seconds and work rate over ``repeats`` rounds.
 
     Every round runs each pass once, in order, so a change of the machine's load during the run
     hits every pass alike. A pass returns the work it did (a number; None counts as 1):
     ``rate`` is the median of work / wall seconds. CPU time (``time.process_time``, all of the
-    process's threads) is what other jobs on a shared machine change least.
+    process's threads) is what other jobs on a shared machine change least. ``progress``: a
+    line per round, with an ETA.
     """
     wall: dict[Hashable, list[float]] = {k: [] for k in passes}
     cpu: dict[Hashable, list[float]] = {k: [] for k in passes}
     rate: dict[Hashable, list[float]] = {k: [] for k in passes}
+    rounds = Steps(progress, repeats, label="timed rounds", unit="rounds")
     for _ in range(repeats):
         for name, run_pass in passes.items():
             t0, c0 = time.perf_counter(), time.process_time()
@@ -52,6 +55,7 @@ def interleaved(
             wall[name].append(time.perf_counter() - t0)
             cpu[name].append(time.process_time() - c0)
             rate[name].append((1 if work is None else work) / wall[name][-1])
+        rounds.advance()
     return {
         k: {
             "wall": statistics.median(wall[k]),
@@ -72,6 +76,7 @@ def run_benchmark(
     backend: str = "local",
     format: str | None = None,
     appearance: str | None = None,
+    progress: Progress | None = None,
 ) -> dict:
     """Run one target (median of ``repeats`` runs); also write its JSON to ``out`` if given.
 
@@ -80,6 +85,7 @@ def run_benchmark(
     ``format``: the export format measured by ``export`` (``coco`` when None).
     ``appearance``: ``perception`` only: measure on this preset (``sim_render.presets``) with
     studio in the same run, or on every preset (``all``): ``bench_perception.run_presets``.
+    ``progress``: lines of the targets that report it (``settings.progress``; None: quiet).
     """
     from lfe_vision.errors import ConfigError
 
@@ -97,7 +103,12 @@ def run_benchmark(
     if appearance is not None and target != "perception":
         raise ConfigError(f"--appearance {appearance} applies to the perception benchmark only")
     settings = SimpleNamespace(
-        repeats=repeats, quick=quick, backend=backend, format=format, appearance=appearance
+        repeats=repeats,
+        quick=quick,
+        backend=backend,
+        format=format,
+        appearance=appearance,
+        progress=progress,
     )
     result = module.run(settings)
     if out is not None:

@@ -22,6 +22,7 @@ from pathlib import Path
 from lfe_tools.benchmarks.benchmarks import TARGETS, format_benchmark, run_benchmark
 from lfe_tools.cli.arguments import default_of, positive_int
 from lfe_tools.running.execution import BACKENDS
+from lfe_vision.progress import cli_progress
 from sim_render.presets import PRESET_NAMES
 
 
@@ -63,6 +64,7 @@ def main(args: argparse.Namespace) -> int:
         backend=args.backend,
         format=args.format,
         appearance=args.appearance,
+        progress=cli_progress(),
     )
     print(json.dumps(result, indent=2, sort_keys=True) if args.json else format_benchmark(result))
     return 0

@@ -307,6 +307,12 @@ def ball_fill(frame: np.ndarray, fit: BallFit, config: PerceptionConfig) -> floa
     return float(np.count_nonzero(classify(px, config.ball_hsv))) / len(px)
 
 
+def region_at_border(bbox: tuple[int, int, int, int], width: int, height: int) -> bool:
+    """Whether a blob's full-resolution region ``(x, y, w, h)`` reaches the image border."""
+    x, y, w, h = bbox
+    return x <= 0 or y <= 0 or x + w >= width or y + h >= height
+
+
 def measure_ball(
     frame: np.ndarray, coarse_mask: np.ndarray, grid: CoarseGrid, config: PerceptionConfig
 ) -> BallMeasurement:
@@ -378,7 +384,7 @@ def _measure_blob(
     # A blob of noise also gets an outline; a ball fills it (``MIN_BALL_FILL``).
     fill = ball_fill(frame, fit, config)
     visible = bool(np.isfinite(fill) and fill >= MIN_BALL_FILL)
-    at_border = x0 <= 0 or y0 <= 0 or x1 >= width or y1 >= height
+    at_border = region_at_border(bbox, width, height)
     if visible and at_border and config.ball_floor is not None and fit.model == "sphere":
         # Cut by the border: the floor prior fixes the size a short arc cannot.
         on_floor = fit_on_floor(
@@ -401,5 +407,6 @@ __all__ = [
     "largest_blob",
     "largest_blobs",
     "measure_ball",
+    "region_at_border",
     "residuals_px",
 ]

@@ -25,6 +25,7 @@ from dataclasses import replace
 import numpy as np
 
 from lfe_vision.errors import ConfigError
+from lfe_vision.perception.ball import region_at_border
 from lfe_vision.perception.config import PerceptionConfig
 from lfe_vision.perception.sphere import BallFit, fit_cone
 
@@ -66,20 +67,27 @@ def whole_ball_fits(frames: Iterable[np.ndarray], config: PerceptionConfig) -> l
         ball = perception.debug(frame).ball
         if not ball.visible or ball.fit is None or ball.fit.model != "sphere":
             continue
-        x, y, w, h = ball.bbox
-        if x > 0 and y > 0 and x + w < config.image_width and y + h < config.image_height:
+        if not region_at_border(ball.bbox, config.image_width, config.image_height):
             fits.append(ball.fit)
     return fits
 
 
-def with_floor_prior(config: PerceptionConfig, frames: Iterable[np.ndarray]) -> PerceptionConfig:
+def with_floor_prior(
+    config: PerceptionConfig, frames: Iterable[np.ndarray], *, required: bool = True
+) -> PerceptionConfig:
     """``config`` with the floor prior learned from its own whole balls in ``frames``.
 
-    No labels. ConfigError without ``focal_px`` or with too few whole balls.
+    No labels. ConfigError without ``focal_px`` or with too few whole balls; with ``required``
+    False, ``config`` unchanged in those cases instead (no prior rather than a bad one).
     """
     if config.focal_px is None:
+        if not required:
+            return config
         raise ConfigError("the floor prior needs focal_px (the sphere fit), got focal_px None")
-    floor, spread = calibrate_floor(whole_ball_fits(frames, config), config.focal_px)
+    fits = whole_ball_fits(frames, config)
+    if len(fits) < MIN_CALIBRATION_FITS and not required:
+        return config
+    floor, spread = calibrate_floor(fits, config.focal_px)
     return replace(config, ball_floor=floor, ball_floor_spread=spread)
 
 

@@ -202,17 +202,10 @@ def fit_config(
         if loss < best_loss:
             best, best_loss = cand, loss
         steps.advance(note=f"best loss {best_loss:.4f}")
-    if floor and best.focal_px is not None:
-        from lfe_vision.perception.floor_prior import (
-            MIN_CALIBRATION_FITS,
-            calibrate_floor,
-            whole_ball_fits,
-        )
+    if floor:
+        from lfe_vision.perception.floor_prior import with_floor_prior
 
-        fits = whole_ball_fits(frames, best)
-        if len(fits) >= MIN_CALIBRATION_FITS:  # else too few whole balls: no prior
-            ball_floor, spread = calibrate_floor(fits, best.focal_px)
-            best = replace(best, ball_floor=ball_floor, ball_floor_spread=spread)
+        best = with_floor_prior(best, frames, required=False)
     return best, scores
 
 

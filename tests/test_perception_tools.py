@@ -100,6 +100,33 @@ def test_bench_perception_json():
         assert result["errors"][name]["median"] < result["baseline_errors"][name]["median"]
 
 
+def test_bench_perception_measures_a_config_beside_the_default(tmp_path):
+    from lfe_tools.benchmarks.bench_perception import run
+
+    path = PerceptionConfig(focal_px=None).save(tmp_path / "circle.json")  # plain circle fits
+    result = run(argparse.Namespace(quick=True, repeats=1, perception=path))
+    json.dumps(result)
+    config = result["config"]
+    assert result["perception"] == str(path) and config["fps"] > 0
+    assert result["config_vs_default"] > 0
+    # Its own errors, on the same frames: a circle fit is off where the sphere fit is exact.
+    assert config["errors"]["ball_pos"]["n"] == result["errors"]["ball_pos"]["n"] > 0
+    assert config["errors"]["ball_pos"]["p95"] > result["errors"]["ball_pos"]["p95"]
+
+
+def test_bench_perception_refuses_a_bad_config_before_it_renders(tmp_path, capsys):
+    from lfe_tools.cli import lfe
+
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"grid_step": 3}')
+    code = lfe.main(["bench", "perception", "--perception", str(bad), "--quick"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert str(bad) in err and "grid_step" in err
+    code = lfe.main(["bench", "sim", "--perception", str(bad)])
+    assert code == 2 and "applies to the perception benchmark only" in capsys.readouterr().err
+
+
 def test_interleaved_passes_run_round_after_round():
     from lfe_tools.benchmarks.benchmarks import interleaved
 
@@ -112,11 +139,16 @@ def test_interleaved_passes_run_round_after_round():
     assert times["b"]["rate"] == pytest.approx(1 / times["b"]["wall"])
 
 
-def test_bench_perception_presets_ratios_are_of_cpu_time_in_one_run():
+def test_bench_perception_presets_ratios_are_of_cpu_time_in_one_run(tmp_path):
     from lfe_tools.benchmarks.bench_perception import run
 
     lines: list[str] = []
-    result = run(argparse.Namespace(quick=True, repeats=2, appearance="dim", progress=lines.append))
+    checks = PerceptionConfig(min_pole_aspect=3.0, min_crossbar_aspect=3.0)
+    path = checks.save(tmp_path / "checks.json")
+    settings = argparse.Namespace(
+        quick=True, repeats=2, appearance="dim", perception=path, progress=lines.append
+    )
+    result = run(settings)
     json.dumps(result)
     assert lines[0].startswith("presets rendered and scored: 1/2 presets, studio, ETA")
     assert lines[-1].startswith("timed rounds: 2/2 rounds, ETA")
@@ -128,9 +160,14 @@ def test_bench_perception_presets_ratios_are_of_cpu_time_in_one_run():
     assert dim["render_vs_studio"] == pytest.approx(
         studio["render_cpu_ms_per_frame"] / dim["render_cpu_ms_per_frame"], rel=0.01
     )
-    for rec in (studio, dim):  # the accuracy tables of both perceptions, on the same frames
+    for rec in (studio, dim):  # the accuracy tables of the three perceptions, same frames
         assert rec["ours"]["ball_recall"]["n"] == rec["baseline"]["ball_recall"]["n"] > 0
+        assert rec["config"]["ball_recall"]["n"] == rec["ours"]["ball_recall"]["n"]
         assert rec["fps"] > 0 and rec["baseline_fps"] > 0 and rec["render_fps"] > 0
+        assert rec["config_vs_default"] == pytest.approx(
+            rec["cpu_ms_per_frame"] / rec["config_cpu_ms_per_frame"], rel=0.01
+        )
+    assert result["perception"] == str(path)
 
 
 @pytest.mark.slow
@@ -205,7 +242,7 @@ def test_tune_refuses_to_tune_on_the_held_out_seed(tmp_path, capsys):
     assert not (tmp_path / "p.json").exists()
 
 
-def test_tune_floor_only_calibrates_the_prior_and_keeps_the_rest(tmp_path, capsys):
+def test_tune_floor_only_calibrates_the_priors_and_keeps_the_rest(tmp_path, capsys):
     start = PerceptionConfig(ball_hsv=HsvRange(172, 8, 110, 255, 40, 255)).save(tmp_path / "s.json")
     out = tmp_path / "floor.json"
     code = lfe(["tune", "--floor-only", "--frames", "80", "--seed", "6", "--config", str(start),
@@ -214,15 +251,17 @@ def test_tune_floor_only_calibrates_the_prior_and_keeps_the_rest(tmp_path, capsy
     result = json.loads(capsys.readouterr().out)
     tuned = PerceptionConfig.load(out)
     assert result["floor_only"] and result["candidates"] == []  # no colour or check was fitted
-    assert tuned.replace(ball_floor=None, ball_floor_spread=0.001) == PerceptionConfig.load(start)
+    untouched = tuned.replace(ball_floor=None, ball_floor_spread=0.001, pole_floor=None)
+    assert untouched == PerceptionConfig.load(start)
     assert list(tuned.ball_floor) == result["ball_floor"] and tuned.ball_floor_spread < 0.01
+    assert list(tuned.pole_floor) == result["pole_floor"]
     # Too few frames to hold 20 whole balls: one error line after the progress, no config.
     few = tmp_path / "few.json"
     code = lfe(["tune", "--floor-only", "--frames", "4", "--seed", "6", "--out", str(few)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code != 0 and "at least 20 whole balls, got" in err[-1]
     assert err[:-1] == ["rendering 4 tuning frames (seed 6, studio)",
-                        "learning the floor prior from the whole balls in view"]  # fmt: skip
+                        "learning the floor priors from the whole balls and poles in view"]  # fmt: skip
     assert not few.exists()
 
 

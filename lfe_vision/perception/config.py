@@ -207,6 +207,11 @@ class PerceptionConfig:
             ``alpha``, unit ray ``c`` to its centre), learned from whole balls by ``lfe tune``;
             ``None`` (the default) fits cut balls from their arc alone. Needs ``focal_px``.
         ball_floor_spread: the prior's relative spread (its weight against the edge points).
+        pole_floor: the floor prior of poles cut by the image border (``floor_prior``): the
+            vector ``m`` with ``height = m . (u, v, focal_px)`` px for a pole standing with its
+            bottom at ``(u, v)``, learned from whole poles by ``lfe tune``; a pole cut by the
+            border with no row of its width in view takes its width from it (height over
+            ``pole_aspect``). ``None`` (the default): the widest visible row. Needs ``focal_px``.
         max_components: at most this many colour blobs (largest first) are examined per frame.
         smoothing: optional Kalman smoothing (off by default).
     """
@@ -227,6 +232,7 @@ class PerceptionConfig:
     min_crossbar_aspect: float = 0.0
     ball_floor: tuple[float, float, float] | None = None
     ball_floor_spread: float = 0.001
+    pole_floor: tuple[float, float, float] | None = None
     max_components: int = 8
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
 
@@ -261,23 +267,29 @@ class PerceptionConfig:
             raise ConfigError(
                 f"max_components must be an int in [1, 256], got {self.max_components!r}"
             )
-        if self.ball_floor is not None:
-            floor = self.ball_floor
-            if (
-                not isinstance(floor, (list, tuple))
-                or len(floor) != 3
-                or not all(_is_number(x) for x in floor)
-            ):
-                raise ConfigError(f"ball_floor must be 3 finite numbers or None, got {floor!r}")
-            if self.focal_px is None:
-                raise ConfigError("ball_floor needs focal_px (the sphere fit), got focal_px None")
-            object.__setattr__(self, "ball_floor", tuple(float(x) for x in floor))
+        for name in ("ball_floor", "pole_floor"):
+            self._check_prior(name)
         if not _is_number(self.ball_floor_spread) or self.ball_floor_spread <= 0:
             raise ConfigError(
                 f"ball_floor_spread must be a number > 0, got {self.ball_floor_spread!r}"
             )
         if not isinstance(self.smoothing, SmoothingConfig):
             raise ConfigError(f"smoothing must be a SmoothingConfig, got {self.smoothing!r}")
+
+    def _check_prior(self, name: str) -> None:
+        """A floor prior: None or 3 finite numbers (stored as a tuple); needs ``focal_px``."""
+        prior = getattr(self, name)
+        if prior is None:
+            return
+        if (
+            not isinstance(prior, (list, tuple))
+            or len(prior) != 3
+            or not all(_is_number(x) for x in prior)
+        ):
+            raise ConfigError(f"{name} must be 3 finite numbers or None, got {prior!r}")
+        if self.focal_px is None:
+            raise ConfigError(f"{name} needs focal_px (rays from pixels), got focal_px None")
+        object.__setattr__(self, name, tuple(float(x) for x in prior))
 
     # JSON -----------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

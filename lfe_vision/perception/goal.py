@@ -46,6 +46,15 @@ NAN = float("nan")
 #: noise holds about the share of noise pixels in the colour box by chance. See
 #: docs/perception.md, "Pure noise".
 MIN_GOAL_FILL = 0.5
+#: A pole whole in view is visible only when at least this share of the height the floor prior
+#: (``PerceptionConfig.pole_floor``) gives where it stands: a speck of noise or a short blue
+#: thing is far shorter, a pole whose bottom is hidden behind the ball still about as tall as
+#: the prior at its visible bottom. No check without the prior.
+MIN_PRIOR_HEIGHT = 0.5
+#: ... and, at its thinnest rows, at most this many times as wide as that height over
+#: ``pole_aspect``: a squat blue bag or robot standing there is 2-3 times as wide as a pole (a
+#: pole's measured width is within a pixel, a third of the thinnest poles').
+MAX_PRIOR_WIDTH = 2.0
 
 
 @dataclass(frozen=True)
@@ -308,6 +317,12 @@ def _measure_pole(
         else:
             wexp = float(widths.max())
         a, k = _line(y, (right if border < 0 else left).astype(np.float64))
+        if n_free < max(4, len(y) // 2) and hint is None:
+            # No width in view: the floor prior's, where the pole stands in view.
+            stands = y_bot < H - 1 and widths[-1] >= 0.5 * widths.max()
+            prior = _prior_width(ctx.config, a + k * y_bot, y_bot, border) if stands else None
+            if prior is not None:
+                wexp = prior
         x0 = a + border * 0.5 * wexp
         # It leaves the image sideways (rather than ending in view) when its highest row is
         # a short run against the border: the corner where its inner edge meets the border.
@@ -342,6 +357,7 @@ def _measure_pole(
         and abs(u) <= 0.5 * W
         and fill >= MIN_GOAL_FILL
         and (not whole or top - bottom >= ctx.config.min_pole_aspect * wexp)
+        and (not whole or _fits_prior(ctx, x0, k, y_bot, top - bottom, widths))
     )
     return PoleMeasurement(x0, k, y_top, y_bot, wexp, border, float(u), top, bottom, visible, fill)
 
@@ -527,6 +543,62 @@ def measure_goal(
         bar = crossbar()
     ends = _goal_ends(poles, bar, W)
     return GoalMeasurement(ends is not None, ends, tuple(poles), bar, pole_px, (i0, i1, j0, j1))
+
+
+def pole_height_prior(u: float, v: float, config: PerceptionConfig) -> float:
+    """Height (px) of a pole standing with its bottom at ``(u, v)`` (centred px); NaN without one.
+
+    The floor prior ``config.pole_floor``: ``m . (u, v, focal_px)`` (``floor_prior``).
+    """
+    m = config.pole_floor
+    if m is None or config.focal_px is None:
+        return NAN
+    return m[0] * u + m[1] * v + m[2] * config.focal_px
+
+
+def _fits_prior(
+    ctx: _Context, x0: float, k: float, y_bot: float, height: float, widths: np.ndarray
+) -> bool:
+    """Whether a pole whole in view is as tall and as thin as the floor prior's there.
+
+    Bounds ``MIN_PRIOR_HEIGHT`` and ``MAX_PRIOR_WIDTH``, the width where the pole is thinnest
+    (the 10th percentile of its rows' widths: a blue thing behind part of it widens some rows
+    only, a squat block is as wide in every row); True without a prior.
+    """
+    if ctx.config.pole_floor is None:
+        return True
+    u = x0 + k * y_bot - 0.5 * ctx.width
+    expected = pole_height_prior(u, 0.5 * ctx.height - y_bot, ctx.config)
+    if not expected > 0:  # a bottom the prior puts above the horizon
+        return True
+    if height < MIN_PRIOR_HEIGHT * expected:
+        return False
+    thinnest = float(np.percentile(widths, 10))
+    return thinnest <= MAX_PRIOR_WIDTH * expected / pole_aspect(u, ctx.config)
+
+
+def _prior_width(
+    config: PerceptionConfig, inner_x: float, y_bot: float, border: int
+) -> float | None:
+    """Width of a pole cut by the border from the floor prior, or None without a usable one.
+
+    ``inner_x``: its inner edge (pixel column) at its bottom row ``y_bot``. The axis is half a
+    width beyond the inner edge, the height the prior's at the axis' bottom and the width that
+    height over ``pole_aspect``: three fixed-point steps from width 0 settle it (the width
+    moves the axis by a few px, which moves the height by a fraction of a percent).
+    """
+    if config.pole_floor is None:
+        return None
+    W, H = config.image_width, config.image_height
+    v = 0.5 * H - y_bot
+    width = 0.0
+    for _ in range(3):
+        u = inner_x + border * 0.5 * width - 0.5 * W
+        height = pole_height_prior(u, v, config)
+        if not height > 0:
+            return None
+        width = height / pole_aspect(u, config)
+    return width
 
 
 def pole_aspect(u: float, config: PerceptionConfig) -> float:

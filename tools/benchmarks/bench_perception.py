@@ -13,9 +13,15 @@ in one process, reports
   exact ground truth, and ``visibility`` / ``baseline_visibility``: how often the visibility
   flags are right.
 
+``--perception CONFIG`` also measures a ``PerceptionConfig`` file beside the default config in
+the same run (both timed interleaved, ``benchmarks.interleaved``): ``config`` holds its rates,
+errors and visibility, and ``config_vs_default`` the default's CPU time a frame over the
+config's (below 1: the config is slower). With ``--appearance``, the same per preset.
+
 Example::
 
     lfe bench perception --json
+    lfe bench perception --appearance all --perception out/floor_studio.json --json
 """
 
 from __future__ import annotations
@@ -103,6 +109,7 @@ def run(settings: Any) -> dict[str, Any]:
         "baseline_errors": error_table(base_vec, fs.truth),
         "visibility": visibility_agreement(ours_vec, fs.truth),
         "baseline_visibility": visibility_agreement(base_vec, fs.truth),
+        **_config_record(settings, fs, repeats),
         "machine": {
             "python": platform.python_version(),
             "opencv": cv2.__version__,
@@ -110,6 +117,44 @@ def run(settings: Any) -> dict[str, Any]:
             "opencv_threads": cv2.getNumThreads(),
             "load_average_1min": round(os.getloadavg()[0], 2),
         },
+    }
+
+
+def _config(settings: Any) -> Any:
+    """The ``PerceptionConfig`` of ``settings.perception`` (a JSON path), or None."""
+    path = getattr(settings, "perception", None)
+    if path is None:
+        return None
+    from lfe_vision.perception import PerceptionConfig
+
+    return PerceptionConfig.load(path)
+
+
+def _config_record(settings: Any, fs: Any, repeats: int) -> dict[str, Any]:
+    """With ``--perception``: that config against the default on ``fs``, timed interleaved."""
+    config = _config(settings)
+    if config is None:
+        return {}
+    from lfe_vision.perception import Perception
+    from lfe_vision.perception.evaluate import error_table, visibility_agreement
+
+    default, other = Perception(), Perception(config)
+    vec = np.array([other.measure(f).vector() for f in fs.frames])
+    passes = {
+        "default": _extract_pass(default.extract, fs.frames, default.reset),
+        "config": _extract_pass(other.extract, fs.frames, other.reset),
+    }
+    times = interleaved(passes, repeats)
+    n = len(fs.frames)
+    return {
+        "perception": str(settings.perception),
+        "config": {
+            "fps": round(n / times["config"]["wall"], 1),
+            "cpu_ms_per_frame": round(1e3 * times["config"]["cpu"] / n, 4),
+            "errors": error_table(vec, fs.truth),
+            "visibility": visibility_agreement(vec, fs.truth),
+        },
+        "config_vs_default": round(times["default"]["cpu"] / times["config"]["cpu"], 3),
     }
 
 
@@ -148,8 +193,11 @@ def _render_pass(name: str, n: int, stack: Any) -> Any:
     return run_pass
 
 
-def _preset_record(name: str, n: int) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One preset's accuracy by condition (pipeline and baseline) and its timed passes."""
+def _preset_record(
+    name: str, n: int, config: Any = None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One preset's accuracy by condition (pipeline, baseline and ``config`` when given: a
+    ``PerceptionConfig``) and its timed passes."""
     from lfe_tools.experiments.perception_conditions import condition_report
     from lfe_vision.perception import Perception
     from lfe_vision.perception.baseline import HoughBaseline
@@ -172,6 +220,12 @@ def _preset_record(name: str, n: int) -> tuple[dict[str, Any], dict[str, Any]]:
         "ours": _extract_pass(ours.extract, fs.frames, ours.reset),
         "baseline": _extract_pass(base.extract, fs.frames),
     }
+    if config is not None:
+        other = Perception(config)
+        record["config"] = condition_report(
+            np.array([other.measure(f).vector() for f in fs.frames]), fs
+        )
+        passes["config"] = _extract_pass(other.extract, fs.frames, other.reset)
     return record, passes
 
 
@@ -183,7 +237,8 @@ def run_presets(settings: Any) -> dict[str, Any]:
     ``render_fps`` (onboard camera, ``visible`` placements) and the condition tables of
     ``lfe_tools.experiments.perception_conditions`` for the pipeline (``ours``) and the Hough
     baseline; ratios to studio in ``fps_vs_studio`` and ``render_vs_studio``, and to the
-    baseline in ``fps_vs_baseline``. Every preset's passes (pipeline, baseline, rendering) run
+    baseline in ``fps_vs_baseline``; with ``settings.perception``, that config's condition
+    table (``config``), rates and ``config_vs_default``. Every preset's passes (pipeline, baseline, rendering) run
     interleaved, round after round (``benchmarks.interleaved``); the rates are wall-clock
     medians, the ratios CPU-time ones (``*_cpu_ms_per_frame``).
     """
@@ -200,11 +255,12 @@ def run_presets(settings: Any) -> dict[str, Any]:
     n = 40 if quick else 300
     n_render = 20 if quick else 100
     say = getattr(settings, "progress", None)
+    config = _config(settings)
     records, passes = {}, {}
     prepared = Steps(say, len(names), label="presets rendered and scored", unit="presets")
     with contextlib.ExitStack() as stack:
         for name in names:
-            records[name], own = _preset_record(name, n)
+            records[name], own = _preset_record(name, n, config)
             passes.update({(name, who): run for who, run in own.items()})
             passes[(name, "render")] = _render_pass(name, n_render, stack)
             prepared.advance(note=name)
@@ -217,6 +273,10 @@ def run_presets(settings: Any) -> dict[str, Any]:
         rec["cpu_ms_per_frame"] = round(1e3 * ours["cpu"] / n, 3)
         rec["baseline_cpu_ms_per_frame"] = round(1e3 * base["cpu"] / n, 3)
         rec["render_cpu_ms_per_frame"] = round(1e3 * render["cpu"] / n_render, 3)
+        if config is not None:
+            rec["config_fps"] = round(n / times[(name, "config")]["wall"], 1)
+            rec["config_cpu_ms_per_frame"] = round(1e3 * times[(name, "config")]["cpu"] / n, 3)
+            rec["config_vs_default"] = round(ours["cpu"] / times[(name, "config")]["cpu"], 3)
     studio = records["studio"]
     for rec in records.values():
         rec["fps_vs_studio"] = round(studio["cpu_ms_per_frame"] / rec["cpu_ms_per_frame"], 3)
@@ -234,6 +294,7 @@ def run_presets(settings: Any) -> dict[str, Any]:
         "repeats": repeats,
         "baseline": "HoughCircles (ball) + contours (goal) on full-frame HSV masks",
         "presets": records,
+        **({"perception": str(settings.perception)} if config is not None else {}),
         "provenance": provenance(),
         "machine": {
             "python": platform.python_version(),

@@ -76,6 +76,7 @@ def run_benchmark(
     backend: str = "local",
     format: str | None = None,
     appearance: str | None = None,
+    perception: Path | None = None,
     progress: Progress | None = None,
 ) -> dict:
     """Run one target (median of ``repeats`` runs); also write its JSON to ``out`` if given.
@@ -85,6 +86,8 @@ def run_benchmark(
     ``format``: the export format measured by ``export`` (``coco`` when None).
     ``appearance``: ``perception`` only: measure on this preset (``sim_render.presets``) with
     studio in the same run, or on every preset (``all``): ``bench_perception.run_presets``.
+    ``perception``: ``perception`` only: also measure this ``PerceptionConfig`` file beside the
+    default config in the same run (read before anything runs: a bad file fails first).
     ``progress``: lines of the targets that report it (``settings.progress``; None: quiet).
     """
     from lfe_vision.errors import ConfigError
@@ -102,12 +105,19 @@ def run_benchmark(
         raise ConfigError(f"--format {format} applies to the export benchmark only")
     if appearance is not None and target != "perception":
         raise ConfigError(f"--appearance {appearance} applies to the perception benchmark only")
+    if perception is not None:
+        if target != "perception":
+            raise ConfigError(f"--perception {perception} applies to the perception benchmark only")
+        from lfe_vision.perception import PerceptionConfig
+
+        PerceptionConfig.load(perception)  # a clear error now, not after minutes of rendering
     settings = SimpleNamespace(
         repeats=repeats,
         quick=quick,
         backend=backend,
         format=format,
         appearance=appearance,
+        perception=perception,
         progress=progress,
     )
     result = module.run(settings)

@@ -11,6 +11,7 @@ Examples::
     lfe bench dataset --backend ray --json     # docs/cluster.md
     lfe bench reproduce --backend ray --json   # docs/cluster.md
     lfe bench export --format lerobot --json   # docs/datasets.md
+    lfe bench perception --appearance all --perception out/tuned.json --json
 """
 
 from __future__ import annotations
@@ -51,6 +52,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=(*PRESET_NAMES, "all"),
         help="perception: per-condition accuracy on this preset (with studio) or on all",
     )
+    p.add_argument(
+        "--perception",
+        type=Path,
+        metavar="CONFIG",
+        help="perception: also measure this PerceptionConfig JSON beside the default config",
+    )
     p.set_defaults(func=main)
 
 
@@ -64,6 +71,7 @@ def main(args: argparse.Namespace) -> int:
         backend=args.backend,
         format=args.format,
         appearance=args.appearance,
+        perception=args.perception,
         progress=cli_progress(),
     )
     print(json.dumps(result, indent=2, sort_keys=True) if args.json else format_benchmark(result))

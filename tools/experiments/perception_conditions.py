@@ -189,7 +189,8 @@ def floor_markdown(*records: dict[str, Any]) -> str:
     first = records[0]
     lines = [
         f"The prior learned on {first['frames']} frames of each preset (seed {first['seed']}, "
-        "no labels: the whole balls the default config finds), then the default config without "
+        "no labels: the whole balls and poles the default config finds), then the default config "
+        "without "
         f"and with it on {first['held_out_frames']} held-out frames of the same preset (seed "
         f"{first['held_out_seed']}); px, frames counted in brackets.",
         "",
@@ -208,6 +209,27 @@ def floor_markdown(*records: dict[str, Any]) -> str:
             f"{_px(b['ball_size_p95'])} | {_pct(a['ball_recall_cut'])} | "
             f"{_pct(b['ball_recall_cut'])} |"
         )
+    if all("pole_floor" in rec for rec in records):
+        lines += [
+            "",
+            "Poles, the same frames: goal false detections (frames without a visible goal: "
+            "mostly slivers of a pole whose axis is outside the image), recall and position "
+            "p95 with both poles in view, without and with the priors.",
+            "",
+            "| preset | pole prior m | goal false: without | with | goal recall: without | "
+            "with | goal pos p95: without | with |",
+            "|---|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for rec in records:
+            name = rec["appearance"]
+            a, b = rec["held_out"][name]["default"], rec["held_out"][name]["tuned"]
+            m = rec["pole_floor"]
+            prior = "none" if m is None else "(" + ", ".join(f"{x:.4f}" for x in m) + ")"
+            lines.append(
+                f"| {name} | {prior} | {_pct(a['goal_false'])} | {_pct(b['goal_false'])} | "
+                f"{_pct(a['goal_recall'])} | {_pct(b['goal_recall'])} | "
+                f"{_px(a['goal_pos_p95'])} | {_px(b['goal_pos_p95'])} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -217,7 +239,11 @@ def _floor(record: dict[str, Any]) -> str:
     if floor is None:
         return ", no floor prior"
     m = ", ".join(f"{x:.4f}" for x in floor)
-    return f", floor prior m = ({m}), spread {record['ball_floor_spread']:.3f}"
+    text = f", floor prior m = ({m}), spread {record['ball_floor_spread']:.3f}"
+    poles = record.get("pole_floor")
+    if poles is not None:
+        text += ", pole prior m = (" + ", ".join(f"{x:.4f}" for x in poles) + ")"
+    return text
 
 
 def _hsv(box: dict[str, int]) -> str:

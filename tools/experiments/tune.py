@@ -77,10 +77,10 @@ def tune(
     ``appearance``: the preset of the rendered tuning frames (default: the frame set's mild
     randomisation on ``studio``); ``held_out``: a preset name or ``all``, whose held-out frames
     (``held_out_frames`` each) score the starting and the tuned config; ``report``: also write
-    the result, with provenance, as JSON there. ``floor_only``: learn only the floor prior of
-    balls cut by the border (``floor_prior.with_floor_prior``: from the whole balls the starting
-    config finds, no labels), as a robot calibrates its own fixed camera. ``progress``: a line
-    per stage (rendering, each few candidates, each held-out preset).
+    the result, with provenance, as JSON there. ``floor_only``: learn only the floor priors of
+    balls and poles cut by the border (``floor_prior.with_floor_prior``: from the whole balls
+    and poles the starting config finds, no labels), as a robot calibrates its own fixed
+    camera. ``progress``: a line per stage (rendering, each few candidates, each held-out preset).
     """
     say = progress or (lambda line: None)
     from lfe_tools.rollouts.protocol import PRESET_SEED
@@ -114,7 +114,7 @@ def tune(
     if floor_only:
         from lfe_vision.perception.floor_prior import with_floor_prior
 
-        say("learning the floor prior from the whole balls in view")
+        say("learning the floor priors from the whole balls and poles in view")
         tuned, scores = with_floor_prior(start, fs.frames), []
     else:
         tuned, scores = fit_config(fs.frames, fs.segmentation, fs.truth, start, progress=say)
@@ -133,6 +133,7 @@ def tune(
         "floor_only": floor_only,
         "ball_floor": tuned.ball_floor,
         "ball_floor_spread": tuned.ball_floor_spread,
+        "pole_floor": tuned.pole_floor,
         "candidates": scores,
         "before": before,
         "after": after,

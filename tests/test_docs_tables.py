@@ -68,6 +68,7 @@ GENERATORS = {
     "lfe_tools.benchmarks.bench_ray.speed_markdown": B.speed_markdown,
     "lfe_tools.benchmarks.cluster_estimate.estimate_markdown": C.estimate_markdown,
     "lfe_tools.experiments.perception_conditions.presets_summary_markdown": P.presets_summary_markdown,
+    "lfe_tools.experiments.perception_conditions.tuned_summary_markdown": P.tuned_summary_markdown,
     "lfe_tools.training.peer_tuning.tuning_markdown": PT.tuning_markdown,
 }
 
@@ -78,6 +79,7 @@ PAGES = {
         ("table1_findings.summary_markdown", TABLE1),
         ("memory_study.memory_summary_markdown", MEMORY),
         ("perception_conditions.presets_summary_markdown", PERCEPTION_PRESETS),
+        ("perception_conditions.tuned_summary_markdown", PERCEPTION_TUNED),
     ],
     "docs/results.md": [
         ("table_markdown", TABLE1),

@@ -196,8 +196,10 @@ def _render_pass(name: str, n: int, stack: Any) -> Any:
 def _preset_record(
     name: str, n: int, config: Any = None
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One preset's accuracy by condition (pipeline, baseline and ``config`` when given: a
-    ``PerceptionConfig``) and its timed passes."""
+    """One preset's accuracy by condition and its timed passes.
+
+    Pipeline, baseline, and ``config`` (a ``PerceptionConfig``) when given.
+    """
     from lfe_tools.experiments.perception_conditions import condition_report
     from lfe_vision.perception import Perception
     from lfe_vision.perception.baseline import HoughBaseline
@@ -238,9 +240,9 @@ def run_presets(settings: Any) -> dict[str, Any]:
     ``lfe_tools.experiments.perception_conditions`` for the pipeline (``ours``) and the Hough
     baseline; ratios to studio in ``fps_vs_studio`` and ``render_vs_studio``, and to the
     baseline in ``fps_vs_baseline``; with ``settings.perception``, that config's condition
-    table (``config``), rates and ``config_vs_default``. Every preset's passes (pipeline, baseline, rendering) run
-    interleaved, round after round (``benchmarks.interleaved``); the rates are wall-clock
-    medians, the ratios CPU-time ones (``*_cpu_ms_per_frame``).
+    table (``config``), rates and ``config_vs_default``. Every preset's passes (pipeline,
+    baseline, rendering) run interleaved, round after round (``benchmarks.interleaved``); the
+    rates are wall-clock medians, the ratios CPU-time ones (``*_cpu_ms_per_frame``).
     """
     import cv2
 

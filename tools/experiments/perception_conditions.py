@@ -256,7 +256,9 @@ __all__ = [
     "both_poles",
     "condition_report",
     "presets_markdown",
+    "presets_summary_markdown",
     "tuned_markdown",
+    "tuned_summary_markdown",
 ]
 
 
@@ -274,24 +276,45 @@ TARGETS = (
 )
 
 
-def presets_summary_markdown(record: dict[str, Any]) -> str:
-    """One sentence for the README: which accuracy targets every preset meets, which it misses."""
+def _target_clauses(reports: dict[str, dict[str, Any]]) -> tuple[list[str], list[str]]:
+    """The issue's targets met on every preset, and those missed with where and by how much.
+
+    ``reports``: one condition report (``condition_report``) per preset.
+    """
     met, missed = [], []
     for what, key, at_least, bound, pct in TARGETS:
         failing = []
-        for name, rec in record["presets"].items():
-            value = rec["ours"][key]
+        for name, rep in reports.items():
+            value = rep[key]
             value = value["rate"] if isinstance(value, dict) else value
             ok = math.isfinite(value) and (value >= bound if at_least else value <= bound)
             if not ok:
-                failing.append(f"{name} {100 * value:.1f} %" if pct else f"{name} {value:.1f} px")
+                failing.append(f"{name} {100 * value:.1f} %" if pct else f"{name} {value:.2f} px")
         limit = f"{'>=' if at_least else '<='} {100 * bound:g} %" if pct else f"<= {bound:g} px"
         (missed if failing else met).append(
             f"{what} {limit}" + (f" ({', '.join(failing)})" if failing else "")
         )
+    return met, missed
+
+
+def presets_summary_markdown(record: dict[str, Any]) -> str:
+    """One sentence for the README: which accuracy targets every preset meets, which it misses."""
+    met, missed = _target_clauses({name: rec["ours"] for name, rec in record["presets"].items()})
     n = len(record["presets"])
     return (
         f"Perception under the {n} appearance presets ({record['frames']} held-out frames each, "
         f"[docs/perception.md](docs/perception.md)) meets on every preset: {'; '.join(met)}; "
         f"and misses: {'; '.join(missed) or 'nothing'}.\n"
+    )
+
+
+def tuned_summary_markdown(record: dict[str, Any]) -> str:
+    """The same sentence for the config ``lfe tune`` fitted (``perception_tuned.json``)."""
+    held = record["held_out"]
+    met, missed = _target_clauses({name: rec["tuned"] for name, rec in held.items()})
+    return (
+        f"With the config `lfe tune --appearance {record['appearance']}` fits on "
+        f"{record['frames']} of its frames (colour boxes, shape checks, and the floor and pole "
+        f"priors it learns without labels), on the same held-out frames it meets on every "
+        f"preset: {'; '.join(met) or 'nothing'}; and misses: {'; '.join(missed) or 'nothing'}.\n"
     )

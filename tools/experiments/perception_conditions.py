@@ -184,30 +184,37 @@ def tuned_markdown(record: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _without_with(rec: dict[str, Any]) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """A ``--floor-only`` record's preset and its condition reports without and with priors."""
+    name = rec["appearance"]
+    return name, rec["held_out"][name]["default"], rec["held_out"][name]["tuned"]
+
+
+def _vector(m: Any) -> str:
+    return "(" + ", ".join(f"{x:.4f}" for x in m) + ")"
+
+
 def floor_markdown(*records: dict[str, Any]) -> str:
-    """The floor prior learned on each preset's own frames (``lfe tune --floor-only`` JSONs)."""
+    """The floor priors learned on each preset's own frames (``lfe tune --floor-only`` JSONs)."""
     first = records[0]
     lines = [
         f"The prior learned on {first['frames']} frames of each preset (seed {first['seed']}, "
         "no labels: the whole balls and poles the default config finds), then the default config "
-        "without "
-        f"and with it on {first['held_out_frames']} held-out frames of the same preset (seed "
-        f"{first['held_out_seed']}); px, frames counted in brackets.",
+        f"without and with it on {first['held_out_frames']} held-out frames of the same preset "
+        f"(seed {first['held_out_seed']}); px, frames counted in brackets.",
         "",
         "| preset | spread of the prior | centre p95, < half: without | with | ball centre p95: "
         "without | with | ball size p95: without | with | ball recall, < half: without | with |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for rec in records:
-        name = rec["appearance"]
-        a, b = rec["held_out"][name]["default"], rec["held_out"][name]["tuned"]
-        cut = a["ball_recall_cut"]["n"]
+        name, a, b = _without_with(rec)
         lines.append(
             f"| {name} | {rec['ball_floor_spread']:.3f} | {_px(a['ball_centre_p95_cut'])} "
-            f"({cut}) | {_px(b['ball_centre_p95_cut'])} | {_px(a['ball_centre_p95'])} | "
-            f"{_px(b['ball_centre_p95'])} | {_px(a['ball_size_p95'])} | "
-            f"{_px(b['ball_size_p95'])} | {_pct(a['ball_recall_cut'])} | "
-            f"{_pct(b['ball_recall_cut'])} |"
+            f"({a['ball_recall_cut']['n']}) | {_px(b['ball_centre_p95_cut'])} | "
+            f"{_px(a['ball_centre_p95'])} | {_px(b['ball_centre_p95'])} | "
+            f"{_px(a['ball_size_p95'])} | {_px(b['ball_size_p95'])} | "
+            f"{_pct(a['ball_recall_cut'])} | {_pct(b['ball_recall_cut'])} |"
         )
     if all("pole_floor" in rec for rec in records):
         lines += [
@@ -221,10 +228,8 @@ def floor_markdown(*records: dict[str, Any]) -> str:
             "|---|---|---:|---:|---:|---:|---:|---:|",
         ]
         for rec in records:
-            name = rec["appearance"]
-            a, b = rec["held_out"][name]["default"], rec["held_out"][name]["tuned"]
-            m = rec["pole_floor"]
-            prior = "none" if m is None else "(" + ", ".join(f"{x:.4f}" for x in m) + ")"
+            name, a, b = _without_with(rec)
+            prior = "none" if rec["pole_floor"] is None else _vector(rec["pole_floor"])
             lines.append(
                 f"| {name} | {prior} | {_pct(a['goal_false'])} | {_pct(b['goal_false'])} | "
                 f"{_pct(a['goal_recall'])} | {_pct(b['goal_recall'])} | "
@@ -238,11 +243,10 @@ def _floor(record: dict[str, Any]) -> str:
     floor = record.get("ball_floor")
     if floor is None:
         return ", no floor prior"
-    m = ", ".join(f"{x:.4f}" for x in floor)
-    text = f", floor prior m = ({m}), spread {record['ball_floor_spread']:.3f}"
+    text = f", floor prior m = {_vector(floor)}, spread {record['ball_floor_spread']:.3f}"
     poles = record.get("pole_floor")
     if poles is not None:
-        text += ", pole prior m = (" + ", ".join(f"{x:.4f}" for x in poles) + ")"
+        text += f", pole prior m = {_vector(poles)}"
     return text
 
 

@@ -76,8 +76,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--floor-only",
         action="store_true",
-        help="learn only the floor prior of cut balls from the frames' whole balls (no labels); "
-        "keep every other value of the starting config",
+        help="learn only the floor priors of cut balls and poles from the frames' whole balls "
+        "and poles (no labels); keep every other value of the starting config",
     )
     p.add_argument("--report", type=Path, help="also write the result as JSON to this file")
     p.add_argument(

@@ -29,13 +29,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 
 from lfe_vision.errors import ConfigError
 from lfe_vision.perception.ball import region_at_border
 from lfe_vision.perception.config import PerceptionConfig
+from lfe_vision.perception.goal import PoleMeasurement
 from lfe_vision.perception.sphere import BallFit, fit_cone
 
 #: Fewest whole-ball fits ``calibrate_floor`` accepts.
@@ -127,8 +127,11 @@ def whole_objects(
     return fits, poles
 
 
-def _ball_below(bbox: tuple[int, int, int, int], pole: Any) -> bool:
-    """Whether the ball's box reaches the pole's bottom from below, within a width of it."""
+def _ball_below(bbox: tuple[int, int, int, int], pole: PoleMeasurement) -> bool:
+    """Whether the pole's bottom ends on the ball's box (within a pole width sideways).
+
+    Such a bottom may be hidden behind the ball, not where the pole stands.
+    """
     x, y, w, h = bbox
     xb = pole.x0 + pole.k * pole.y_bottom
     return x - pole.width <= xb <= x + w + pole.width and y <= pole.y_bottom + 2.0 <= y + h + 2.0

@@ -308,7 +308,35 @@ def presets_summary_markdown(record: dict[str, Any]) -> str:
     return (
         f"Perception under the {n} appearance presets ({record['frames']} held-out frames each, "
         f"[docs/perception.md](docs/perception.md)) meets on every preset: {'; '.join(met)}; "
-        f"and misses: {'; '.join(missed) or 'nothing'}.\n"
+        f"and misses: {'; '.join(missed) or 'nothing'}. {_speed_sentence(record)}\n"
+    )
+
+
+#: The issue's speed targets on ``field``, as ratios measured in one run: (what, field, bound).
+SPEED_TARGETS = (
+    ("perception at >= 0.8x its rate on studio", "fps_vs_studio", 0.8),
+    ("perception at >= 2x the baseline's rate", "fps_vs_baseline", 2.0),
+    ("rendering at >= 0.4x studio's rate", "render_vs_studio", 0.4),
+)
+
+
+def _speed_sentence(record: dict[str, Any]) -> str:
+    """The speed targets on field and the 3x accuracy over the baseline, met or missed."""
+    field = record["presets"]["field"]
+    parts = [
+        f"{what} ({field[key]:.2f}x: {'met' if field[key] >= bound else 'missed'})"
+        for what, key, bound in SPEED_TARGETS
+    ]
+    ratios = {
+        name: rec["baseline"]["ball_centre_p95"] / rec["ours"]["ball_centre_p95"]
+        for name, rec in record["presets"].items()
+    }
+    worst = min(ratios, key=ratios.get)
+    accuracy = "met" if ratios[worst] >= 3.0 else "missed"
+    return (
+        f"On `field`, in the same run: {'; '.join(parts)}. Ball centre p95 at least 3x better "
+        f"than the baseline's on every preset: {accuracy} (least on {worst}, "
+        f"{ratios[worst]:.1f}x)."
     )
 
 

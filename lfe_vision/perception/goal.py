@@ -309,20 +309,18 @@ def _measure_pole(
             xm = 0.5 * float(left[len(left) // 2] + right[len(right) // 2])
             if bar.x_min - 64 <= xm <= bar.x_max + 64:
                 hint = bar.height_at(xm)
+        a, k = _line(y, (right if border < 0 else left).astype(np.float64))
         if n_free >= max(4, len(y) // 2):
             w_free = np.sort(widths[free])
             wexp = float(w_free[len(w_free) // 2])
         elif hint is not None and np.isfinite(hint) and hint > 0:
             wexp = float(hint)  # the crossbar is as thick as a pole is wide
         else:
-            wexp = float(widths.max())
-        a, k = _line(y, (right if border < 0 else left).astype(np.float64))
-        if n_free < max(4, len(y) // 2) and hint is None:
-            # No width in view: the floor prior's, where the pole stands in view.
-            stands = y_bot < H - 1 and widths[-1] >= 0.5 * widths.max()
+            # No width in view: the floor prior's where the pole stands in view, else the
+            # widest visible row.
+            stands = hint is None and y_bot < H - 1 and widths[-1] >= 0.5 * widths.max()
             prior = _prior_width(ctx.config, a + k * y_bot, y_bot, border) if stands else None
-            if prior is not None:
-                wexp = prior
+            wexp = float(widths.max()) if prior is None else prior
         x0 = a + border * 0.5 * wexp
         # It leaves the image sideways (rather than ending in view) when its highest row is
         # a short run against the border: the corner where its inner edge meets the border.
@@ -551,7 +549,7 @@ def pole_height_prior(u: float, v: float, config: PerceptionConfig) -> float:
     The floor prior ``config.pole_floor``: ``m . (u, v, focal_px)`` (``floor_prior``).
     """
     m = config.pole_floor
-    if m is None or config.focal_px is None:
+    if m is None:  # (a config with a prior always has focal_px)
         return NAN
     return m[0] * u + m[1] * v + m[2] * config.focal_px
 

@@ -76,6 +76,7 @@ def run(settings: Any) -> dict[str, Any]:
 
     quick = getattr(settings, "quick", False)
     repeats = max(1, int(getattr(settings, "repeats", 5)))
+    config = _config(settings)  # a bad file fails before anything is rendered
     n = 60 if quick else 200
     seed = 12345
     fs = render_frameset(n, seed=seed, segmentation=False)
@@ -109,7 +110,7 @@ def run(settings: Any) -> dict[str, Any]:
         "baseline_errors": error_table(base_vec, fs.truth),
         "visibility": visibility_agreement(ours_vec, fs.truth),
         "baseline_visibility": visibility_agreement(base_vec, fs.truth),
-        **_config_record(settings, fs, repeats),
+        **_config_record(config, settings, fs, repeats),
         "machine": {
             "python": platform.python_version(),
             "opencv": cv2.__version__,
@@ -130,9 +131,8 @@ def _config(settings: Any) -> Any:
     return PerceptionConfig.load(path)
 
 
-def _config_record(settings: Any, fs: Any, repeats: int) -> dict[str, Any]:
-    """With ``--perception``: that config against the default on ``fs``, timed interleaved."""
-    config = _config(settings)
+def _config_record(config: Any, settings: Any, fs: Any, repeats: int) -> dict[str, Any]:
+    """With ``--perception`` (``config``): it against the default on ``fs``, timed interleaved."""
     if config is None:
         return {}
     from lfe_vision.perception import Perception

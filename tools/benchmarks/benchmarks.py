@@ -87,7 +87,7 @@ def run_benchmark(
     ``appearance``: ``perception`` only: measure on this preset (``sim_render.presets``) with
     studio in the same run, or on every preset (``all``): ``bench_perception.run_presets``.
     ``perception``: ``perception`` only: also measure this ``PerceptionConfig`` file beside the
-    default config in the same run (read before anything runs: a bad file fails first).
+    default config in the same run (read before anything is rendered: a bad file fails first).
     ``progress``: lines of the targets that report it (``settings.progress``; None: quiet).
     """
     from lfe_vision.errors import ConfigError
@@ -105,12 +105,8 @@ def run_benchmark(
         raise ConfigError(f"--format {format} applies to the export benchmark only")
     if appearance is not None and target != "perception":
         raise ConfigError(f"--appearance {appearance} applies to the perception benchmark only")
-    if perception is not None:
-        if target != "perception":
-            raise ConfigError(f"--perception {perception} applies to the perception benchmark only")
-        from lfe_vision.perception import PerceptionConfig
-
-        PerceptionConfig.load(perception)  # a clear error now, not after minutes of rendering
+    if perception is not None and target != "perception":
+        raise ConfigError(f"--perception {perception} applies to the perception benchmark only")
     settings = SimpleNamespace(
         repeats=repeats,
         quick=quick,

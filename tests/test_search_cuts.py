@@ -7,7 +7,8 @@ and, in a build, against a build without reuse (the same map, the same coverage 
 fewer periods). A level's pilot abandons a level that can add nothing after a quarter of its
 trials, and a level whose pilot succeeds goes on to all of its trials. A stored trial whose
 vectors enter a state found later becomes a positive without being run again, also after a
-resume.
+resume. A verification locked in a loop that repeats ends at once, and only such a one:
+checked against the same trials run to their end.
 """
 
 import numpy as np
@@ -287,3 +288,63 @@ def test_stored_trials_survive_an_interrupt(tmp_path):
     resumed = StateSpaceBuilder(**settings).fit(_StoredRunner(), checkpoint=ckpt)
     assert resumed.report_[2].reused_successes == whole.report_[2].reused_successes == 10
     assert resumed.state_map_.to_dict()["states"] == whole.state_map_.to_dict()["states"]
+
+
+def test_a_cycle_watch_finds_a_loop_that_repeats_and_nothing_else():
+    """A signature that repeats every 10 periods is found after the window; one that drifts
+    by 1e-5 a period is not, and periods outside the watched loop are never compared."""
+    from lfe_tools.rollouts.cycles import WINDOW, CycleWatch
+
+    t = np.arange(200)
+    loop = np.c_[np.sin(2 * np.pi * t / 10), np.cos(2 * np.pi * t / 10)]
+    loop[:25] += np.linspace(1.0, 0.1, 25)[:, None]  # not periodic before period 25
+    drift = loop + 1e-5 * t[:, None]
+    watch = CycleWatch(3)
+    found = np.full(3, -1)
+    for i in range(len(t)):
+        counting = np.array([True, True, i % 50 != 0])  # the third leaves the loop now and then
+        sig = np.stack([loop[i], drift[i], loop[i]])
+        hit = watch.update(sig, counting)
+        found[(found < 0) & hit] = i
+    # Periods 25.. repeat those 10 earlier from period 35 on; the window's last one is 35 + 29.
+    assert found[0] == 35 + WINDOW - 1
+    assert found[1] == -1
+    # Out of the loop at period 50 (and 0): periods before it are not compared, so the loop
+    # is found only once 10 + 30 periods of it followed.
+    assert found[2] == 50 + 10 + WINDOW
+
+
+def test_cut_cycles_end_only_verifications_that_would_time_out():
+    """Independent truth: the same trials without the cut. Every verification the cut ends
+    (``VERIFY_CYCLED``) fails at the episode's step limit when run to the end, every other
+    trial ends the same, and the cut saves periods."""
+    from lfe_tools.experiments.demo import COMMITTED
+    from lfe_tools.rollouts.runners import FastTrialRunner
+
+    smap = StateMap.load(COMMITTED["memoryless"])
+    early = StateMap([s for s in smap.states if s.level <= 5], smap.metadata)
+    results = {}
+    for cut in (True, False):
+        r = FastTrialRunner(cut_cycles=cut)
+        try:
+            starts = r.starts(30, seed=11, kind="orbit", difficulty=(0.0, 0.5))
+            results[cut] = r.run(
+                [s for s in starts for _ in range(N_ACTIONS)],
+                np.tile(np.arange(N_ACTIONS), len(starts)),
+                target=early,
+                verify=True,
+                seed=4,
+                partial=True,
+            )
+        finally:
+            r.close()
+        limit = r.config.max_steps
+    cut, full = results[True], results[False]
+    cycled = cut.outcome == proto.VERIFY_CYCLED
+    assert cycled.sum() >= 10, "these trials should lock the early map into loops"
+    np.testing.assert_array_equal(full.outcome[cycled], proto.VERIFY_FAILED)
+    np.testing.assert_array_equal((full.steps + full.verify_steps)[cycled], limit)
+    np.testing.assert_array_equal(cut.outcome[~cycled], full.outcome[~cycled])
+    np.testing.assert_array_equal(cut.verify_steps[~cycled], full.verify_steps[~cycled])
+    np.testing.assert_array_equal(cut.success, full.success)
+    assert cut.verify_steps.sum() < full.verify_steps.sum() - 20 * cycled.sum()

@@ -21,8 +21,19 @@ import numpy as np
 from lfe_vision.states.statemap import StateMap
 
 #: Trial outcome codes (``TrialResults.outcome``).
-OK, FAILED, TIMEOUT, STALLED, CIRCLED, VERIFY_FAILED, LOST = 0, 1, 2, 3, 4, 5, 6
-OUTCOME_NAMES = ("ok", "failed", "timeout", "stalled", "circled", "verify_failed", "lost")
+#: ``VERIFY_CYCLED``: the verification came back to where it was, period after period (a loop
+#: that would time out; runners that can tell end it there).
+OK, FAILED, TIMEOUT, STALLED, CIRCLED, VERIFY_FAILED, LOST, VERIFY_CYCLED = range(8)
+OUTCOME_NAMES = (
+    "ok",
+    "failed",
+    "timeout",
+    "stalled",
+    "circled",
+    "verify_failed",
+    "lost",
+    "verify_cycled",
+)
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: identity ==

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from lfe_tools.rollouts.cycles import CycleWatch, world_signature
 from lfe_tools.rollouts.feature_noise import FeatureNoise
 from lfe_vision.control import REASON_HOLD, REASONS
 from lfe_vision.evaluation import reason_shares, summarize_episodes
@@ -97,6 +98,7 @@ def run_policy_fast(
     observe: Callable[[np.random.Generator], np.ndarray] | None = None,
     world_seeds: np.ndarray | None = None,
     record: bool = False,
+    cut_cycles: str | None = None,
 ) -> dict:
     """Run ``policy`` from every placement until each episode ends; summarise.
 
@@ -104,7 +106,10 @@ def run_policy_fast(
     by default the exact ones with ``noise``. A trial runner passes its own (the rendered one
     perceives frames) for the builder's closed-loop coverage check. ``world_seeds``: the
     worlds' seeds (default ``episode_seeds(seed, n)``; a subset of a larger run passes its
-    own). ``record``: also return the ``EpisodeLog`` (``log``).
+    own). ``record``: also return the ``EpisodeLog`` (``log``). ``cut_cycles``: end an episode
+    as a time-out as soon as it repeats exactly (``lfe_tools.rollouts.cycles``; only for a
+    deterministic world and policy): ``"features"`` compares what the policy sees without its
+    memory columns, ``"memory"`` with them; None (the default) runs every episode to its end.
 
     Returns ``summarize_episodes`` plus ``outcome`` and ``steps`` arrays, the shares of
     control periods by what chose the action (``reason_shares``: ``state_share``,
@@ -127,6 +132,7 @@ def run_policy_fast(
         history: deque[np.ndarray] = deque(maxlen=cfg.sensor_delay + 1)
         visits: list[np.ndarray] = []  # (world, state) pairs of known states
         by_reason = np.zeros(len(REASONS), dtype=np.int64)
+        cycles = CycleWatch(n) if cut_cycles else None
         while sim.active.any():
             active = sim.active.copy()
             history.append(
@@ -143,6 +149,18 @@ def run_policy_fast(
                 logged.append((seen.copy(), np.asarray(actions).copy(), active))
             sim.step(actions)
             memory.acted(actions)
+            if cycles is not None:
+                signature = world_signature(
+                    sim.robot,
+                    sim.ball[:, :3],
+                    seen,
+                    memory.ball,
+                    memory.goal,
+                    np.asarray(actions),
+                    memory.columns() if cut_cycles == "memory" else None,
+                )
+                looping = cycles.update(signature, sim.active) & sim.active
+                sim.outcome[looping] = int(Outcome.TIMEOUT)  # where the loop would end it
         names = [Outcome(int(o)).name for o in sim.outcome]
         summary = summarize_episodes(names, sim.steps.tolist())
         summary["outcome"] = sim.outcome.copy()

@@ -11,7 +11,10 @@ e.g. the errors ``lfe tune`` measured). It implements the trial protocol:
   ``lost_steps`` periods in a row (only in both-in-view levels, ``partial=False``: there a
   trial that loses sight of an object is not reaching the target), or ``max_steps``;
 - verification: worlds that entered the target follow ``MapPolicy(target)`` until they score,
-  fail or run out of the episode's remaining periods.
+  fail or run out of the episode's remaining periods; with ``cut_cycles`` (the default) a
+  verification locked in a loop that repeats exactly (``lfe_tools.rollouts.cycles``), which
+  would fail at the step limit, fails at once (``proto.VERIFY_CYCLED``). The closed-loop
+  coverage checks end such episodes the same way.
 
 Entry into the target is judged on the observed vector and the last-seen sides (the keys of
 partial-view states). Starts are ``Placement`` objects from the ``visible``, ``turned`` or
@@ -27,6 +30,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from lfe_tools.rollouts.cycles import CycleWatch, world_signature
 from lfe_tools.rollouts.feature_noise import FeatureNoise
 from lfe_vision.actions import N_ACTIONS, Action, validate_actions
 from lfe_vision.control import MapPolicy, PolicyConfig
@@ -117,6 +121,7 @@ class FastTrialRunner:
         stall_steps: int = 15,
         lost_steps: int = 10,
         random_motor_start: bool = True,
+        cut_cycles: bool = True,
     ) -> None:
         self.config = config or SceneConfig()
         self.sim = BatchSim(self.config, threads=threads)
@@ -125,6 +130,7 @@ class FastTrialRunner:
         self.stall_steps = stall_steps
         self.lost_steps = lost_steps
         self.random_motor_start = random_motor_start
+        self.cut_cycles = cut_cycles
         #: Control periods driven to reach ``spun`` and ``detour`` starts so far (search time).
         self.driven_steps = 0
 
@@ -402,9 +408,21 @@ class FastTrialRunner:
             observe=lambda rng: self.observe(rng, np.flatnonzero(self.sim.active)),
             world_seeds=episode_seeds(seed, n)[rows],
             record=True,
+            cut_cycles=self._cuts_cycles(target),
         )
         log = res["log"] if previous is None else proto.EpisodeLog.merge(previous, rows, res["log"])
         return log, rerun
+
+    def _cuts_cycles(self, target: StateMap) -> str | None:
+        """``run_policy_fast``'s ``cut_cycles`` for ``target``'s episodes (None: no cut).
+
+        Only where the world is deterministic: no execution noise, no feature noise.
+        """
+        c = self.config
+        exact = self.noise.is_zero and c.wheel_speed_noise == 0 and c.command_drop_prob == 0
+        if not (self.cut_cycles and exact):
+            return None
+        return "memory" if target.uses_memory else "features"
 
     def observe(self, rng: np.random.Generator, rows: np.ndarray) -> np.ndarray:
         """Current (noisy) features of the worlds ``rows``; NaN for the others."""
@@ -454,6 +472,8 @@ class FastTrialRunner:
         if policy is not None:
             policy.reset(n)
         entered = np.zeros(n, dtype=bool)
+        cuts = None if target is None or not verify else self._cuts_cycles(target)
+        cycles = CycleWatch(n) if cuts else None
         self._record(vec, sides, np.arange(n), rows, target, phase_a, entered)
         if verify:  # starts already inside the target go straight to verification
             phase_a[entered] = False
@@ -527,6 +547,18 @@ class FastTrialRunner:
             outcome[v_run & scored] = proto.OK
             outcome[v_run & done & ~scored] = proto.VERIFY_FAILED
             outcome[v_run & (outcome < 0) & (steps + vsteps >= limit)] = proto.VERIFY_FAILED
+            if cycles is not None:
+                signature = world_signature(
+                    sim.robot,
+                    sim.ball[:, :3],
+                    vec,
+                    sides.ball,
+                    sides.goal,
+                    act,
+                    sides.columns() if cuts == "memory" else None,
+                )
+                cycling = cycles.update(signature, v_run & (outcome < 0))
+                outcome[v_run & (outcome < 0) & cycling] = proto.VERIFY_CYCLED
         outcome[outcome < 0] = proto.TIMEOUT
         lengths = np.array([len(r) for r in rows])
         offsets = np.zeros(n + 1, dtype=np.int64)

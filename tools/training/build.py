@@ -156,7 +156,9 @@ def format_build(summary: dict) -> str:
             f"  S{lv['level']} ({lv['kind']}): {len(lv['states'])} states [{acts or '-'}] "
             f"coverage {lv['coverage']:.1%}, {lv['successes']}/{lv['trials']} trials ok, "
             f"{lv['search_steps']:,} steps (trials {lv.get('trial_steps', 0):,}, verification "
-            f"{lv.get('verify_steps', 0):,}, checks {lv['coverage_steps']:,}, driving "
+            f"{lv.get('verify_steps', 0):,}"
+            + (f", {lv['cycled_trials']} ended in a loop" if lv.get("cycled_trials") else "")
+            + f", checks {lv['coverage_steps']:,}, driving "
             f"{lv.get('drive_steps', 0):,})"
             + (" abandoned after its pilot" if lv.get("abandoned") else "")
             + ("" if lv.get("kept", True) else " not kept")

@@ -1,0 +1,85 @@
+"""Limit cycles of a closed loop: worlds whose episode has become periodic and cannot score.
+
+A map's controller can lock the robot into a short loop: two states that send it back and
+forth, the ball jammed in front of it. The simulated world is deterministic (with the default
+``SceneConfig``: no execution noise), so once the robot, the ball, what the controller was fed
+and what it did are the same as ``k`` periods before, period after period for a whole window,
+the loop repeats until the episode's step limit and the episode times out. ``CycleWatch``
+finds such worlds, so that a runner can end them at once instead of stepping them to the
+limit: the outcome is the same, only the periods nobody learns from are not spent.
+
+The comparison is of everything that decides the next period: the poses (the velocities follow
+from poses that repeat over the window), the observation the controller was given (features,
+last-seen sides and, for controllers that use it, the memory columns) and the action it chose.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+#: Longest period (control periods) looked for, and how many periods in a row must repeat.
+MAX_PERIOD, WINDOW = 30, 30
+#: Largest difference (metres, radians, pixels) that still counts as the same.
+TOLERANCE = 1e-6
+
+
+class CycleWatch:
+    """Per world: whether the last ``window`` periods repeated those ``k`` periods earlier.
+
+    ``update(signature, counting)`` is called once per period with every world's signature
+    (n, d) (``signature``) and which worlds are in the loop being watched (``counting``);
+    a world's run of repeats starts again whenever it is not counting, so only periods of that
+    loop are compared with each other.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        *,
+        max_period: int = MAX_PERIOD,
+        window: int = WINDOW,
+        tolerance: float = TOLERANCE,
+    ) -> None:
+        self.window, self.tolerance = window, tolerance
+        self._past: deque[np.ndarray] = deque(maxlen=max_period + 1)
+        self._runs = np.zeros((max_period, n), dtype=np.int64)  # repeats in a row, per lag
+        self._counted = np.zeros(n, dtype=np.int64)  # periods in the loop so far
+
+    def update(self, signature: np.ndarray, counting: np.ndarray) -> np.ndarray:
+        """Record this period; the worlds (n,) now known to be in a cycle."""
+        sig = np.nan_to_num(np.asarray(signature, dtype=np.float64), nan=-1e9)
+        counting = np.asarray(counting, dtype=bool)
+        self._counted = np.where(counting, self._counted + 1, 0)
+        self._past.append(sig)
+        self._runs[:, ~counting] = 0
+        for k in range(1, len(self._past)):
+            same = (np.abs(sig - self._past[-1 - k]) <= self.tolerance).all(axis=1)
+            # Both periods compared must lie in the watched loop.
+            same &= counting & (self._counted > k)
+            self._runs[k - 1] = np.where(same, self._runs[k - 1] + 1, 0)
+        return (self._runs >= self.window).any(axis=0)
+
+
+def world_signature(
+    robot: np.ndarray,
+    ball: np.ndarray,
+    seen: np.ndarray,
+    ball_side: np.ndarray,
+    goal_side: np.ndarray,
+    actions: np.ndarray,
+    memory: np.ndarray | None = None,
+) -> np.ndarray:
+    """What decides a world's next period, one row per world (``CycleWatch.update``).
+
+    ``robot`` (n, 3) with its yaw as cosine and sine (so a full turn is the same heading),
+    ``ball`` (n, 3), the observed features (n, 5), the last-seen sides, the action chosen and,
+    when the controller uses it, its memory columns.
+    """
+    yaw = robot[:, 2]
+    cols = [robot[:, :2], np.cos(yaw)[:, None], np.sin(yaw)[:, None], ball, seen]
+    cols += [np.c_[ball_side, goal_side, actions].astype(np.float64)]
+    if memory is not None:
+        cols.append(memory)
+    return np.concatenate(cols, axis=1)

@@ -19,6 +19,9 @@ from collections import deque
 
 import numpy as np
 
+from lfe_vision.memory import Memory
+from sim_render.batch import BatchSim
+
 #: Longest period (control periods) looked for, and how many periods in a row must repeat.
 MAX_PERIOD, WINDOW = 30, 30
 #: Largest difference (metres, radians, pixels) that still counts as the same.
@@ -63,23 +66,22 @@ class CycleWatch:
 
 
 def world_signature(
-    robot: np.ndarray,
-    ball: np.ndarray,
+    sim: BatchSim,
     seen: np.ndarray,
-    ball_side: np.ndarray,
-    goal_side: np.ndarray,
+    memory: Memory,
     actions: np.ndarray,
-    memory: np.ndarray | None = None,
+    *,
+    with_memory: bool,
 ) -> np.ndarray:
-    """What decides a world's next period, one row per world (``CycleWatch.update``).
+    """What decides each world's next period, one row per world (``CycleWatch.update``).
 
-    ``robot`` (n, 3) with its yaw as cosine and sine (so a full turn is the same heading),
-    ``ball`` (n, 3), the observed features (n, 5), the last-seen sides, the action chosen and,
-    when the controller uses it, its memory columns.
+    The robot's pose (its yaw as cosine and sine, so that a full turn is the same heading),
+    the ball's position, the features the controller was given (``seen``), its last-seen
+    sides, the action it chose and, ``with_memory``, its memory columns.
     """
-    yaw = robot[:, 2]
-    cols = [robot[:, :2], np.cos(yaw)[:, None], np.sin(yaw)[:, None], ball, seen]
-    cols += [np.c_[ball_side, goal_side, actions].astype(np.float64)]
-    if memory is not None:
-        cols.append(memory)
+    robot, yaw = sim.robot, sim.robot[:, 2]
+    cols = [robot[:, :2], np.cos(yaw)[:, None], np.sin(yaw)[:, None], sim.ball[:, :3], seen]
+    cols += [np.c_[memory.ball, memory.goal, np.asarray(actions)].astype(np.float64)]
+    if with_memory:
+        cols.append(memory.columns())
     return np.concatenate(cols, axis=1)

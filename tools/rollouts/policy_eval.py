@@ -151,13 +151,7 @@ def run_policy_fast(
             memory.acted(actions)
             if cycles is not None:
                 signature = world_signature(
-                    sim.robot,
-                    sim.ball[:, :3],
-                    seen,
-                    memory.ball,
-                    memory.goal,
-                    np.asarray(actions),
-                    memory.columns() if cut_cycles == "memory" else None,
+                    sim, seen, memory, actions, with_memory=cut_cycles == "memory"
                 )
                 looping = cycles.update(signature, sim.active) & sim.active
                 sim.outcome[looping] = int(Outcome.TIMEOUT)  # where the loop would end it

@@ -548,15 +548,7 @@ class FastTrialRunner:
             outcome[v_run & done & ~scored] = proto.VERIFY_FAILED
             outcome[v_run & (outcome < 0) & (steps + vsteps >= limit)] = proto.VERIFY_FAILED
             if cycles is not None:
-                signature = world_signature(
-                    sim.robot,
-                    sim.ball[:, :3],
-                    vec,
-                    sides.ball,
-                    sides.goal,
-                    act,
-                    sides.columns() if cuts == "memory" else None,
-                )
+                signature = world_signature(sim, vec, sides, act, with_memory=cuts == "memory")
                 cycling = cycles.update(signature, v_run & (outcome < 0))
                 outcome[v_run & (outcome < 0) & cycling] = proto.VERIFY_CYCLED
         outcome[outcome < 0] = proto.TIMEOUT

@@ -187,6 +187,72 @@ def test_a_pilot_abandons_only_a_level_that_adds_nothing(later):
     assert b.search_steps_ == sum(r.search_steps for r in b.report_)
 
 
+def _path_results(actions, ok, paths) -> proto.TrialResults:
+    """Made-up trials: one path of vectors per trial, successes where ``ok``, no verification."""
+    lengths = np.array([len(p) for p in paths])
+    return proto.TrialResults(
+        actions=np.asarray(actions),
+        outcome=np.where(ok, proto.OK, proto.FAILED),
+        steps=lengths,
+        verify_steps=np.zeros(len(paths), dtype=np.int64),
+        offsets=np.concatenate([[0], np.cumsum(lengths)]),
+        vectors=np.concatenate(paths),
+    )
+
+
+class _TwoStatesRunner(_MadeUpRunner):
+    """Level 2 fits two states: SF (8 rows a trial, starts 20-39) and BF (6 rows, starts 0-19),
+    in clusters of their own. The coverage check scores worse with an SF state in the map and
+    better with more other states, so SF with BF lowers the success and BF alone raises it."""
+
+    X, Y = np.array([10.0, 80.0, 40.0, -90.0, 0.3]), np.array([20.0, -80.0, 60.0, 90.0, -0.3])
+    FF, D = np.array([30.0, 0.0, 100.0, 0.0, 0.0]), np.array([5.0, 150.0, 20.0, 150.0, 0.5])
+
+    def run(self, starts, actions, *, target, verify, max_steps, seed, partial):
+        self.trials_asked.append(len(starts))
+        rng = np.random.default_rng(seed)
+        paths, ok = [], []
+        for start, action in zip(starts, actions, strict=True):
+            if target is None:
+                good, path = action == Action.FF, [self.FF] * 6
+            elif start < 20:
+                good, path = action == Action.BF, [self.X] * 6
+            else:
+                good, path = action == Action.SF, [self.Y] * 8
+            path = path if good else [self.D] * 6
+            ok.append(good)
+            paths.append(np.array(path) * (1 + 0.05 * rng.standard_normal((len(path), 5))))
+        return _path_results(actions, ok, paths)
+
+    def closed_loop(self, starts, target, *, seed):
+        self.checks += 1
+        n, acts = len(starts), [Action(s.action) for s in target.states]
+        good = 2 * sum(a is not Action.SF for a in acts) - 3 * (Action.SF in acts)
+        return np.arange(n) < good, np.full(n, 10)
+
+
+@pytest.mark.parametrize("keep_states", [False, True])
+def test_keep_states_keeps_the_states_of_a_level_that_do_not_lower_the_success(keep_states):
+    runner = _TwoStatesRunner()
+    b = StateSpaceBuilder(
+        starts_per_level=40, max_levels=2, min_points=10, min_trials=3, coverage_samples=5,
+        keep_states=keep_states, difficulty_schedule=(("visible", 0, 1),),
+    ).fit(runner)  # fmt: skip
+    second = b.report_[1]
+    fitted = {r["action"] for r in second.rejected} | {s["action"] for s in second.states}
+    assert {"SF", "BF"} <= fitted, "level 2 should fit both states"
+    if keep_states:  # SF (more positives) tried first and dropped, then BF kept
+        assert second.kept and [s["action"] for s in second.states] == ["BF"]
+        assert [Action(s.action).name for s in b.state_map_.states] == ["FF", "BF"]
+        assert runner.checks == 1 + 1 + 2  # level 1; level 2 whole; SF, then BF
+        assert second.closed_loop_score == 0.4  # 4 of the 10 coverage starts
+    else:
+        assert not second.kept and second.states == [] and len(b.state_map_) == 1
+        assert runner.checks == 2
+    assert second.coverage_steps == 10 * 10 * (runner.checks - 1)  # every check counted
+    assert b.search_steps_ == sum(r.search_steps for r in b.report_)
+
+
 # -- stored trials that now reach the grown target zone (reuse_trials) -----------------------------
 class _StoredRunner(_MadeUpRunner):
     """Made-up trials over three levels, clusters A-D in the feature space.
@@ -224,15 +290,7 @@ class _StoredRunner(_MadeUpRunner):
             paths.append(np.array(path) * (1 + 0.05 * rng.standard_normal((len(path), 5))))
             if level == 1 and start >= 30 and action == Action.BB:
                 self.stored_paths.append(paths[-1])
-        lengths = np.array([len(p) for p in paths])
-        return proto.TrialResults(
-            actions=np.asarray(actions),
-            outcome=np.where(ok, proto.OK, proto.FAILED),
-            steps=lengths,
-            verify_steps=np.zeros(len(paths), dtype=np.int64),
-            offsets=np.concatenate([[0], np.cumsum(lengths)]),
-            vectors=np.concatenate(paths),
-        )
+        return _path_results(actions, ok, paths)
 
 
 @pytest.mark.parametrize("reuse", [False, True])

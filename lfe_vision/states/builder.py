@@ -172,6 +172,10 @@ class StateSpaceBuilder:
     once its vectors enter a state found later, and is fitted again without running it
     (``_stored_now_solved``; off by default, docs/states.md has the measurement).
 
+    ``keep_states``: a level whose states together lower the closed-loop success keeps those
+    of them that, added one at a time (most positives first), do not (``_salvage``; every
+    check it runs is search; off by default, docs/states.md has the measurement).
+
     ``boundary`` (``states/boundary.py``): ``"concentration"`` bounds each state by the paper's
     ``m + 2``; ``"gaussian"`` by the ``gaussian_quantile`` of ``chi2(m)`` (the discussion's
     Gaussian variant); either is then lowered to the precision target.
@@ -201,6 +205,7 @@ class StateSpaceBuilder:
         reuse_checks: bool = True,
         pilot_share: float = 1.0,
         reuse_trials: bool = False,
+        keep_states: bool = False,
         seed: int = 0,
         progress: Progress | None = None,
     ) -> None:
@@ -225,6 +230,7 @@ class StateSpaceBuilder:
         self.reuse_checks = reuse_checks
         self.pilot_share = pilot_share
         self.reuse_trials = reuse_trials
+        self.keep_states = keep_states
         self.seed = seed
         self.progress = progress
 
@@ -250,7 +256,7 @@ class StateSpaceBuilder:
                 raise ConfigError(f"{name} must be a positive int, got {v!r}")
         if not isinstance(self.memory, bool):
             raise ConfigError(f"memory must be true or false, got {self.memory!r}")
-        for name in ("reuse_checks", "reuse_trials"):
+        for name in ("reuse_checks", "reuse_trials", "keep_states"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name in ("coverage_target", "precision_target", "partial_precision", "pilot_share"):
@@ -276,6 +282,8 @@ class StateSpaceBuilder:
             d["memory"] = True
         if self.reuse_trials:  # likewise
             d["reuse_trials"] = True
+        if self.keep_states:  # likewise
+            d["keep_states"] = True
         d["difficulty_schedule"] = [list(schedule_entry(e)) for e in self._schedule()]
         return as_json(d)
 
@@ -383,6 +391,25 @@ class StateSpaceBuilder:
                     cov_steps += run_steps
                     n_vis = len(feasible_starts)
                     level_score = float(np.mean(scored)) if len(scored) else 0.0
+                    if states and level_score < score and self.keep_states and len(states) > 1:
+                        salvaged, scored, run_steps, log = self._salvage(
+                            runner, check_starts, before, states, score, smap.metadata
+                        )
+                        cov_steps += run_steps
+                        if salvaged:
+                            dropped = [st for st in states if all(st is not k for k in salvaged)]
+                            rejected = rejected + [
+                                {
+                                    "key": KEY_NAMES[st.key],
+                                    "action": Action(st.action).name,
+                                    "why": "it lowered the closed-loop success",
+                                }
+                                for st in dropped
+                            ]
+                            states = salvaged
+                            smap = StateMap(before, smap.metadata)
+                            smap.add(states)
+                            level_score = float(np.mean(scored))
                     if states and level_score < score:
                         # The level's states make the map shoot from fewer starts: not kept.
                         kept = False
@@ -529,6 +556,36 @@ class StateSpaceBuilder:
             return log.scored, log.steps, int(log.steps[ran].sum()), log
         scored, periods = runner.closed_loop(starts, smap, seed=seed)
         return np.asarray(scored), np.asarray(periods), int(np.sum(periods)), None
+
+    def _salvage(
+        self,
+        runner: proto.TrialRunner,
+        check_starts: list[Any],
+        before: list[State],
+        states: list[State],
+        score: float,
+        metadata: dict[str, Any],
+    ) -> tuple[list[State], np.ndarray, int, proto.EpisodeLog | None]:
+        """The states of a level that, added one at a time, do not lower the success.
+
+        ``keep_states``: the level's states together lowered the pooled closed-loop success of
+        the coverage starts below ``score``; each state (most positives first) joins the map
+        if the coverage check of the map with it scores at least as well as the map without
+        it. Returns ``(kept states, their map's scored episodes, periods run, its log)``.
+        """
+        kept: list[State] = []
+        best, best_scored, log, steps = score, np.empty(0, bool), None, 0
+        for st in sorted(states, key=lambda s: -s.stats.get("points", 0)):
+            trial = StateMap(before, metadata)
+            trial.add(kept + [st])
+            scored, _, run, trial_log = self._coverage_check(
+                runner, check_starts, trial, previous=log
+            )
+            steps += run
+            if float(np.mean(scored)) >= best:
+                kept.append(st)
+                best, best_scored, log = float(np.mean(scored)), scored, trial_log
+        return kept, best_scored, steps, log
 
     def _trials(
         self,

@@ -34,7 +34,13 @@ from lfe_tools.cli.arguments import (
     positive_int,
     positive_probability,
 )
-from lfe_tools.training.build import PARAMS, build, format_build, parse_difficulty
+from lfe_tools.training.build import (
+    PARAMS,
+    SEARCH_SWITCHES,
+    build,
+    format_build,
+    parse_difficulty,
+)
 from lfe_vision.progress import cli_progress
 
 
@@ -100,19 +106,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="from level 2 on, run this share of a level's starts first and abandon the level "
         "when none succeeds or their states lower the closed-loop success (default 1: no pilot)",
     )
-    p.add_argument(
-        "--reuse-checks",
-        action=argparse.BooleanOptionalAction,
-        help="coverage checks rerun only the episodes the new states change (default: on; "
-        "the map and its figures are the same either way, docs/states.md)",
-    )
-    p.add_argument(
-        "--reuse-trials",
-        action=argparse.BooleanOptionalAction,
-        help="a stored trial of a start where every action failed becomes a success once it "
-        "enters a state found later, fitted without running it again (default: off; "
-        "docs/states.md)",
-    )
+    for flag, text in SEARCH_SWITCHES:
+        p.add_argument(flag, action=argparse.BooleanOptionalAction, help=text)
     p.add_argument("--policy", type=Path, help="JSON of PolicyConfig fields the trials verify with")
     p.add_argument("--perception", type=Path, help="PerceptionConfig JSON (rendered runner)")
     p.add_argument(

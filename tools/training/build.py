@@ -32,7 +32,27 @@ PARAMS = {
     "pilot": "pilot_share",
     "reuse_checks": "reuse_checks",
     "reuse_trials": "reuse_trials",
+    "keep_states": "keep_states",
 }
+
+#: On/off switches of how the search is spent (docs/states.md has each one's measurement).
+SEARCH_SWITCHES = (
+    (
+        "--reuse-checks",
+        "coverage checks rerun only the episodes the new states change (default: on; the map "
+        "and its figures are the same either way)",
+    ),
+    (
+        "--reuse-trials",
+        "a stored trial of a start where every action failed becomes a success once it "
+        "enters a state found later, fitted without running it again (default: off)",
+    ),
+    (
+        "--keep-states",
+        "a level whose states together lower the closed-loop success keeps those that, added "
+        "one at a time, do not (default: off)",
+    ),
+)
 
 
 def parse_difficulty(text: str) -> tuple[tuple[str, float, float], ...]:

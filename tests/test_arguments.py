@@ -75,6 +75,7 @@ BAD = [
     (["tune", "--out", "p.json", "--frames", "0"], "--frames"),
     (["study", "memory", "--out", "s", "--seeds", "0,-1"], "--seeds"),
     (["study", "memory", "--out", "s", "--episodes", "0"], "--episodes"),
+    (["study", "keep-states", "--out", "s", "--variants", "nope"], "--variants"),
 ]
 
 

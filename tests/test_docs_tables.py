@@ -32,6 +32,7 @@ RESULTS = ROOT / "docs" / "results"
 TABLE1 = "docs/results/table1_full.json"
 ROBUSTNESS = "docs/results/robustness_base.json"
 MEMORY = "docs/results/memory_study.json"
+KEEP_STATES = "docs/results/keep_states_study.json"
 PERCEPTION_PRESETS = "docs/results/perception_presets.json"
 PERCEPTION_TUNED = "docs/results/perception_tuned.json"
 PERCEPTION_FLOOR = "+".join(
@@ -103,6 +104,7 @@ PAGES = {
         ("perception_conditions.tuned_markdown", PERCEPTION_TUNED),
         ("perception_conditions.floor_markdown", PERCEPTION_FLOOR),
     ],
+    "docs/states.md": [("memory_study.memory_markdown", KEEP_STATES)],
     "docs/cluster.md": [
         ("bench_ray.speed_markdown", BENCH_RAY),
         ("cluster_estimate.estimate_markdown", f"{TABLE1}+docs/results/bench_reproduce_ray.json"),

@@ -1,18 +1,24 @@
-"""``lfe study memory``: does memory of what left the view help the learned map?
+"""``lfe study memory|keep-states``: studies of builder variants behind the docs.
 
-Builds the builder's variants (``memoryless``: the defaults; ``memory``: states over memory,
-``lfe build-states --memory``) for every builder seed at full scale, measures each on the
-protocol's held-out placements (exact features for every seed, vision in the loop for the
-first), the first seed's failure breakdown from ``anywhere`` placements, and trained peers
-beside them (``--peers-from``). Writes ``OUT/memory_study.json`` (docs/results.md's "Memory"
-section is generated from the committed copy); an interrupted study continues where it
-stopped when run again. The work: ``lfe_tools.experiments.memory_study.memory_study``.
+``memory``: does memory of what left the view help the learned map? ``keep-states``: does a
+level that keeps those of its states that do not lower the closed-loop success
+(``--keep-states``) shoot from more starts than the defaults, and at what search cost?
+
+Builds the study's variants (``memory``: ``memoryless``, the defaults, and ``memory``, states
+over memory; ``keep-states``: ``defaults`` and ``keep_states``; ``--variants`` picks others)
+for every builder seed at full scale, measures each on the protocol's held-out placements
+(exact features for every seed, vision in the loop for the first), the first seed's failure
+breakdown from ``anywhere`` placements, and trained peers beside them (``--peers-from``).
+Writes ``OUT/NAME_study.json`` (docs/results.md's "Memory" section and docs/states.md's
+keep-states table are generated from the committed copies); an interrupted study continues
+where it stopped when run again. The work: ``lfe_tools.experiments.memory_study.memory_study``.
 
 Examples::
 
     lfe study memory --out out/memory_study
     lfe study memory --out out/memory_study --peers-from out/peers_mem --seeds 0,1,2
     lfe study memory --out out/quick --seeds 0 --episodes 100 --vision-episodes 0
+    lfe study keep-states --out out/keep_study
 """
 
 from __future__ import annotations
@@ -43,7 +49,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "study", help="studies behind docs/results.md", description=__doc__.splitlines()[0]
     )
-    p.add_argument("name", choices=("memory",), help="which study")
+    p.add_argument(
+        "name",
+        choices=tuple(study.STUDIES),
+        help="memory: states over memory against none; keep-states: a level keeps the states "
+        "that do not lower the success, against the defaults",
+    )
     p.add_argument("--out", type=Path, required=True, help="folder for maps, rows and the JSON")
     p.add_argument(
         "--seeds",
@@ -55,7 +66,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--variants",
         nargs="+",
         choices=tuple(study.VARIANTS),
-        default=default_of(study.memory_study, "variants"),
+        help="builder variants (default: the study's own)",
     )
     p.add_argument(
         "--episodes",
@@ -76,12 +87,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Run the study and print its table."""
-    from lfe_tools.experiments.memory_study import memory_markdown, memory_study
+    from lfe_tools.experiments.memory_study import memory_markdown, memory_study, study_file
 
     doc = memory_study(
         args.out,
+        study=args.name,
         seeds=args.seeds,
-        variants=tuple(args.variants),
+        variants=None if args.variants is None else tuple(args.variants),
         episodes=args.episodes,
         vision_episodes=args.vision_episodes,
         peers_from=args.peers_from,
@@ -89,5 +101,5 @@ def main(args: argparse.Namespace) -> int:
         say=cli_progress(),
     )
     print(memory_markdown(doc))
-    print(f"-> {Path(args.out) / 'memory_study.json'}")
+    print(f"-> {study_file(args.out, args.name)}")
     return 0

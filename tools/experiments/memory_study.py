@@ -1,8 +1,13 @@
-"""Does memory help the learned map? The study behind docs/results.md's "Memory" section.
+"""Builder variants over seeds: the studies behind the memory and keep-states tables.
 
-For each builder variant of ``VARIANTS`` and each builder seed, build a map at the builder's
-full scale (``FastTrialRunner``, exact features), then measure it on the protocol's held-out
-placements (``HELD_OUT_SEED``, ``HELD_OUT_EPISODES`` ``visible`` and as many ``anywhere``):
+``memory`` (docs/results.md's "Memory" section): does memory help the learned map?
+``keep-states`` (docs/states.md): does keeping a level's states that do not lower the
+closed-loop success pay, and at what search cost?
+
+For each builder variant of the study (``STUDIES``) and each builder seed, build a map at the
+builder's full scale (``FastTrialRunner``, exact features), then measure it on the protocol's
+held-out placements (``HELD_OUT_SEED``, ``HELD_OUT_EPISODES`` ``visible`` and as many
+``anywhere``):
 closed loop on exact features for every seed, with vision in the loop (rendered frames ->
 perception) for the first seed, and the failure breakdown (by start view, distance and
 approach angle) of the first seed's map from ``anywhere`` placements. Every build's search
@@ -12,7 +17,7 @@ on exact features (the comparison every row has).
 
 ``memory_study(out)`` writes one map per build under ``out/maps/``, its measurements under
 ``out/rows/`` (both reused: an interrupted study continues with the next build, a build
-resumes from its own checkpoint) and ``out/memory_study.json``; ``memory_markdown(doc)``
+resumes from its own checkpoint) and ``out/NAME_study.json``; ``memory_markdown(doc)``
 renders the committed JSON.
 """
 
@@ -32,14 +37,25 @@ from lfe_vision.jsonfile import json_default, read_json, write_json
 from lfe_vision.progress import Progress
 
 #: Builder variants: name -> (label, builder keyword arguments beyond the defaults).
-#: Both run every coverage-check episode (``reuse_checks`` False), as the builder did when the
-#: committed study was measured: the same maps, and the search steps it reports.
+#: The memory study's two run every coverage-check episode (``reuse_checks`` False), as the
+#: builder did when the committed study was measured: the same maps, and the search steps it
+#: reports. ``defaults`` and ``keep_states`` count search as the builder does today.
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "memoryless": ("the builder's defaults (no memory)", {"reuse_checks": False}),
     "memory": (
         "states over memory in the levels after the default's placed ones (MEMORY_SCHEDULE)",
         {"memory": True, "max_levels": 16, "reuse_checks": False},
     ),
+    "defaults": ("the builder's defaults", {}),
+    "keep_states": (
+        "a level keeps those of its states that do not lower the closed-loop success",
+        {"keep_states": True},
+    ),
+}
+#: Studies: name -> the variants it compares (``lfe study NAME``).
+STUDIES: dict[str, tuple[str, ...]] = {
+    "memory": ("memoryless", "memory"),
+    "keep-states": ("defaults", "keep_states"),
 }
 #: The builder seeds every variant is built with.
 SEEDS = (0, 1, 2)
@@ -54,8 +70,9 @@ def _rate(successes: int, n: int) -> dict[str, Any]:
 def memory_study(
     out: Path,
     *,
+    study: str = "memory",
     seeds: tuple[int, ...] = SEEDS,
-    variants: tuple[str, ...] = tuple(VARIANTS),
+    variants: tuple[str, ...] | None = None,
     episodes: int = HELD_OUT_EPISODES,
     vision_episodes: int = HELD_OUT_EPISODES,
     peers_from: Path | None = None,
@@ -63,6 +80,9 @@ def memory_study(
     say: Progress = print,
 ) -> dict[str, Any]:
     """Run the study into ``out`` (module docstring); returns what it wrote.
+
+    ``study``: a ``STUDIES`` name; its variants unless ``variants`` names others. The JSON is
+    ``out/NAME_study.json`` (``study_file``).
 
     ``peers_from``: a folder of trained peers (``KEY/policy.json`` for the keys of Table 1's
     peer rows, ``lfe peers ... --out DIR/KEY``), measured on the same placements.
@@ -77,6 +97,7 @@ def memory_study(
     from sim_render import PlacementSampler, SceneConfig
 
     out = Path(out)
+    variants = STUDIES[study] if variants is None else variants
     (out / "maps").mkdir(parents=True, exist_ok=True)
     (out / "rows").mkdir(exist_ok=True)
     cfg = SceneConfig()
@@ -118,7 +139,8 @@ def memory_study(
                 "search_steps": int(meta["search_steps"]),
                 "stopped_because": meta["stopped_because"],
                 "levels_kept": [lv["level"] for lv in meta["levels"] if lv["kept"]],
-                "build_seconds": float(meta.get("wall_seconds", 0.0)),
+                # None for a map the study did not time (built beforehand, copied in)
+                "build_seconds": meta.get("wall_seconds"),
             }
             for kind, ps in places.items():
                 res = run_map_fast(smap, ps, config=cfg)
@@ -166,8 +188,13 @@ def memory_study(
         "summary": summarize([r for r in rows if not r["variant"].startswith("peer:")]),
         "provenance": provenance(),
     }
-    write_json(out / "memory_study.json", doc, indent=1, default=json_default)
+    write_json(study_file(out, study), doc, indent=1, default=json_default)
     return doc
+
+
+def study_file(out: Path, study: str) -> Path:
+    """Where ``memory_study(out, study=study)`` writes its JSON."""
+    return Path(out) / f"{study.replace('-', '_')}_study.json"
 
 
 def peer_keys(peers_from: Path | None) -> tuple[str, ...]:

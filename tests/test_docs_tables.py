@@ -64,6 +64,9 @@ GENERATORS = {
     "lfe_tools.experiments.memory_study.memory_findings_markdown": M.memory_findings_markdown,
     "lfe_tools.experiments.memory_study.memory_failures_markdown": M.memory_failures_markdown,
     "lfe_tools.experiments.memory_study.memory_summary_markdown": M.memory_summary_markdown,
+    "lfe_tools.experiments.memory_study.keep_states_summary_markdown": (
+        M.keep_states_summary_markdown
+    ),
     "lfe_tools.experiments.perception_conditions.presets_markdown": P.presets_markdown,
     "lfe_tools.experiments.perception_conditions.tuned_markdown": P.tuned_markdown,
     "lfe_tools.benchmarks.bench_ray.speed_markdown": B.speed_markdown,
@@ -79,6 +82,7 @@ PAGES = {
         ("headline_markdown", TABLE1),
         ("table1_findings.summary_markdown", TABLE1),
         ("memory_study.memory_summary_markdown", MEMORY),
+        ("memory_study.keep_states_summary_markdown", KEEP_STATES),
         ("perception_conditions.presets_summary_markdown", PERCEPTION_PRESETS),
         ("perception_conditions.tuned_summary_markdown", PERCEPTION_TUNED),
     ],

@@ -78,3 +78,20 @@ def test_the_generated_text_names_every_build_and_each_target(tiny_study):
     assert "(target 60 %: met)" in study.memory_findings_markdown(fake)
     assert "(target 60 %: missed)" in findings  # a one-level tiny build does not reach it
     assert "By what the robot saw at its start" in study.memory_failures_markdown(doc)
+
+
+def test_the_keep_states_sentence_reads_its_study(tiny_study):
+    """The README's keep-states sentence from a study of those two variants (the tiny study's
+    rows renamed): its figures, and whether it meets the target, follow the JSON."""
+    _, doc, _ = tiny_study
+    names = {"memoryless": "defaults", "memory": "keep_states"}
+    fake = json.loads(json.dumps(doc))
+    for row in fake["rows"]:
+        row["variant"] = names[row["variant"]]
+    fake["summary"] = {names[k]: v for k, v in fake["summary"].items()}
+    text = study.keep_states_summary_markdown(fake)
+    keep = fake["summary"]["keep_states"]["exact_anywhere"]["mean"]
+    assert f"placements: {keep:.1%}" in text and "still below the 60 % target" in text
+    fake["summary"]["keep_states"]["exact_anywhere"] = {"mean": 0.7, "min": 0.6, "max": 0.8}
+    assert "placements: 70.0%" in study.keep_states_summary_markdown(fake)
+    assert "meeting the 60 % target" in study.keep_states_summary_markdown(fake)

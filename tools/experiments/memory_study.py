@@ -386,3 +386,25 @@ def memory_summary_markdown(doc: dict[str, Any]) -> str:
         f"{mem['exact_visible']['mean']:.1%} against {base['exact_visible']['mean']:.1%} from "
         "`visible` ones ([the study](docs/results.md#memory)).\n"
     )
+
+
+def keep_states_summary_markdown(doc: dict[str, Any]) -> str:
+    """The README's sentence on ``keep_states``: its figures against the defaults and the target."""
+    keep, base = doc["summary"]["keep_states"], doc["summary"]["defaults"]
+    seen = {r["variant"]: r for r in doc["rows"] if "vision_anywhere" in r}  # the first seed's
+    first, base_first = seen["keep_states"], seen["defaults"]
+    anywhere = keep["exact_anywhere"]
+    return (
+        "Keeping the states of a level that do not lower the closed-loop success "
+        "(`lfe build-states --keep-states`, off by default) shoots from more `anywhere` "
+        f"placements: {anywhere['mean']:.1%} (mean over builder seeds "
+        f"{', '.join(map(str, keep['seeds']))}, exact features, {anywhere['min']:.1%}-"
+        f"{anywhere['max']:.1%}) against {base['exact_anywhere']['mean']:.1%} with the "
+        f"defaults, {first['vision_anywhere']['success_rate']:.1%} against "
+        f"{base_first['vision_anywhere']['success_rate']:.1%} with vision in the loop (seed "
+        f"{first['seed']}); {'meeting' if anywhere['mean'] >= 0.60 else 'still below'} the 60 % "
+        f"target, with {keep['exact_visible']['mean']:.1%} against "
+        f"{base['exact_visible']['mean']:.1%} from `visible` ones, for "
+        f"{keep['search_steps']['mean'] / 1e6:.2f} M search steps against "
+        f"{base['search_steps']['mean'] / 1e6:.2f} M ([docs/states.md](docs/states.md)).\n"
+    )

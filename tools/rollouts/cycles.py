@@ -15,8 +15,6 @@ last-seen sides and, for controllers that use it, the memory columns) and the ac
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 from lfe_vision.memory import Memory
@@ -45,8 +43,9 @@ class CycleWatch:
         window: int = WINDOW,
         tolerance: float = TOLERANCE,
     ) -> None:
-        self.window, self.tolerance = window, tolerance
-        self._past: deque[np.ndarray] = deque(maxlen=max_period + 1)
+        self.window, self.tolerance, self.max_period = window, tolerance, max_period
+        self._past: np.ndarray | None = None  # ring of the last max_period + 1 signatures
+        self._t = 0  # periods recorded
         self._runs = np.zeros((max_period, n), dtype=np.int64)  # repeats in a row, per lag
         self._counted = np.zeros(n, dtype=np.int64)  # periods in the loop so far
 
@@ -54,14 +53,25 @@ class CycleWatch:
         """Record this period; the worlds (n,) now known to be in a cycle."""
         sig = np.nan_to_num(np.asarray(signature, dtype=np.float64), nan=-1e9)
         counting = np.asarray(counting, dtype=bool)
+        ring = self.max_period + 1
+        if self._past is None:
+            self._past = np.zeros((ring,) + sig.shape)
         self._counted = np.where(counting, self._counted + 1, 0)
-        self._past.append(sig)
         self._runs[:, ~counting] = 0
-        for k in range(1, len(self._past)):
-            same = (np.abs(sig - self._past[-1 - k]) <= self.tolerance).all(axis=1)
+        self._past[self._t % ring] = sig
+        rows = np.flatnonzero(counting)
+        # Compare only the watched worlds when they are few; views of whole rows otherwise.
+        sub = rows if len(rows) < len(counting) // 2 else slice(None)
+        now, watched, counted = sig[sub], counting[sub], self._counted[sub]
+        for k in range(1, min(self._t, self.max_period) + 1):
+            same = (np.abs(self._past[(self._t - k) % ring][sub] - now) <= self.tolerance).all(
+                axis=1
+            )
             # Both periods compared must lie in the watched loop.
-            same &= counting & (self._counted > k)
-            self._runs[k - 1] = np.where(same, self._runs[k - 1] + 1, 0)
+            same &= watched & (counted > k)
+            runs = self._runs[k - 1]
+            runs[sub] = np.where(same, runs[sub] + 1, 0)
+        self._t += 1
         return (self._runs >= self.window).any(axis=0)
 
 

@@ -95,3 +95,11 @@ def test_the_keep_states_sentence_reads_its_study(tiny_study):
     fake["summary"]["keep_states"]["exact_anywhere"] = {"mean": 0.7, "min": 0.6, "max": 0.8}
     assert "placements: 70.0%" in study.keep_states_summary_markdown(fake)
     assert "meeting the 60 % target" in study.keep_states_summary_markdown(fake)
+
+
+def test_an_unknown_study_is_refused_before_anything_runs(tmp_path):
+    from lfe_vision.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="study must be one of"):
+        study.memory_study(tmp_path / "s", study="nope", say=lambda s: None)
+    assert not (tmp_path / "s").exists()

@@ -47,7 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     from lfe_tools.experiments import memory_study as study
 
     p = sub.add_parser(
-        "study", help="studies behind docs/results.md", description=__doc__.splitlines()[0]
+        "study",
+        help="studies of builder variants behind the docs",
+        description=__doc__.splitlines()[0],
     )
     p.add_argument(
         "name",

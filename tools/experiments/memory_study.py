@@ -52,6 +52,12 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
         {"keep_states": True},
     ),
 }
+#: Trial-runner settings of a variant beyond ``FastTrialRunner``'s defaults: the memory study
+#: was measured before verifications locked in a loop were cut short (``cut_cycles``).
+VARIANT_RUNNERS: dict[str, dict[str, Any]] = {
+    "memoryless": {"cut_cycles": False},
+    "memory": {"cut_cycles": False},
+}
 #: Studies: name -> the variants it compares (``lfe study NAME``).
 STUDIES: dict[str, tuple[str, ...]] = {
     "memory": ("memoryless", "memory"),
@@ -96,6 +102,8 @@ def memory_study(
     from lfe_vision.states.statemap import StateMap
     from sim_render import PlacementSampler, SceneConfig
 
+    if study not in STUDIES:
+        raise ConfigError(f"study must be one of {sorted(STUDIES)}, got {study!r}")
     out = Path(out)
     variants = STUDIES[study] if variants is None else variants
     (out / "maps").mkdir(parents=True, exist_ok=True)
@@ -116,7 +124,7 @@ def memory_study(
             t0 = time.perf_counter()
             if not path.exists():
                 say(f"{variant}, seed {seed}: building")
-                runner = FastTrialRunner()
+                runner = FastTrialRunner(**VARIANT_RUNNERS.get(variant, {}))
                 try:
                     builder = StateSpaceBuilder(
                         seed=seed,

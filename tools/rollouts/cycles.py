@@ -10,7 +10,8 @@ limit: the outcome is the same, only the periods nobody learns from are not spen
 
 The comparison is of everything that decides the next period: the poses (the velocities follow
 from poses that repeat over the window), the observation the controller was given (features,
-last-seen sides and, for controllers that use it, the memory columns) and the action it chose.
+last-seen sides and, for controllers that use it, the memory columns), the state it acted from
+and the action it chose.
 """
 
 from __future__ import annotations
@@ -80,6 +81,7 @@ def world_signature(
     seen: np.ndarray,
     memory: Memory,
     actions: np.ndarray,
+    states: np.ndarray,
     *,
     with_memory: bool,
 ) -> np.ndarray:
@@ -87,11 +89,13 @@ def world_signature(
 
     The robot's pose (its yaw as cosine and sine, so that a full turn is the same heading),
     the ball's position, the features the controller was given (``seen``), its last-seen
-    sides, the action it chose and, ``with_memory``, its memory columns.
+    sides, the action it chose, the state it acted from (``info["state"]``: the state its
+    hysteresis keeps, -1 for none) and, ``with_memory``, its memory columns.
     """
     robot, yaw = sim.robot, sim.robot[:, 2]
     cols = [robot[:, :2], np.cos(yaw)[:, None], np.sin(yaw)[:, None], sim.ball[:, :3], seen]
-    cols += [np.c_[memory.ball, memory.goal, np.asarray(actions)].astype(np.float64)]
+    decided = np.c_[memory.ball, memory.goal, np.asarray(actions), np.asarray(states)]
+    cols.append(decided.astype(np.float64))
     if with_memory:
         cols.append(memory.columns())
     return np.concatenate(cols, axis=1)

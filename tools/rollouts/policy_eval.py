@@ -151,7 +151,7 @@ def run_policy_fast(
             memory.acted(actions)
             if cycles is not None:
                 signature = world_signature(
-                    sim, seen, memory, actions, with_memory=cut_cycles == "memory"
+                    sim, seen, memory, actions, state, with_memory=cut_cycles == "memory"
                 )
                 looping = cycles.update(signature, sim.active) & sim.active
                 sim.outcome[looping] = int(Outcome.TIMEOUT)  # where the loop would end it

@@ -474,6 +474,7 @@ class FastTrialRunner:
         entered = np.zeros(n, dtype=bool)
         cuts = None if target is None or not verify else self._cuts_cycles(target)
         cycles = CycleWatch(n) if cuts else None
+        acted_from = np.full(n, UNKNOWN)  # the state the map acted from (the loop watch's)
         self._record(vec, sides, np.arange(n), rows, target, phase_a, entered)
         if verify:  # starts already inside the target go straight to verification
             phase_a[entered] = False
@@ -487,8 +488,9 @@ class FastTrialRunner:
             act = actions.copy()
             ver = running & ~phase_a
             if policy is not None and ver.any():
-                pa, _ = policy.act(vec, sides.ball, sides.goal, sides.columns())
+                pa, info = policy.act(vec, sides.ball, sides.goal, sides.columns())
                 act[ver] = pa[ver]
+                acted_from = np.asarray(info["state"])
             # Worlds that are finished are not stepped (BatchSim skips non-running ones).
             sim.outcome[~running & (sim.outcome == int(Outcome.RUNNING))] = int(Outcome.TIMEOUT)
             res = sim.step(act)
@@ -548,7 +550,9 @@ class FastTrialRunner:
             outcome[v_run & done & ~scored] = proto.VERIFY_FAILED
             outcome[v_run & (outcome < 0) & (steps + vsteps >= limit)] = proto.VERIFY_FAILED
             if cycles is not None:
-                signature = world_signature(sim, vec, sides, act, with_memory=cuts == "memory")
+                signature = world_signature(
+                    sim, vec, sides, act, acted_from, with_memory=cuts == "memory"
+                )
                 cycling = cycles.update(signature, v_run & (outcome < 0))
                 outcome[v_run & (outcome < 0) & cycling] = proto.VERIFY_CYCLED
         outcome[outcome < 0] = proto.TIMEOUT

@@ -383,7 +383,7 @@ def test_cut_cycles_end_only_verifications_that_would_time_out():
     early = StateMap([s for s in smap.states if s.level <= 5], smap.metadata)
     results = {}
     for cut in (True, False):
-        r = FastTrialRunner(cut_cycles=cut)
+        r = FastTrialRunner(cut_cycles=cut, verify_lost_steps=0)
         try:
             starts = r.starts(30, seed=11, kind="orbit", difficulty=(0.0, 0.5))
             results[cut] = r.run(
@@ -406,3 +406,65 @@ def test_cut_cycles_end_only_verifications_that_would_time_out():
     np.testing.assert_array_equal(cut.verify_steps[~cycled], full.verify_steps[~cycled])
     np.testing.assert_array_equal(cut.success, full.success)
     assert cut.verify_steps.sum() < full.verify_steps.sum() - 20 * cycled.sum()
+
+
+def test_verifications_that_lose_the_ball_end_only_where_they_would_fail():
+    """Independent truth: the same trials with no ball-lost cut. Every verification the cut
+    ends (``VERIFY_LOST``) fails when run to the end, every other trial ends the same after as
+    many periods, and the cut saves periods."""
+    from lfe_tools.experiments.demo import COMMITTED
+    from lfe_tools.rollouts.runners import VERIFY_LOST_STEPS, FastTrialRunner
+
+    smap = StateMap.load(COMMITTED["memoryless"])
+    early = StateMap([s for s in smap.states if s.level <= 5], smap.metadata)
+    results = {}
+    for lost_steps in (VERIFY_LOST_STEPS, 0):
+        r = FastTrialRunner(cut_cycles=False, verify_lost_steps=lost_steps)
+        try:
+            starts = r.starts(20, seed=11, kind="orbit", difficulty=(0.0, 0.5))
+            results[lost_steps] = r.run(
+                [s for s in starts for _ in range(N_ACTIONS)],
+                np.tile(np.arange(N_ACTIONS), len(starts)),
+                target=early,
+                verify=True,
+                seed=4,
+                partial=True,
+            )
+        finally:
+            r.close()
+    cut, full = results[VERIFY_LOST_STEPS], results[0]
+    lost = cut.outcome == proto.VERIFY_LOST
+    assert lost.sum() >= 10, "these trials should lose the ball in their verification"
+    assert full.success.sum() >= 50, "and many should score: the cut must leave them alone"
+    assert not full.success[lost].any()
+    assert (full.verify_steps[lost] > cut.verify_steps[lost]).all()
+    np.testing.assert_array_equal(cut.outcome[~lost], full.outcome[~lost])
+    np.testing.assert_array_equal(cut.verify_steps[~lost], full.verify_steps[~lost])
+    np.testing.assert_array_equal(cut.success, full.success)
+
+
+def test_the_ball_lost_cut_leaves_a_slow_success_that_a_tighter_one_would_cut():
+    """A success that had the ball out of view for more than 60 periods (anywhere starts, the
+    whole committed map) still scores with ``VERIFY_LOST_STEPS``; a cut at 60 would lose it."""
+    from lfe_tools.experiments.demo import COMMITTED
+    from lfe_tools.rollouts.runners import VERIFY_LOST_STEPS, FastTrialRunner
+
+    smap = StateMap.load(COMMITTED["memoryless"])
+    scored = {}
+    for lost_steps in (0, VERIFY_LOST_STEPS, 60):
+        r = FastTrialRunner(cut_cycles=False, verify_lost_steps=lost_steps)
+        try:
+            starts = r.starts(20, seed=11, kind="anywhere")
+            res = r.run(
+                [s for s in starts for _ in range(N_ACTIONS)],
+                np.tile(np.arange(N_ACTIONS), len(starts)),
+                target=smap,
+                verify=True,
+                seed=4,
+                partial=True,
+            )
+        finally:
+            r.close()
+        scored[lost_steps] = res.success
+    np.testing.assert_array_equal(scored[VERIFY_LOST_STEPS], scored[0])
+    assert scored[60].sum() < scored[0].sum()

@@ -477,6 +477,7 @@ class StateSpaceBuilder:
                 reused_trials=0 if reused is None else len(reused),
                 reused_successes=0 if reused is None else int(reused.success.sum()),
                 cycled_trials=int((res.outcome == proto.VERIFY_CYCLED).sum()),
+                lost_trials=int((res.outcome == proto.VERIFY_LOST).sum()),
                 successes_by_action={
                     Action(a).name: int(res.success[res.actions == a].sum())
                     for a in range(N_ACTIONS)

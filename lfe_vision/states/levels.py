@@ -70,6 +70,7 @@ class LevelReport:
     reused_trials: int = 0  # stored trials fitted again (reuse_trials): no robot moved for them
     reused_successes: int = 0  # of those, the ones that now reach the target zone
     cycled_trials: int = 0  # verifications ended in a loop that repeats (``VERIFY_CYCLED``)
+    lost_trials: int = 0  # verifications ended with the ball long out of view (``VERIFY_LOST``)
 
     def ledger(self) -> dict[str, Any]:
         """Where the level's search steps went; the four parts sum to ``search_steps``."""
@@ -86,6 +87,7 @@ class LevelReport:
             "search_steps": self.search_steps,
             "reused_trials": self.reused_trials,  # fitted again from storage: no steps
             "cycled_trials": self.cycled_trials,  # verifications ended early, in a loop
+            "lost_trials": self.lost_trials,  # verifications ended early, the ball long unseen
             "coverage": self.coverage,
             "coverage_anywhere": self.coverage_anywhere,
         }

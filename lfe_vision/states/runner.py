@@ -22,8 +22,9 @@ from lfe_vision.states.statemap import StateMap
 
 #: Trial outcome codes (``TrialResults.outcome``).
 #: ``VERIFY_CYCLED``: the verification came back to where it was, period after period (a loop
-#: that would time out; runners that can tell end it there).
-OK, FAILED, TIMEOUT, STALLED, CIRCLED, VERIFY_FAILED, LOST, VERIFY_CYCLED = range(8)
+#: that would time out; runners that can tell end it there). ``VERIFY_LOST``: the ball has been
+#: out of view for longer than any verification that scored ever had it (runners that watch).
+OK, FAILED, TIMEOUT, STALLED, CIRCLED, VERIFY_FAILED, LOST, VERIFY_CYCLED, VERIFY_LOST = range(9)
 OUTCOME_NAMES = (
     "ok",
     "failed",
@@ -33,6 +34,7 @@ OUTCOME_NAMES = (
     "verify_failed",
     "lost",
     "verify_cycled",
+    "verify_lost",
 )
 
 

@@ -14,7 +14,10 @@ e.g. the errors ``lfe tune`` measured). It implements the trial protocol:
   fail or run out of the episode's remaining periods; with ``cut_cycles`` (the default) a
   verification locked in a loop that repeats exactly (``lfe_tools.rollouts.cycles``), which
   would fail at the step limit, fails at once (``proto.VERIFY_CYCLED``). The closed-loop
-  coverage checks end such episodes the same way.
+  coverage checks end such episodes the same way. A verification that has had the ball out of
+  view for ``verify_lost_steps`` periods in a row fails at once too (``proto.VERIFY_LOST``):
+  none of the 4,924 verifications that scored in the default builds of builder seeds 0-2 had
+  it out of view for more than 82 (``VERIFY_LOST_STEPS``, docs/notes.md).
 
 Entry into the target is judged on the observed vector and the last-seen sides (the keys of
 partial-view states). Starts are ``Placement`` objects from the ``visible``, ``turned`` or
@@ -108,6 +111,11 @@ DETOUR_PLAN = (FACE_TARGET, DRIVE, FACE_BALL)
 RETURN_PLAN = (FACE_BALL, FACE_TARGET, DRIVE, FACE_BALL)
 
 
+#: Periods in a row with the ball out of view after which a verification fails (1.8 times the
+#: longest such run of any verification that scored in the default builds of seeds 0-2).
+VERIFY_LOST_STEPS = 150
+
+
 class FastTrialRunner:
     """Batched trials on exact features; see the module docstring."""
 
@@ -122,6 +130,7 @@ class FastTrialRunner:
         lost_steps: int = 10,
         random_motor_start: bool = True,
         cut_cycles: bool = True,
+        verify_lost_steps: int = VERIFY_LOST_STEPS,
     ) -> None:
         self.config = config or SceneConfig()
         self.sim = BatchSim(self.config, threads=threads)
@@ -131,6 +140,7 @@ class FastTrialRunner:
         self.lost_steps = lost_steps
         self.random_motor_start = random_motor_start
         self.cut_cycles = cut_cycles
+        self.verify_lost_steps = verify_lost_steps
         #: Control periods driven to reach ``spun`` and ``detour`` starts so far (search time).
         self.driven_steps = 0
 
@@ -463,6 +473,7 @@ class FastTrialRunner:
         phase_a = np.ones(n, dtype=bool)  # repeated-action phase
         turned = np.zeros(n)
         unseen = np.zeros(n, dtype=np.int64)  # periods in a row without both objects in view
+        no_ball = np.zeros(n, dtype=np.int64)  # periods in a row without the ball in view
         prev_yaw = sim.robot[:, 2].copy()
         # Poses of the last stall_steps + 1 periods (all the stall test looks at).
         hist = deque([np.c_[sim.robot, sim.ball]], maxlen=self.stall_steps + 1)
@@ -549,6 +560,11 @@ class FastTrialRunner:
             outcome[v_run & scored] = proto.OK
             outcome[v_run & done & ~scored] = proto.VERIFY_FAILED
             outcome[v_run & (outcome < 0) & (steps + vsteps >= limit)] = proto.VERIFY_FAILED
+            # Counted in the verification only: a start may have the ball out of view.
+            no_ball = np.where(np.isfinite(vec[:, 0]) | ~v_run, 0, no_ball + 1)
+            if self.verify_lost_steps:
+                lost = v_run & (outcome < 0) & (no_ball >= self.verify_lost_steps)
+                outcome[lost] = proto.VERIFY_LOST
             if cycles is not None:
                 signature = world_signature(
                     sim, vec, sides, act, acted_from, with_memory=cuts == "memory"

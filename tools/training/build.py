@@ -178,6 +178,7 @@ def format_build(summary: dict) -> str:
             f"{lv['search_steps']:,} steps (trials {lv.get('trial_steps', 0):,}, verification "
             f"{lv.get('verify_steps', 0):,}"
             + (f", {lv['cycled_trials']} ended in a loop" if lv.get("cycled_trials") else "")
+            + (f", {lv['lost_trials']} lost the ball" if lv.get("lost_trials") else "")
             + f", checks {lv['coverage_steps']:,}, driving "
             f"{lv.get('drive_steps', 0):,})"
             + (" abandoned after its pilot" if lv.get("abandoned") else "")

@@ -225,9 +225,23 @@ def late_sigterm():  # the command has ended and its status is decided: teardown
     time.sleep(5)
     sys.stderr.write("teardown went on after SIGTERM\\n")
 
+def last_stage_sigterm():  # runs after the script's own hooks: the interpreter's last stage
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(0.5)
+    sys.stderr.write("last stage went on after SIGTERM\\n")
+
 if __name__ == "__main__":
-    atexit.register(late_sigterm)
-    sys.argv = ["lfe", *sys.argv[1:]]
+    if sys.argv[1] == "last":
+        atexit.register(last_stage_sigterm)  # registered before the script's: runs after them
+    main = cli.main
+
+    def main_then_hook(*args, **kwargs):  # registered after the script's hooks: runs before
+        if sys.argv[1] == "atexit":
+            atexit.register(late_sigterm)
+        return main(*args, **kwargs)
+
+    cli.main = main_then_hook
+    sys.argv = ["lfe", *sys.argv[2:]]
     cli.console_main()
 """
 
@@ -238,11 +252,16 @@ if __name__ == "__main__":
     ids=["error", "help"],
 )
 def test_sigterm_after_the_command_ended_exits_with_its_status(tmp_path, argv, expected) -> None:
-    """A SIGTERM during teardown neither kills the process by signal nor waits for teardown."""
+    """A SIGTERM during teardown neither kills the process by signal nor waits for teardown;
+    in the interpreter's last stage (after the script's own ``atexit`` hook, where Python puts
+    its signal handlers back to the default action) it is ignored, and the run still ends with
+    its own status, never "killed by SIGTERM"."""
     script = tmp_path / "late.py"
     script.write_text(LATE_SIGTERM)
-    res = subprocess.run(
-        [sys.executable, str(script), *argv], capture_output=True, text=True, cwd=tmp_path
-    )
-    assert res.returncode == expected, res.stderr[-2000:]
-    assert "teardown went on" not in res.stderr and "Traceback" not in res.stderr
+    for stage in ("atexit", "last"):
+        res = subprocess.run(
+            [sys.executable, str(script), stage, *argv], capture_output=True, text=True, cwd=tmp_path
+        )
+        assert res.returncode == expected, (stage, res.stderr[-2000:])
+        assert "teardown went on" not in res.stderr and "Traceback" not in res.stderr
+        assert ("last stage went on" in res.stderr) == (stage == "last"), res.stderr[-2000:]

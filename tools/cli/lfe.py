@@ -13,6 +13,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import atexit
 import contextlib
 import importlib
 import os
@@ -70,8 +71,14 @@ def console_main() -> None:
     command has ended, its status is decided and its files are written: a SIGTERM then (during
     the interpreter's teardown, which can take a second with native libraries loaded) ends the
     process at once with that status instead of the default action's "killed by SIGTERM".
+    The interpreter's last stage, after every other ``atexit`` hook, puts Python's signal
+    handlers back to the default action; from there on SIGTERM is ignored (``ignore_sigterm``),
+    so that a SIGTERM then cannot turn the finished run into "killed by SIGTERM" either.
     """
+    from lfe_tools.running.shutdown import ignore_sigterm
+
     status: list[int | None] = [None]
+    atexit.register(ignore_sigterm)  # the first registered runs last
 
     def on_sigterm(signum, frame) -> None:
         if status[0] is None:

@@ -60,3 +60,13 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+
+
+def ignore_sigterm() -> None:
+    """Ignore SIGTERM from now on: the ``lfe`` script's last ``atexit`` hook (``console_main``).
+
+    After it, the interpreter puts the signals Python handles back to their default action (a
+    SIGTERM would then report a finished run as "killed by SIGTERM") but leaves an ignored one
+    ignored; no Python handler could run there anyway.
+    """
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)

@@ -24,6 +24,13 @@ ground-truth features and the single-robot ``Controller`` on frames share one im
      (``StateMap.without_memory``). With no state of that view kind it keeps its action, or at the
      start of an episode takes the action of the map's first state. Everything it does comes
      from the map: these periods count as ``hold`` (map-derived), never as ``fallback``.
+     With ``hold_nearest_unseen`` (off by default), where the view key has an object never
+     seen in the episode (few trials start there, so the nearest is mostly a state of either
+     side's key), the nearest state's action, once taken, is kept while the view key stays
+     the same, as a state's action is kept while the state does. Without it the nearest is
+     taken again every period, and with only the goal in view the nearest can flip between a
+     state that spins one way and one that spins the other as the goal crosses the image: the
+     robot rocks, keeping the goal in view, until the episode ends (docs/notes.md).
    - ``"line_up"`` and ``"arc_to_ball"``: *ablations*, hand-written rules about where ball and
      goal are. After the hold: ball not visible -> spin towards the side it was last seen on;
      ball visible but goal not -> spin towards the goal's last-seen side (a side never seen,
@@ -48,11 +55,15 @@ from lfe_vision.errors import ConfigError, check_keys
 from lfe_vision.features import Features, is_right
 from lfe_vision.memory import MemoryTracker
 from lfe_vision.states.statemap import UNKNOWN, StateMap
+from lfe_vision.states.views import N_KEYS, keys_of, sides_known
 
 #: What acts in no state (module docstring, rule 3): the map itself, or a named rule (ablation).
 FALLBACKS = ("map", "line_up", "arc_to_ball")
 #: The hand-written rules among ``FALLBACKS`` (ablations only).
 RULES = ("line_up", "arc_to_ball")
+
+#: View keys with an object out of view that was never seen in the episode (``Side.UNKNOWN``).
+UNSEEN_KEYS = np.array([not all(sides_known(k)) for k in range(N_KEYS)])
 
 #: Why an action was chosen (``info["reason"]``).
 REASON_STATE, REASON_HOLD, REASON_FALLBACK = 0, 1, 2
@@ -67,12 +78,14 @@ class PolicyConfig:
     hold_unknown: int = 4
     fallback_hold: int = 8
     fallback: str = "map"
+    hold_nearest_unseen: bool = False
 
     def __post_init__(self) -> None:
         if self.fallback not in FALLBACKS:
             raise ConfigError(f"fallback must be one of {FALLBACKS}, got {self.fallback!r}")
-        if not isinstance(self.hysteresis, bool):
-            raise ConfigError(f"hysteresis must be true or false, got {self.hysteresis!r}")
+        for name in ("hysteresis", "hold_nearest_unseen"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name in ("hold_unknown", "fallback_hold"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
@@ -139,6 +152,7 @@ class StatePolicy(ABC):
         self.started = np.zeros(n, dtype=bool)  # has acted since the episode began
         self.unknown_for = np.zeros(n, dtype=np.int64)
         self.fallback_for = np.zeros(n, dtype=np.int64)
+        self.borrowed_key = np.full(n, -1, dtype=np.int64)  # key of a held nearest (unseen)
 
     @abstractmethod
     def _choose(
@@ -177,14 +191,21 @@ class StatePolicy(ABC):
             # Keep the action held for a short spell; then the nearest state of the same key.
             hold = ~known & self.started & (self.unknown_for <= cfg.hold_unknown)
             near = np.flatnonzero(~known & ~hold)
+            borrowed = np.full(len(vectors), -1, dtype=np.int64)
             if len(near):
                 nstate, naction = self._nearest(near)
                 has = nstate >= 0
+                if cfg.hold_nearest_unseen:
+                    key = keys_of(vectors[near], ball_side[near], goal_side[near])
+                    borrowed[near] = np.where(has & UNSEEN_KEYS[key], key, -1)
+                    held = (borrowed[near] >= 0) & (self.borrowed_key[near] == borrowed[near])
+                    naction = np.where(held, self.action[near], naction)
                 actions[near[has]] = naction[has]
                 fresh = near[~has & ~self.started[near]]
                 actions[fresh] = self._default_action()
             reason[~known] = REASON_HOLD
             self.state = np.where(known, state, np.where(hold, self.state, UNKNOWN))
+            self.borrowed_key = borrowed
         else:
             hold = ~known & (self.state >= 0) & (self.unknown_for <= cfg.hold_unknown)
             reason[hold] = REASON_HOLD

@@ -173,3 +173,56 @@ def test_unknown_side_means_right_in_the_fallback_and_the_hand_made_states():
         assert acts[1] == acts[2] == int(Action.FB) and acts[0] == int(Action.BF)
     states = classify(hidden, sides, sides, Thresholds())
     assert states[1] == states[2] != states[0]
+
+
+def _goal_spins(left_key: str, right_key: str) -> StateMap:
+    """Goal-only states at either side of the image, spinning each way, and a forward state."""
+    from lfe_vision.states.views import parse_key
+
+    cov = np.eye(3) * 0.002
+    z_goal = [np.log(40.0), 0.0, 0.0]
+    left = State(
+        np.array(z_goal) + [0, -0.3, 0], cov, int(Action.BF), 3, 1.0, key=parse_key(left_key)
+    )
+    right = State(
+        np.array(z_goal) + [0, 0.3, 0], cov, int(Action.FB), 3, 1.0, key=parse_key(right_key)
+    )
+    fwd = State(np.array([0.6, 0, 0, 0, 0.0]), COV, int(Action.FF), 1, 7.0)
+    return StateMap([left, right, fwd])
+
+
+def test_hold_nearest_unseen_holds_a_borrowed_action_until_the_view_key_changes():
+    """The ball never seen, the goal wobbling about the image centre in no state: the nearest
+    state (of either side's key) flips every period and so does the action, a rocking that
+    keeps the goal in view; with ``hold_nearest_unseen`` the first nearest action is held until
+    the ball comes into view, and taken afresh after. Where the ball's side is known the
+    option changes nothing."""
+    goal = [np.array([[np.nan, np.nan, 40.0, p, 0.0]]) for p in (-8.0, 8.0, -8.0, 8.0)]
+    both = np.array([[80.0, 0.0, 40.0, 0.0, 0.0]])
+    path = [*goal, both, goal[1], goal[0]]
+    bf, fb = int(Action.BF), int(Action.FB)
+
+    def actions(smap, hold, side):
+        cfg = PolicyConfig(hold_unknown=0, hold_nearest_unseen=hold)
+        out = run(MapPolicy(smap, cfg), path, ball_side=side)
+        assert all(s == -1 and r == REASON_HOLD for _, s, r in out)  # in no state throughout
+        return [a for a, _, _ in out]
+
+    sides = _goal_spins("goal/ball=left", "goal/ball=right")
+    assert actions(sides, False, Side.UNKNOWN)[:4] == [bf, fb, bf, fb]  # nearest every period
+    held = actions(sides, True, Side.UNKNOWN)
+    assert held[:4] == [bf, bf, bf, bf]  # the first nearest, held
+    assert held[4] == int(Action.FF)  # the ball in view: another key, its own nearest
+    # Out of view again, now seen (on the left, where it was): that key's own state, no hold.
+    known = _goal_spins("goal/ball=left", "goal/ball=left")
+    assert actions(known, True, Side.LEFT)[:4] == actions(known, False, Side.LEFT)[:4]
+    assert actions(known, True, Side.LEFT)[:4] == [bf, fb, bf, fb]
+
+
+def test_hold_nearest_unseen_must_be_a_bool():
+    import pytest
+
+    from lfe_vision.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="hold_nearest_unseen"):
+        PolicyConfig(hold_nearest_unseen="yes")

@@ -53,6 +53,7 @@ GENERATORS = {
     "lfe_tools.experiments.table1.table_markdown": T.table_markdown,
     "lfe_tools.experiments.table1.table_rows_markdown": T.table_rows_markdown,
     "lfe_tools.experiments.table1.headline_markdown": T.headline_markdown,
+    "lfe_tools.experiments.table1.map_search_markdown": T.map_search_markdown,
     "lfe_tools.experiments.table1_findings.findings_markdown": F.findings_markdown,
     "lfe_tools.experiments.table1.failures_markdown": lambda t: T.failures_markdown(t["failures"]),
     "lfe_tools.experiments.table1_findings.summary_markdown": F.summary_markdown,
@@ -81,6 +82,7 @@ PAGES = {
     "README.md": [
         ("headline_markdown", TABLE1),
         ("table1_findings.summary_markdown", TABLE1),
+        ("map_search_markdown", "datasets/maps/default.json"),
         ("memory_study.memory_summary_markdown", MEMORY),
         ("memory_study.keep_states_summary_markdown", KEEP_STATES),
         ("perception_conditions.presets_summary_markdown", PERCEPTION_PRESETS),
@@ -203,6 +205,19 @@ def test_the_findings_choose_their_words_from_the_numbers():
     assert "PPO beats Q-learning, DQN does not" in md
     assert "reproduced against Q-learning and DQN only" in md
     assert "+33.7" in md  # 45.0 % against the rule's 11.3 %
+
+
+def test_the_map_search_sentence_follows_the_map():
+    doc = _load("datasets/maps/default.json")
+    md = T.map_search_markdown(doc)
+    steps = doc["metadata"]["search_steps"]
+    assert f"counts {steps:,} search steps" in md and md.count("missed") == 2  # 1.23 M, 39 %
+    lean = copy.deepcopy(doc)
+    for lv in lean["metadata"]["levels"]:
+        lv["kept"] = True
+    lean["metadata"]["search_steps"] = 480_000
+    md = T.map_search_markdown(lean)
+    assert "met against the target" in md and "0%" in md and "missed" not in md
 
 
 def test_the_previous_work_table_is_table_1s_row():

@@ -146,6 +146,32 @@ def ledger_markdown(table: dict, method: str = "default") -> str:
     return "\n".join(lines) + "\n"
 
 
+#: Issue 24's targets for the default build: search steps, and the share of levels not kept.
+SEARCH_TARGET, NOT_KEPT_TARGET = 500_000, 0.10
+
+
+def map_search_markdown(doc: dict) -> str:
+    """The committed default map's search (its metadata's ledger) against issue 24's targets."""
+    meta = doc["metadata"]
+    total = int(meta["search_steps"])
+    levels = meta["levels"]
+    dropped = sum(int(lv["search_steps"]) for lv in levels if not lv["kept"])
+    share = dropped / max(total, 1)
+
+    def verdict(ok: bool) -> str:
+        return "met" if ok else "missed"
+
+    return (
+        f"The committed default map (`datasets/maps/default.json`, {len(doc['states'])} states, "
+        f"built with today's defaults) counts {total:,} search steps, everything counted: "
+        f"{verdict(total <= SEARCH_TARGET)} against the target of at most "
+        f"{SEARCH_TARGET / 1e6:.1f} M. Its {sum(not lv['kept'] for lv in levels)} levels not "
+        f"kept cost {dropped:,} of them, {share:.0%} (target at most {NOT_KEPT_TARGET:.0%}: "
+        f"{verdict(share <= NOT_KEPT_TARGET)}); where the rest goes is in "
+        "[docs/states.md](docs/states.md).\n"
+    )
+
+
 def settings_markdown(table: dict) -> str:
     """One sentence on the peers' network settings: which were tuned, at what cost in steps."""
     peers = [r for r in table["rows"] if r.get("settings")]

@@ -372,32 +372,45 @@ def test_a_cycle_watch_finds_a_loop_that_repeats_and_nothing_else():
     assert found[2] == 50 + 10 + WINDOW
 
 
+def _every_action_from(starts: dict, target, **runner_settings) -> proto.TrialResults:
+    """Trials of every action from ``runner.starts(**starts)``, verified against ``target``."""
+    from lfe_tools.rollouts.runners import FastTrialRunner
+
+    r = FastTrialRunner(**runner_settings)
+    try:
+        starts = r.starts(**starts)
+        return r.run(
+            [s for s in starts for _ in range(N_ACTIONS)],
+            np.tile(np.arange(N_ACTIONS), len(starts)),
+            target=target,
+            verify=True,
+            seed=4,
+            partial=True,
+        )
+    finally:
+        r.close()
+
+
+def _early_committed_map() -> StateMap:
+    """The committed map's levels 1-5: trials from ``orbit`` starts lock it into loops."""
+    from lfe_tools.experiments.demo import COMMITTED
+
+    smap = StateMap.load(COMMITTED["memoryless"])
+    return StateMap([s for s in smap.states if s.level <= 5], smap.metadata)
+
+
 def test_cut_cycles_end_only_verifications_that_would_time_out():
     """Independent truth: the same trials without the cut. Every verification the cut ends
     (``VERIFY_CYCLED``) fails at the episode's step limit when run to the end, every other
     trial ends the same, and the cut saves periods."""
-    from lfe_tools.experiments.demo import COMMITTED
-    from lfe_tools.rollouts.runners import FastTrialRunner
+    from sim_render.config import SceneConfig
 
-    smap = StateMap.load(COMMITTED["memoryless"])
-    early = StateMap([s for s in smap.states if s.level <= 5], smap.metadata)
-    results = {}
-    for cut in (True, False):
-        r = FastTrialRunner(cut_cycles=cut, verify_lost_steps=0)
-        try:
-            starts = r.starts(30, seed=11, kind="orbit", difficulty=(0.0, 0.5))
-            results[cut] = r.run(
-                [s for s in starts for _ in range(N_ACTIONS)],
-                np.tile(np.arange(N_ACTIONS), len(starts)),
-                target=early,
-                verify=True,
-                seed=4,
-                partial=True,
-            )
-        finally:
-            r.close()
-        limit = r.config.max_steps
-    cut, full = results[True], results[False]
+    early = _early_committed_map()
+    orbit = dict(n=30, seed=11, kind="orbit", difficulty=(0.0, 0.5))
+    cut, full = (
+        _every_action_from(orbit, early, cut_cycles=c, verify_lost_steps=0) for c in (True, False)
+    )
+    limit = SceneConfig().max_steps
     cycled = cut.outcome == proto.VERIFY_CYCLED
     assert cycled.sum() >= 10, "these trials should lock the early map into loops"
     np.testing.assert_array_equal(full.outcome[cycled], proto.VERIFY_FAILED)
@@ -412,27 +425,14 @@ def test_verifications_that_lose_the_ball_end_only_where_they_would_fail():
     """Independent truth: the same trials with no ball-lost cut. Every verification the cut
     ends (``VERIFY_LOST``) fails when run to the end, every other trial ends the same after as
     many periods, and the cut saves periods."""
-    from lfe_tools.experiments.demo import COMMITTED
-    from lfe_tools.rollouts.runners import VERIFY_LOST_STEPS, FastTrialRunner
+    from lfe_tools.rollouts.runners import VERIFY_LOST_STEPS
 
-    smap = StateMap.load(COMMITTED["memoryless"])
-    early = StateMap([s for s in smap.states if s.level <= 5], smap.metadata)
-    results = {}
-    for lost_steps in (VERIFY_LOST_STEPS, 0):
-        r = FastTrialRunner(cut_cycles=False, verify_lost_steps=lost_steps)
-        try:
-            starts = r.starts(20, seed=11, kind="orbit", difficulty=(0.0, 0.5))
-            results[lost_steps] = r.run(
-                [s for s in starts for _ in range(N_ACTIONS)],
-                np.tile(np.arange(N_ACTIONS), len(starts)),
-                target=early,
-                verify=True,
-                seed=4,
-                partial=True,
-            )
-        finally:
-            r.close()
-    cut, full = results[VERIFY_LOST_STEPS], results[0]
+    early = _early_committed_map()
+    orbit = dict(n=20, seed=11, kind="orbit", difficulty=(0.0, 0.5))
+    cut, full = (
+        _every_action_from(orbit, early, cut_cycles=False, verify_lost_steps=n)
+        for n in (VERIFY_LOST_STEPS, 0)
+    )
     lost = cut.outcome == proto.VERIFY_LOST
     assert lost.sum() >= 10, "these trials should lose the ball in their verification"
     assert full.success.sum() >= 50, "and many should score: the cut must leave them alone"
@@ -447,24 +447,13 @@ def test_the_ball_lost_cut_leaves_a_slow_success_that_a_tighter_one_would_cut():
     """A success that had the ball out of view for more than 60 periods (anywhere starts, the
     whole committed map) still scores with ``VERIFY_LOST_STEPS``; a cut at 60 would lose it."""
     from lfe_tools.experiments.demo import COMMITTED
-    from lfe_tools.rollouts.runners import VERIFY_LOST_STEPS, FastTrialRunner
+    from lfe_tools.rollouts.runners import VERIFY_LOST_STEPS
 
     smap = StateMap.load(COMMITTED["memoryless"])
-    scored = {}
-    for lost_steps in (0, VERIFY_LOST_STEPS, 60):
-        r = FastTrialRunner(cut_cycles=False, verify_lost_steps=lost_steps)
-        try:
-            starts = r.starts(20, seed=11, kind="anywhere")
-            res = r.run(
-                [s for s in starts for _ in range(N_ACTIONS)],
-                np.tile(np.arange(N_ACTIONS), len(starts)),
-                target=smap,
-                verify=True,
-                seed=4,
-                partial=True,
-            )
-        finally:
-            r.close()
-        scored[lost_steps] = res.success
+    anywhere = dict(n=20, seed=11, kind="anywhere")
+    scored = {
+        n: _every_action_from(anywhere, smap, cut_cycles=False, verify_lost_steps=n).success
+        for n in (0, VERIFY_LOST_STEPS, 60)
+    }
     np.testing.assert_array_equal(scored[VERIFY_LOST_STEPS], scored[0])
     assert scored[60].sum() < scored[0].sum()

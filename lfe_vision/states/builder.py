@@ -372,10 +372,7 @@ class StateSpaceBuilder:
             n_reused = 0 if reused is None else len(reused) // N_ACTIONS
             states, counts, rejected = self._fit_level(fitted, smap, level, len(used) + n_reused)
             if pilot.abandoned:
-                rejected = rejected + [
-                    {"key": KEY_NAMES[st.key], "action": Action(st.action).name, "why": pilot.why}
-                    for st in states
-                ]
+                rejected = rejected + _rejections(states, pilot.why)
                 states = []
             before = list(smap.states)
             if states:
@@ -398,14 +395,9 @@ class StateSpaceBuilder:
                         cov_steps += run_steps
                         if salvaged:
                             dropped = [st for st in states if all(st is not k for k in salvaged)]
-                            rejected = rejected + [
-                                {
-                                    "key": KEY_NAMES[st.key],
-                                    "action": Action(st.action).name,
-                                    "why": "it lowered the closed-loop success",
-                                }
-                                for st in dropped
-                            ]
+                            rejected = rejected + _rejections(
+                                dropped, "it lowered the closed-loop success"
+                            )
                             states = salvaged
                             smap = StateMap(before, smap.metadata)
                             smap.add(states)
@@ -430,14 +422,8 @@ class StateSpaceBuilder:
             if self.reuse_trials:
                 self._store_unsolved(res)
             if not kept:
-                rejected = rejected + [
-                    {
-                        "key": KEY_NAMES[st.key],
-                        "action": Action(st.action).name,
-                        "why": "its level lowered the closed-loop success",
-                    }
-                    for st in states
-                ]
+                why = "its level lowered the closed-loop success"
+                rejected = rejected + _rejections(states, why)
                 states = []
             view_cov = view_coverage(smap, views, check_memory)
             state_cov = view_cov["both"]
@@ -1009,3 +995,10 @@ def _label(state: State) -> str:
     """``FF`` for a both-in-view state, ``FB@ball/goal=left`` for others (progress lines)."""
     name = Action(state.action).name
     return name if state.key == 0 else f"{name}@{KEY_NAMES[state.key]}"
+
+
+def _rejections(states: list[State], why: str) -> list[dict[str, str]]:
+    """The map's records of fitted states that were not kept, and why."""
+    return [
+        {"key": KEY_NAMES[st.key], "action": Action(st.action).name, "why": why} for st in states
+    ]

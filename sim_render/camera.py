@@ -100,13 +100,16 @@ class CameraMount:
 
 
 def to_camera(points: np.ndarray, cam_pos: np.ndarray, cam_mat: np.ndarray) -> np.ndarray:
-    """World points (N, ..., 3) into camera coordinates (right, up, forward), shape kept."""
+    """World points (N, ..., 3) into camera coordinates (right, up, forward), (N, ..., 3).
+
+    Points of shape (1, ..., 3) are the same points for every camera (a static object).
+    """
     pts = np.asarray(points, dtype=np.float64)
     n = cam_pos.shape[0]
-    flat = pts.reshape(n, -1, 3) - cam_pos[:, None, :]
+    flat = pts.reshape(pts.shape[0], -1, 3) - cam_pos[:, None, :]
     pc = np.matmul(flat, cam_mat)  # rows (p - t)^T R = (R^T (p - t))^T, MuJoCo axes
     pc[..., 2] *= -1.0  # forward = -z_mujoco
-    return pc.reshape(pts.shape)
+    return pc.reshape((n,) + pts.shape[1:])
 
 
 def project(
@@ -196,8 +199,9 @@ def ball_image(
     area = np.zeros(n)
     if valid.any():
         av, bv, cv = a[valid], b[valid], c0[valid]
-        x0 = -np.linalg.solve(av, bv[:, :, None])[:, :, 0]
-        k = np.einsum("ni,ni->n", bv, np.linalg.solve(av, bv[:, :, None])[:, :, 0]) - cv
+        solved = np.linalg.solve(av, bv[:, :, None])[:, :, 0]
+        x0 = -solved
+        k = np.einsum("ni,ni->n", bv, solved) - cv
         lam, vec = np.linalg.eigh(av)  # ascending; both negative for an ellipse, k negative
         semi = np.sqrt(np.clip(k[:, None] / lam, 0.0, None))  # (N, 2)
         order = np.argsort(-semi, axis=1)
@@ -298,7 +302,7 @@ def _crossbar_at_border(
     r = config.goal_pole_radius
     zc = config.goal_height - r
     ends = np.array([[gx, -hw, zc], [gx, hw, zc]])
-    pc = to_camera(np.broadcast_to(ends[None], (cam_pos.shape[0], 2, 3)), cam_pos, cam_mat)
+    pc = to_camera(ends[None], cam_pos, cam_mat)
     f = intr.focal_px
     # u(s) = f (x0 + s dx) / (z0 + s dz) = u_b  ->  s = (u_b z0 - f x0) / (f dx - u_b dz)
     x0, z0 = pc[:, 0, 0], pc[:, 0, 2]
@@ -406,12 +410,7 @@ class GroundTruthCamera:
         bi = ball_image(ball, cam_pos, cam_mat, cfg.ball_radius, intr)
         ball_vis = bi.valid & (bi.visible_area >= MIN_BALL_AREA_PX)
         # Project every static point of the goal in one go: pole +y, pole -y, crossbar.
-        u, v, depth = project(
-            np.broadcast_to(self._goal_points[None], (n,) + self._goal_points.shape),
-            cam_pos,
-            cam_mat,
-            intr.focal_px,
-        )
+        u, v, depth = project(self._goal_points[None], cam_pos, cam_mat, intr.focal_px)
         k = len(self._pole_points[0])
         poles = tuple(
             pole_image(
@@ -450,10 +449,10 @@ class GroundTruthCamera:
                 continue
             side = np.sign(np.nan_to_num(end_u[j], nan=0.0))
             side = np.where(side == 0, 1.0, side)
-            u_b = side * half_w
-            vt, vb = _crossbar_at_border(u_b, cfg, cam_pos, cam_mat, intr)
-            u_p[need, j] = u_b[need]
-            h_p[need, j] = np.maximum(vt - vb, 0.0)[need]
+            u_b = side[need] * half_w
+            vt, vb = _crossbar_at_border(u_b, cfg, cam_pos[need], cam_mat[need], intr)
+            u_p[need, j] = u_b
+            h_p[need, j] = np.maximum(vt - vb, 0.0)
         left_first = u_p[:, 0] <= u_p[:, 1]
         h_left = np.where(left_first, h_p[:, 0], h_p[:, 1])
         h_right = np.where(left_first, h_p[:, 1], h_p[:, 0])

@@ -4,8 +4,16 @@
   stacked whitening matrices), median of repeats, on a map of ``n_states`` random states;
 - ``loop_classify_per_s``: the same vectors through a plain per-vector, per-state loop measured
   in the same run, and ``speed_ratio`` between the two;
-- ``build_seconds``: a full fast-runner build with the default settings (skipped with
-  ``--quick``, which builds one small level instead and reports it as ``quick_build_seconds``).
+- ``build_seconds``: a full fast-runner build with the default settings, the median of
+  ``min(repeats, 3)`` builds (``build_seconds_runs``; skipped with ``--quick``, which builds one
+  small level instead and reports it as ``quick_build_seconds``);
+- the baseline, measured after each build: the physics alone, ``BatchSim.step`` on a batch of
+  ``PHYSICS_BATCH`` worlds under random actions (``physics_us_per_period``, wall microseconds a
+  world-period, median), and what the build's ``build_search_steps`` periods would cost at that
+  rate (``physics_seconds``); ``build_vs_physics`` is the build's time over that, the share of
+  the build that is not the simulator (robust to how busy this shared machine is).
+
+The targets are issue 24's (a full default build within 60 s here) and 1e6 vectors/s.
 """
 
 from __future__ import annotations
@@ -15,6 +23,31 @@ import time
 from typing import Any
 
 import numpy as np
+
+from lfe_tools.running.provenance import provenance
+
+#: Issue 24: ``lfe bench states`` builds the default map within this many seconds here.
+BUILD_TARGET_SECONDS = 60.0
+#: Worlds stepped together by the physics baseline (about a trial level's running worlds).
+PHYSICS_BATCH = 300
+#: Full builds a run makes at most (one takes about two minutes here).
+MAX_BUILDS = 3
+
+
+def physics_us_per_period(batch: int = PHYSICS_BATCH, periods: int = 60) -> float:
+    """Wall microseconds one world-period costs in ``BatchSim.step`` alone (random actions)."""
+    from sim_render.batch import BatchSim
+    from sim_render.placement import PlacementSampler
+
+    rng = np.random.default_rng(0)
+    with BatchSim() as sim:
+        sim.reset(PlacementSampler().sample(batch, seed=0))
+        sim.step(rng.integers(0, 9, batch))  # warm the thread pool
+        stepped, t0 = 0, time.perf_counter()
+        for _ in range(periods):
+            stepped += int(sim.active.sum())
+            sim.step(rng.integers(0, 9, batch))
+        return 1e6 * (time.perf_counter() - t0) / max(stepped, 1)
 
 
 def _random_map(rng: np.random.Generator, k: int):
@@ -80,20 +113,51 @@ def run(settings: Any) -> dict:
         "repeats": repeats,
         "quick": quick,
     }
-    runner = FastTrialRunner()
-    try:
-        t0 = time.perf_counter()
-        if quick:
-            b = StateSpaceBuilder(starts_per_level=40, max_levels=1).fit(runner)
-            result["quick_build_seconds"] = time.perf_counter() - t0
-        else:
-            b = StateSpaceBuilder().fit(runner)
-            result["build_seconds"] = time.perf_counter() - t0
-        result["build_states"] = len(b.state_map_)
-        result["build_search_steps"] = b.search_steps_
-    finally:
-        runner.close()
+    builds, physics = [], []
+    for _ in range(1 if quick else min(repeats, MAX_BUILDS)):
+        runner = FastTrialRunner()
+        try:
+            t0 = time.perf_counter()
+            if quick:
+                b = StateSpaceBuilder(starts_per_level=40, max_levels=1).fit(runner)
+            else:
+                b = StateSpaceBuilder().fit(runner)
+            builds.append(time.perf_counter() - t0)
+        finally:
+            runner.close()
+        physics.append(physics_us_per_period())
+    result["build_states"] = len(b.state_map_)
+    result["build_search_steps"] = b.search_steps_
     result["targets"] = {"classify_per_s>=1e6": fast >= 1e6}
-    if not quick:
-        result["targets"]["build_seconds<=120"] = result["build_seconds"] <= 120
+    if quick:
+        result["quick_build_seconds"] = builds[0]
+        return result
+    us = statistics.median(physics)
+    result.update(
+        build_seconds=statistics.median(builds),
+        build_seconds_runs=builds,
+        physics_us_per_period=us,
+        physics_seconds=b.search_steps_ * us / 1e6,
+    )
+    result["build_vs_physics"] = result["build_seconds"] / result["physics_seconds"]
+    result["targets"]["build_seconds<=60"] = result["build_seconds"] <= BUILD_TARGET_SECONDS
+    result["provenance"] = provenance()
     return result
+
+
+def speed_markdown(bench: dict) -> str:
+    """The README's and docs/states.md's sentence on the build's wall time (a full run's JSON)."""
+    seconds, target = bench["build_seconds"], BUILD_TARGET_SECONDS
+    verdict = "met" if seconds <= target else "missed"
+    floor_steps = target * 1e6 / bench["physics_us_per_period"]
+    return (
+        f"`lfe bench states` builds the default map in {seconds:.0f} s here (median of "
+        f"{len(bench['build_seconds_runs'])} builds, "
+        + ", ".join(f"{s:.0f}" for s in bench["build_seconds_runs"])
+        + f" s): {verdict} against the target of at most {target:.0f} s. The simulator alone "
+        f"would take {bench['physics_seconds']:.0f} s of it (the build's "
+        f"{bench['build_search_steps']:,} search steps at {bench['physics_us_per_period']:.0f} us "
+        f"a world-period, `BatchSim.step` on {PHYSICS_BATCH} worlds right after each build), so "
+        f"the build takes {bench['build_vs_physics']:.1f}x its physics; at that rate even the "
+        f"physics alone fits in {target:.0f} s only for at most {floor_steps:,.0f} search steps.\n"
+    )

@@ -149,7 +149,7 @@ def speed_markdown(bench: dict) -> str:
     """The README's and docs/states.md's sentence on the build's wall time (a full run's JSON)."""
     seconds, target = bench["build_seconds"], BUILD_TARGET_SECONDS
     verdict = "met" if seconds <= target else "missed"
-    floor_steps = target * 1e6 / bench["physics_us_per_period"]
+    per_step = seconds / bench["build_search_steps"]  # wall seconds a search step, all in
     return (
         f"`lfe bench states` builds the default map in {seconds:.0f} s here (median of "
         f"{len(bench['build_seconds_runs'])} builds, "
@@ -158,6 +158,6 @@ def speed_markdown(bench: dict) -> str:
         f"would take {bench['physics_seconds']:.0f} s of it (the build's "
         f"{bench['build_search_steps']:,} search steps at {bench['physics_us_per_period']:.0f} us "
         f"a world-period, `BatchSim.step` on {PHYSICS_BATCH} worlds right after each build), so "
-        f"the build takes {bench['build_vs_physics']:.1f}x its physics; at that rate even the "
-        f"physics alone fits in {target:.0f} s only for at most {floor_steps:,.0f} search steps.\n"
+        f"the build takes {bench['build_vs_physics']:.1f}x its physics; at the build's cost per "
+        f"search step, {target:.0f} s allows about {target / per_step / 1e6:.2f} M search steps.\n"
     )

@@ -14,7 +14,7 @@ EXPORT_STAMP := $(VENV)/.installed-export
 # each; docs/peers.md has the full-scale command).
 PEER_STEPS ?= 200000
 
-.PHONY: demo table1-small test test-fast test-peers test-ray test-export test-soak test-chaos peers lint bench clean
+.PHONY: demo table1-small table1-full test test-fast test-peers test-ray test-export test-soak test-chaos peers lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,41 @@ demo: $(STAMP)
 # (about ten minutes; cached in out/reproduce, so a re-run is quick; docs/results.md).
 table1-small: $(STAMP)
 	$(BIN)/lfe reproduce --out out/reproduce
+
+# Table 1 at full scale (docs/results.md), every step of it: Q-learning over learner seeds 0-2,
+# the peers at Q-learning's budget (the strongest by the last full run, RecurrentPPO, over seeds
+# 0-2), then every row with vision in the loop. About 15 hours on 2 cores. Interrupt it and run
+# it again: finished files are kept, a peer resumes from its checkpoint, lfe reproduce from its
+# cache. PPO's and DQN's tunings chose their default settings (docs/peers.md), the runs trained
+# here; their tuning records go beside them so that the table states the tuning and its cost.
+FULL_STEPS := --steps 1500000 --eval-interval 125000
+FULL_PEERS := ppo dqn ppo_memory dqn_memory ppo_stack recurrent_ppo recurrent_ppo_seed1 \
+	recurrent_ppo_seed2
+PEER_ARGS_ppo := ppo
+PEER_ARGS_dqn := dqn
+PEER_ARGS_ppo_memory := ppo --observation memory
+PEER_ARGS_dqn_memory := dqn --observation memory
+PEER_ARGS_ppo_stack := ppo --observation stack
+PEER_ARGS_recurrent_ppo := recurrent-ppo
+PEER_ARGS_recurrent_ppo_seed1 := recurrent-ppo --seed 1
+PEER_ARGS_recurrent_ppo_seed2 := recurrent-ppo --seed 2
+
+table1-full: out/q.json out/q_seed1.json out/q_seed2.json \
+		$(FULL_PEERS:%=out/peers_full/%/policy.json)
+	cp docs/results/tuning_ppo.json out/peers_full/ppo/tuning.json
+	cp docs/results/tuning_dqn.json out/peers_full/dqn/tuning.json
+	$(BIN)/lfe reproduce --full --q-table out/q.json --peers-from out/peers_full \
+		--out out/reproduce_full
+
+out/q.json: | $(STAMP)
+	$(BIN)/lfe qlearn --out $@ $(FULL_STEPS)
+
+out/q_seed%.json: | $(STAMP)
+	$(BIN)/lfe qlearn --out $@ $(FULL_STEPS) --seed $*
+
+out/peers_full/%/policy.json: | $(PEERS_STAMP)
+	$(BIN)/lfe peers $(PEER_ARGS_$*) $(FULL_STEPS) --test-episodes 0 --out $(@D) \
+		$$(test -d $(@D)/checkpoint && echo --resume)
 
 # One pytest worker per core (pytest-xdist), each test file in one worker, so that a module's
 # fixtures (a full default build, a tiny Table 1) are made once.

@@ -125,7 +125,8 @@ def run(settings: Any) -> dict:
             builds.append(time.perf_counter() - t0)
         finally:
             runner.close()
-        physics.append(physics_us_per_period())
+        if not quick:
+            physics.append(physics_us_per_period())
     result["build_states"] = len(b.state_map_)
     result["build_search_steps"] = b.search_steps_
     result["targets"] = {"classify_per_s>=1e6": fast >= 1e6}

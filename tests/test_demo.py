@@ -94,7 +94,7 @@ def test_the_printed_figures_are_the_measured_ones(demo):
     table = read_json(TABLE1_FULL, what="Table 1", error=ConfigError)
     for row in table["rows"]:
         assert f"{row['vision_visible']['success_rate']:.1%}" in text, row["method"]
-    assert "make table1-small" in text and "lfe reproduce --full" in text
+    assert "make table1-small" in text and "make table1-full" in text
     # one progress line per step, numbered, and the replays' own lines carry an ETA
     steps = [x for x in lines if x[:1].isdigit()]
     assert [x.split(" ", 1)[0] for x in steps] == ["1/4", "2/4", "3/4", "4/4"]

@@ -38,7 +38,8 @@ TABLE1_FULL = _ROOT / "docs" / "results" / "table1_full.json"
 #: How the committed figures are reproduced (printed under them).
 REPRODUCE = (
     "reproduce: `make table1-small` (Table 1 at the small scale, minutes); "
-    "`lfe reproduce --full --q-table out/q.json` (the full scale, hours; docs/results.md)"
+    "`make table1-full` (the full scale, every seed and peer: about 15 hours here, resumable; "
+    "docs/results.md)"
 )
 
 #: Levels of a map over memory built here (``build=True``; the memory study's setting).

@@ -361,3 +361,8 @@ def test_the_build_speed_sentence_follows_the_measured_numbers():
     slow = {**bench, "build_seconds": 61.0}
     assert "met against the target of at most 60 s" in _words(BS.speed_markdown(fast))
     assert "missed against the target of at most 60 s" in _words(BS.speed_markdown(slow))
+    quick = {**bench, "classify_per_s": 1.2e6}
+    assert "met against the bench's own target" in _words(BS.speed_markdown(quick))
+    assert "missed against the bench's own target" in _words(
+        BS.speed_markdown({**bench, "classify_per_s": 0.9e6})
+    )

@@ -28,6 +28,8 @@ from lfe_tools.running.provenance import provenance
 
 #: Issue 24: ``lfe bench states`` builds the default map within this many seconds here.
 BUILD_TARGET_SECONDS = 60.0
+#: Vectors a second ``StateMap.classify`` should sort through the random 33-state map.
+CLASSIFY_TARGET = 1e6
 #: Worlds stepped together by the physics baseline (about a trial level's running worlds).
 PHYSICS_BATCH = 300
 #: Full builds a run makes at most (one takes about two minutes here).
@@ -129,7 +131,7 @@ def run(settings: Any) -> dict:
             physics.append(physics_us_per_period())
     result["build_states"] = len(b.state_map_)
     result["build_search_steps"] = b.search_steps_
-    result["targets"] = {"classify_per_s>=1e6": fast >= 1e6}
+    result["targets"] = {"classify_per_s>=1e6": fast >= CLASSIFY_TARGET}
     if quick:
         result["quick_build_seconds"] = builds[0]
         return result
@@ -150,6 +152,7 @@ def speed_markdown(bench: dict) -> str:
     """The README's and docs/states.md's sentence on the build's wall time (a full run's JSON)."""
     seconds, target = bench["build_seconds"], BUILD_TARGET_SECONDS
     verdict = "met" if seconds <= target else "missed"
+    classify = "met" if bench["classify_per_s"] >= CLASSIFY_TARGET else "missed"
     per_step = seconds / bench["build_search_steps"]  # wall seconds a search step, all in
     return (
         f"`lfe bench states` builds the default map in {seconds:.0f} s here (median of "
@@ -160,5 +163,8 @@ def speed_markdown(bench: dict) -> str:
         f"{bench['build_search_steps']:,} search steps at {bench['physics_us_per_period']:.0f} us "
         f"a world-period, `BatchSim.step` on {PHYSICS_BATCH} worlds right after each build), so "
         f"the build takes {bench['build_vs_physics']:.1f}x its physics; at the build's cost per "
-        f"search step, {target:.0f} s allows about {target / per_step / 1e6:.2f} M search steps.\n"
+        f"search step, {target:.0f} s allows about {target / per_step / 1e6:.2f} M search steps. "
+        f"`StateMap.classify` runs {bench['classify_per_s']:,.0f} vectors/s through "
+        f"{bench['n_states']} states, {bench['speed_ratio']:.0f}x a per-vector loop in the same "
+        f"run: {classify} against the bench's own target of {CLASSIFY_TARGET:,.0f} vectors/s.\n"
     )

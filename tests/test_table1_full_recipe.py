@@ -8,7 +8,6 @@ the strongest peer's further seeds, each at Q-learning's budget.
 
 import re
 import shlex
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -20,8 +19,6 @@ from lfe_tools.experiments.table1_seeds import SEEDS, seed_name
 ROOT = Path(__file__).resolve().parents[1]
 #: Q-learning's budget, which every learner of the full run gets (docs/results.md).
 BUDGET = {"--steps": "1500000", "--eval-interval": "125000"}
-
-pytestmark = pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
 
 
 @pytest.fixture(scope="module")
